@@ -1,0 +1,28 @@
+# uavtune: `make demo` starts the GUI on the bundled sample, `make test` runs the tests.
+# Both create their own virtual environment in .venv (nothing to install by hand).
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+export RERUN_ANALYTICS := 0
+
+.PHONY: venv demo test bench clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	touch $@
+
+venv: $(VENV)/.installed
+
+demo: venv
+	$(VENV)/bin/uavtune
+
+test: venv
+	$(PY) -m pytest -q
+
+bench: venv
+	$(VENV)/bin/uavtune bench groundspeed
+
+clean:
+	rm -rf $(VENV) .pytest_cache

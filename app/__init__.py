@@ -1,0 +1,1 @@
+"""uavtune's application layer: everything that talks to people or files."""

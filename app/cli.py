@@ -1,0 +1,249 @@
+"""The command line (DESIGN.md's public contract). Exit codes: 0 ok, 2 bad input, 1 a bug."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+from .errors import UserError
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="uavtune", description="A browser workbench for the vision pipelines of small UAVs.")
+    sub = ap.add_subparsers(dest="cmd")
+
+    sv = sub.add_parser("serve", help="the GUI (default: the bundled sample)")
+    sv.add_argument("source", nargs="?", help="video, image folder, image or sample:NAME")
+    _inputs(sv, source=False)
+    sv.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    sv.add_argument("--port", type=int, default=8080, help="port (default 8080, or the next free one)")
+    sv.add_argument("--allow", action="append", default=[], metavar="DIR",
+                    help="a folder the GUI may open files from (repeatable; the samples and the current folder are always allowed)")
+
+    rn = sub.add_parser("run", help="process a whole source without the GUI")
+    rn.add_argument("source", help="video, image folder, image or sample:NAME")
+    _inputs(rn, source=True)
+    rn.add_argument("--csv", metavar="OUT", help="write one row per processed frame (per track for neighbours)")
+    rn.add_argument("--rrd", metavar="OUT", help="record to a Rerun file")
+    rn.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+
+    pr = sub.add_parser("presets", help="list, show or validate presets")
+    pr.add_argument("action", choices=["list", "show", "validate"])
+    pr.add_argument("file", nargs="?")
+
+    pa = sub.add_parser("params", help="the parameter table of a pipeline")
+    pa.add_argument("name", nargs="?")
+
+    sm = sub.add_parser("samples", help="list / rebuild the bundled samples")
+    sm.add_argument("--regenerate", action="store_true")
+
+    be = sub.add_parser("bench", help="benchmarks that print figures")
+    be.add_argument("what", choices=["groundspeed"])
+    be.add_argument("--quick", action="store_true", help="fewer, shorter flights")
+
+    vw = sub.add_parser("view", help="serve Rerun's web viewer for a recording")
+    vw.add_argument("file")
+    vw.add_argument("--spawn", action="store_true", help="the native viewer instead, where installed")
+    vw.add_argument("--port", type=int, default=9090)
+    return ap
+
+
+def _inputs(p: argparse.ArgumentParser, source: bool) -> None:
+    p.add_argument("--pipeline", metavar="N", help="pipeline name (see `uavtune params`)")
+    p.add_argument("--preset", metavar="F", help="a preset file (JSON)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one parameter (repeatable)")
+    p.add_argument("--camera", metavar="F", help="camera file: JSON, OpenCV YAML or ROS camera_info")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--altitude", type=float, metavar="M", help="height above ground, metres")
+    g.add_argument("--telemetry", metavar="F", help="telemetry CSV: t_s,altitude_m[,roll_deg,pitch_deg,yaw_deg]")
+    p.add_argument("--fps", type=float, metavar="F", help="frame rate (overrides the container; needed for image folders)")
+    p.add_argument("--reference", metavar="IMG", help="runway: the reference image")
+    p.add_argument("--runway", metavar="F", help="runway: the runway JSON of the reference")
+    p.add_argument("--model", metavar="F.onnx", help="neighbours: the ONNX detector")
+
+
+def _session_inputs(a):
+    from .session import Inputs
+    return Inputs(source=a.source, pipeline=a.pipeline, preset=a.preset, overrides=a.overrides,
+                  camera=a.camera, altitude=a.altitude, telemetry=a.telemetry, fps=a.fps,
+                  files={"reference": a.reference, "runway": a.runway, "model": a.model})
+
+
+def check_output_path(path: str, flag: str) -> Path:
+    """Fail before any processing when an output cannot be written."""
+    p = Path(path)
+    parent = p.parent if str(p.parent) else Path(".")
+    if p.is_dir():
+        raise UserError(f"{flag} {path}: is a folder, expected a file name")
+    if not parent.is_dir():
+        raise UserError(f"{flag} {path}: folder {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise UserError(f"{flag} {path}: no permission to write in {parent}")
+    return p
+
+
+def cmd_run(a) -> int:
+    from .csvout import writer_for
+    from .progress import Progress
+    from .session import build_session
+
+    if a.fps is not None and not a.fps > 0:
+        raise UserError(f"--fps {a.fps}: expected a frame rate > 0")
+    csv_path = check_output_path(a.csv, "--csv") if a.csv else None
+    rrd_path = check_output_path(a.rrd, "--rrd") if a.rrd else None
+    sess = build_session(_session_inputs(a))
+    pipe = sess.make_pipeline()
+    columns, rows_of = writer_for(sess.pipeline_name)
+
+    recorder = None
+    if rrd_path is not None:
+        try:
+            from .record import Recorder
+        except ImportError:
+            raise UserError("--rrd: recording is not available in this build") from None
+        recorder = Recorder(sess, rrd_path)
+
+    tmp = None
+    out = None
+    if csv_path is not None:
+        fd, tmp = tempfile.mkstemp(prefix=f".{csv_path.name}.", suffix=".tmp", dir=csv_path.parent or ".")
+        out = os.fdopen(fd, "w", newline="")
+        out.write(",".join(columns) + "\n")
+    n = 0
+    n_est = 0
+    bar = Progress(len(sess.source), label=sess.pipeline_name, enabled=None if not a.quiet else False)
+    ok = False
+    try:
+        for frame in sess.frames():
+            res = pipe.step(frame)
+            n += 1
+            if getattr(res, "ok", False):
+                n_est += 1
+            if out is not None:
+                for r in rows_of(res):
+                    out.write(",".join(r) + "\n")
+            if recorder is not None:
+                recorder.log(frame, res)
+            bar.update()
+        ok = True
+    finally:
+        bar.close()
+        if out is not None:
+            out.close()
+            if ok:
+                os.replace(tmp, csv_path)
+            else:
+                os.unlink(tmp)
+        if recorder is not None:
+            recorder.close(ok)
+        sess.source.close()
+    skipped = getattr(sess.source, "skipped", 0)
+    if not a.quiet:
+        msg = f"{n} frames processed, {n_est} with an estimate"
+        if skipped:
+            msg += f", {skipped} corrupt frame(s) skipped"
+        if csv_path:
+            msg += f"; CSV: {csv_path}"
+        if rrd_path:
+            msg += f"; Rerun: {rrd_path}"
+        print(msg, file=sys.stderr)
+    elif skipped:
+        print(f"uavtune: warning: {skipped} corrupt frame(s) skipped", file=sys.stderr)
+    if n == 0:
+        raise UserError(f"{a.source}: no frame could be decoded")
+    return 0
+
+
+def cmd_params(a) -> int:
+    import pipelines
+    if not a.name:
+        for name, cls in sorted(pipelines.REGISTRY.items()):
+            print(f"{name:24s} {cls.title}")
+        return 0
+    try:
+        cls = pipelines.get_pipeline(a.name)
+    except pipelines.UnknownPipeline as e:
+        raise UserError(str(e)) from None
+    print(f"{cls.name}: {cls.title}\n")
+    print(cls.param_set().table())
+    return 0
+
+
+def cmd_presets(a) -> int:
+    from .presets import PRESETS_DIR, list_presets, load_preset, preset_to_json
+    if a.action == "list":
+        for p in list_presets(PRESETS_DIR):
+            try:
+                pr = load_preset(p)
+                print(f"{p.name:36s} {pr.pipeline:22s} {pr.note}")
+            except UserError as e:
+                print(f"{p.name:36s} INVALID: {e}")
+        return 0
+    if not a.file:
+        raise UserError(f"presets {a.action}: expected a preset file")
+    path = Path(a.file)
+    if not path.exists() and (PRESETS_DIR / a.file).exists():
+        path = PRESETS_DIR / a.file
+    pr = load_preset(path)
+    if a.action == "show":
+        print(preset_to_json(pr.pipeline, pr.params, pr.note), end="")
+    else:
+        print(f"{path}: valid preset for {pr.pipeline} ({len(pr.params)} parameters set)")
+    return 0
+
+
+def cmd_samples(a) -> int:
+    from . import samples
+    if a.regenerate:
+        for p in samples.regenerate():
+            print(f"regenerated {p}")
+    for s in samples.list_samples():
+        print(f"sample:{s['name']:12s} {s.get('pipeline', ''):22s} {s.get('description', '')}")
+    return 0
+
+
+def cmd_serve(a) -> int:
+    from .gui import serve
+    return serve(_session_inputs(a), host=a.host, port=a.port, allow=a.allow)
+
+
+def cmd_bench(a) -> int:
+    from .bench import bench_groundspeed
+    return bench_groundspeed(quick=a.quick)
+
+
+def cmd_view(a) -> int:
+    from .record import view
+    return view(a.file, spawn=a.spawn, port=a.port)
+
+
+COMMANDS = {"run": cmd_run, "params": cmd_params, "presets": cmd_presets, "samples": cmd_samples,
+            "serve": cmd_serve, "bench": cmd_bench, "view": cmd_view}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    ap = _parser()
+    if not argv:
+        argv = ["serve"]
+    a = ap.parse_args(argv)
+    if a.cmd is None:
+        ap.print_help()
+        return 2
+    try:
+        return COMMANDS[a.cmd](a) or 0
+    except UserError as e:
+        print(f"uavtune: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("uavtune: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,40 @@
+"""CSV rows of results (DESIGN.md's columns). One writer per result family."""
+from __future__ import annotations
+
+import csv
+import io
+import math
+from typing import Any, Callable, Iterable
+
+GROUNDSPEED_COLUMNS = ["frame", "t_s", "vx_mps", "vy_mps", "speed_mps", "heading_deg", "quality", "n_points"]
+
+
+def _num(x: Any, digits: int = 6) -> str:
+    if x is None:
+        return ""
+    if isinstance(x, (bool,)):
+        return "1" if x else "0"
+    if isinstance(x, int):
+        return str(x)
+    x = float(x)
+    if not math.isfinite(x):
+        return ""
+    return f"{x:.{digits}f}".rstrip("0").rstrip(".") if "." in f"{x:.{digits}f}" else f"{x:.{digits}f}"
+
+
+def groundspeed_rows(res) -> list[list[str]]:
+    return [[str(res.frame), _num(res.t_s), _num(res.vx_mps), _num(res.vy_mps), _num(res.speed_mps),
+             _num(res.heading_deg, 4), str(int(res.quality)), str(int(res.n_points))]]
+
+
+#: pipeline-name prefix -> (columns, rows-of-a-result)
+WRITERS: dict[str, tuple[list[str], Callable[[Any], list[list[str]]]]] = {
+    "groundspeed.": (GROUNDSPEED_COLUMNS, groundspeed_rows),
+}
+
+
+def writer_for(pipeline_name: str) -> tuple[list[str], Callable[[Any], list[list[str]]]]:
+    for prefix, w in WRITERS.items():
+        if pipeline_name == prefix or pipeline_name.startswith(prefix):
+            return w
+    raise KeyError(f"no CSV writer for pipeline {pipeline_name!r}")

@@ -1,0 +1,180 @@
+"""Everything a run needs, built from user inputs: source, pipeline, parameters, camera, telemetry.
+
+Shared by ``uavtune run``, the GUI and the recorder, so that the three agree on how inputs are
+resolved. Resolution order for parameters: the pipeline's defaults, then the preset, then
+``--set`` overrides. A bundled sample (``sample:NAME``) brings its own camera, telemetry and
+default pipeline; explicit options win over them.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator
+
+import pipelines
+from pipelines.base import Context, Frame, Pipeline
+from pipelines.camera import CameraModel
+from pipelines.params import ParamError
+
+from .errors import UserError
+
+DEFAULT_SAMPLE = "nadir"
+
+#: command-line file options and the pipeline parameter each one sets
+FILE_OPTIONS = {"reference": "--reference", "runway": "--runway", "model": "--model"}
+
+
+@dataclass
+class Inputs:
+    source: str | None = None
+    pipeline: str | None = None
+    preset: str | None = None
+    overrides: list[str] = field(default_factory=list)
+    camera: str | None = None
+    altitude: float | None = None
+    telemetry: str | None = None
+    fps: float | None = None
+    files: dict[str, str | None] = field(default_factory=dict)   # reference / runway / model
+
+
+@dataclass
+class Session:
+    inputs: Inputs
+    source: Any
+    pipeline_cls: type[Pipeline]
+    params: dict[str, Any]
+    camera: CameraModel
+    camera_desc: str
+    telemetry: Any | None
+    altitude: float | None
+    preset_note: str = ""
+
+    @property
+    def pipeline_name(self) -> str:
+        return self.pipeline_cls.name
+
+    def context(self) -> Context:
+        return Context(camera=self.camera, altitude_m=self.altitude)
+
+    def make_pipeline(self, params: dict[str, Any] | None = None) -> Pipeline:
+        try:
+            return self.pipeline_cls(dict(self.params if params is None else params), self.context())
+        except (ParamError, ValueError) as e:
+            raise UserError(str(e)) from None
+
+    def attach(self, frame: Frame) -> Frame:
+        if self.telemetry is not None:
+            frame.telemetry = self.telemetry.at(frame.t)
+        return frame
+
+    def frames(self) -> Iterator[Frame]:
+        for fr in self.source:
+            yield self.attach(fr)
+
+    def read(self, index: int) -> Frame:
+        return self.attach(self.source.read(index))
+
+    def describe(self) -> dict[str, Any]:
+        """What produced a result: logged with recordings and shown in the GUI."""
+        cam = self.camera
+        return {"pipeline": self.pipeline_name, "params": self.params,
+                "source": self.inputs.source, "camera": self.camera_desc,
+                "camera_model": {"width": cam.width, "height": cam.height, "fx": cam.fx, "fy": cam.fy,
+                                 "cx": cam.cx, "cy": cam.cy, "dist": list(cam.dist)},
+                "altitude_m": self.altitude, "telemetry": self.inputs.telemetry}
+
+
+def sample_info(spec: str) -> tuple[Path, dict] | None:
+    if not spec.startswith("sample:"):
+        return None
+    from .samples import sample_path
+    name = spec.split(":", 1)[1] or DEFAULT_SAMPLE
+    try:
+        folder = Path(sample_path(name))
+    except KeyError as e:
+        raise UserError(str(e).strip("'\"")) from None
+    meta_path = folder / "sample.json"
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, ValueError) as e:
+        raise UserError(f"{meta_path}: cannot read the sample description ({e})") from None
+    return folder, meta
+
+
+def build_session(inp: Inputs) -> Session:
+    from .camera_io import camera_for_source, load_camera
+    from .presets import load_preset
+    from .sources import open_source
+    from .telemetry import load_telemetry
+
+    source_spec = inp.source or f"sample:{DEFAULT_SAMPLE}"
+    sample = sample_info(source_spec)
+
+    # pipeline and parameters
+    preset = load_preset(inp.preset) if inp.preset else None
+    name = inp.pipeline or (preset.pipeline if preset else None) or (sample[1].get("pipeline") if sample else None)
+    if not name:
+        raise UserError("no pipeline given: pass --pipeline NAME (see `uavtune params`)")
+    try:
+        cls = pipelines.get_pipeline(name)
+    except pipelines.UnknownPipeline as e:
+        raise UserError(str(e)) from None
+    if preset and preset.pipeline != name:
+        raise UserError(f"{inp.preset}: preset is for pipeline {preset.pipeline!r}, not {name!r}")
+    ps = cls.param_set()
+    try:
+        params = ps.resolve(preset.params if preset else {})
+        params.update(ps.parse_overrides(inp.overrides))
+        for key, flag in FILE_OPTIONS.items():
+            val = inp.files.get(key)
+            if val is None:
+                continue
+            if key not in ps.by_name:
+                raise UserError(f"{flag} is not used by pipeline {name!r}")
+            params.update(ps.validate({key: val}, where=flag))
+    except ParamError as e:
+        raise UserError(str(e)) from None
+    for key in FILE_OPTIONS:
+        val = params.get(key) if key in ps.by_name else None
+        if val and not Path(val).is_file():
+            raise UserError(f"{val}: {key} file not found")
+
+    # source
+    source = open_source(source_spec if not sample else str(sample[0] / sample[1]["source"]), fps=inp.fps)
+
+    # camera
+    cam_path = inp.camera or (str(sample[0] / sample[1]["camera"]) if sample and sample[1].get("camera") else None)
+    if cam_path:
+        camera = camera_for_source(load_camera(cam_path), source.width, source.height)
+        camera_desc = str(cam_path)
+    else:
+        camera = CameraModel.default_for(source.width, source.height)
+        camera_desc = f"default: {camera.hfov_deg:.0f} deg horizontal field of view, no distortion (pass --camera)"
+
+    # altitude / telemetry
+    tel_path = inp.telemetry or (str(sample[0] / sample[1]["telemetry"])
+                                 if sample and sample[1].get("telemetry") and inp.altitude is None else None)
+    telemetry = None
+    if tel_path:
+        telemetry = load_telemetry(tel_path)
+        n = len(source)
+        if n and source.kind != "image":
+            t_end = _last_time(source)
+            telemetry.check_covers(0.0, t_end, tel_path)
+    if inp.altitude is not None and not (inp.altitude > 0):
+        raise UserError(f"--altitude {inp.altitude}: expected a height above ground > 0 m")
+    if "altitude" in cls.NEEDS and telemetry is None and inp.altitude is None:
+        raise UserError(f"{name} needs the height above ground: pass --altitude M or --telemetry F")
+    return Session(inp, source, cls, params, camera, camera_desc, telemetry, inp.altitude,
+                   preset.note if preset else "")
+
+
+def _last_time(source) -> float:
+    n = len(source)
+    if source.fps:
+        return (n - 1) / source.fps
+    try:
+        return source.read(n - 1).t
+    except Exception:
+        return 0.0

@@ -1,0 +1,727 @@
+"""Synthetic nadir flights with exact ground truth.
+
+A pinhole camera (with OpenCV radial-tangential distortion) flies over a flat ground texture:
+a procedurally generated landscape by default, or any aerial image with its metres per pixel.
+
+Geometry (the ground-speed estimators rely on it; see pipelines/camera.py):
+
+* World axes: X = texture right, Y = texture down, Z down (into the ground), metres. The ground
+  plane Z = 0 carries the texture; the camera centre is C = (x, y, -altitude).
+* Camera axes: x right, y down, z out of the lens. world_from_camera =
+  ``yaw_matrix(yaw) @ level_from_camera(roll, pitch)``; at yaw = roll = pitch = 0 the camera
+  looks straight down with image-up = world -Y.
+* Every output pixel (distorted, as the lens sees it) has an undistorted normalized coordinate n
+  (computed once per camera). Its ray R n meets the ground at G = C + altitude / (R n)_z * R n;
+  the pixel takes the texture colour at G_xy / mpp + origin (cv2.remap, bilinear, reflect).
+  As n -> texture pixel is a homography of n per frame, it is applied with
+  cv2.perspectiveTransform over the cached grid.
+
+Motion (t = frame index / fps):
+
+* C_xy(t) = speed * t * (sin course, -cos course): course 0 = world -Y (texture up), 90 = +X.
+* altitude(t) = altitude_m + alt_rate_mps * t;  yaw(t) = yaw_deg + yaw_rate_dps * t.
+* Attitude wobble of a rigid nadir mount: roll(t) = roll_amp * sin(2 pi t / period),
+  pitch(t) = pitch_amp * cos(2 pi t / period) (so the two are a quarter period apart and the
+  camera axis traces an ellipse). Pitch nose-up tilts the optical axis forward, so the nadir
+  point moves toward image-down.
+
+Truth velocity of frame i is the displacement over the frame interval, in frame i's *levelled*
+camera axes (same yaw, no roll/pitch): v = yaw_matrix(yaw_i)[:2, :2].T (C_i - C_{i-1}) / dt,
+vx along image +x, vy along image +y; frame 0 uses the position at t = -dt. heading = atan2(vx,
+-vy); yaw rate and climb (positive up) over the same interval. Yaw is reported wrapped into
+(-180, 180].
+
+Image formation: motion blur averages N sub-renders at times spread evenly over
+[t - e dt / 2, t + e dt / 2] (e = blur_exposure, centred on the frame time so the blur adds no
+bias; N = one sub-render per half pixel of motion, 1..12), then the gain drift multiplies by
+1 + gain_drift sin(2 pi t / 6 s), then Gaussian noise (rng = default_rng(seed + frame)) is added.
+Rendering is deterministic.
+
+Texture resolution. Procedural: ``texture_mpp`` is the finest texel the generator may use; it
+works at texture_mpp * 2^L with the largest L such that the texel is still no coarser than the
+flight's finest ground sample distance (altitude / f), so the image is neither blurry (texel <=
+GSD) nor aliased (texel >= GSD / 2). The scene is defined in metres, so it looks the same at
+any texel size. Image textures are used at their given metres per pixel, pre-filtered with an
+image pyramid when they are much finer than the GSD.
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import functools
+import io
+import json
+import math
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+import cv2
+import numpy as np
+
+from pipelines.base import Frame, Telemetry
+from pipelines.camera import CameraModel, level_from_camera, yaw_matrix
+
+TRUTH_COLUMNS = ("frame", "t_s", "x_m", "y_m", "altitude_m", "yaw_deg", "roll_deg", "pitch_deg",
+                 "vx_mps", "vy_mps", "speed_mps", "heading_deg", "yaw_rate_dps", "climb_mps")
+TELEMETRY_COLUMNS = ("t_s", "altitude_m", "roll_deg", "pitch_deg", "yaw_deg")
+
+MAX_BLUR_SUBFRAMES = 12
+GAIN_PERIOD_S = 6.0
+MAX_TEXTURE_SIDE = 8192           # procedural texture limit (pixels per side)
+DEFAULT_BITRATE = 4_000_000       # bits per second for written videos
+
+
+@dataclass
+class FlightSpec:
+    width: int = 960
+    height: int = 540
+    fps: float = 30.0
+    n_frames: int = 90
+    hfov_deg: float = 70.0
+    dist: tuple = (0.0, 0.0, 0.0, 0.0, 0.0)   # OpenCV k1,k2,p1,p2,k3 of the rendering camera (barrel: k1<0)
+    altitude_m: float = 40.0
+    alt_rate_mps: float = 0.0
+    speed_mps: float = 5.0
+    course_deg: float = 0.0          # world course; 0 = world -Y (texture up), 90 = world +X (texture right)
+    yaw_deg: float = 0.0
+    yaw_rate_dps: float = 0.0        # vehicle/camera yaw, nose right positive (clockwise from above)
+    roll_amp_deg: float = 0.0
+    pitch_amp_deg: float = 0.0
+    attitude_period_s: float = 2.0   # sinusoidal wobble (rigid nadir mount)
+    noise_sigma: float = 0.0         # Gaussian sensor noise, grey levels
+    blur_exposure: float = 0.0       # shutter-open fraction of the frame interval -> motion blur
+    gain_drift: float = 0.0          # relative amplitude of slow brightness/gain drift
+    texture: str = "procedural"      # or a path to an aerial image
+    texture_mpp: float = 0.02        # metres per texture pixel (procedural: finest allowed; image: given)
+    seed: int = 0
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["dist"] = [float(v) for v in self.dist]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "FlightSpec":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"unknown FlightSpec keys: {', '.join(unknown)}")
+        d = dict(d)
+        if "dist" in d:
+            d["dist"] = tuple(float(v) for v in d["dist"])
+        return cls(**d)
+
+    def validate(self) -> None:
+        def bad(msg: str) -> ValueError:
+            return ValueError(f"FlightSpec: {msg}")
+        if self.width < 8 or self.height < 8:
+            raise bad(f"width={self.width}, height={self.height} must be >= 8")
+        if not self.fps > 0:
+            raise bad(f"fps={self.fps} must be > 0")
+        if self.n_frames < 1:
+            raise bad(f"n_frames={self.n_frames} must be >= 1")
+        if len(self.dist) > 5:
+            raise bad(f"dist={self.dist} has more than 5 coefficients (k1,k2,p1,p2,k3)")
+        if not 0.0 <= self.blur_exposure <= 1.0:
+            raise bad(f"blur_exposure={self.blur_exposure} must be in [0, 1]")
+        if self.noise_sigma < 0 or self.gain_drift < 0:
+            raise bad(f"noise_sigma={self.noise_sigma}, gain_drift={self.gain_drift} must be >= 0")
+        if not self.texture_mpp > 0:
+            raise bad(f"texture_mpp={self.texture_mpp} must be > 0")
+        if not self.attitude_period_s > 0:
+            raise bad(f"attitude_period_s={self.attitude_period_s} must be > 0")
+        if abs(self.roll_amp_deg) >= 60 or abs(self.pitch_amp_deg) >= 60:
+            raise bad(f"roll_amp_deg={self.roll_amp_deg}, pitch_amp_deg={self.pitch_amp_deg} must be < 60")
+        t_end = (self.n_frames - 1) / self.fps
+        lo = min(self.altitude_m, self.altitude_m + self.alt_rate_mps * t_end,
+                 self.altitude_m - self.alt_rate_mps / self.fps)
+        if not lo > 0.5:
+            raise bad(f"altitude must stay above 0.5 m (altitude_m={self.altitude_m}, "
+                      f"alt_rate_mps={self.alt_rate_mps}, n_frames={self.n_frames}, fps={self.fps})")
+
+
+@dataclass(frozen=True)
+class Pose:
+    t: float
+    x_m: float
+    y_m: float
+    altitude_m: float
+    yaw_deg: float        # unwrapped
+    roll_deg: float
+    pitch_deg: float
+
+    @property
+    def world_from_camera(self) -> np.ndarray:
+        return yaw_matrix(self.yaw_deg) @ level_from_camera(self.roll_deg, self.pitch_deg)
+
+
+def wrap_deg(a: float) -> float:
+    """Into (-180, 180]."""
+    w = math.fmod(a, 360.0)
+    if w <= -180.0:
+        w += 360.0
+    elif w > 180.0:
+        w -= 360.0
+    return w
+
+
+def camera_for(spec: FlightSpec) -> CameraModel:
+    """The rendering camera: square pixels, centred principal point, the spec's distortion."""
+    base = CameraModel.from_hfov(spec.width, spec.height, spec.hfov_deg)
+    d = tuple(float(v) for v in (list(spec.dist) + [0.0] * 5)[:5])
+    return dataclasses.replace(base, dist=d)
+
+
+def pose_at(spec: FlightSpec, t: float) -> Pose:
+    c = math.radians(spec.course_deg)
+    s = spec.speed_mps * t
+    w = 2.0 * math.pi * t / spec.attitude_period_s
+    return Pose(t=t, x_m=s * math.sin(c), y_m=-s * math.cos(c),
+                altitude_m=spec.altitude_m + spec.alt_rate_mps * t,
+                yaw_deg=spec.yaw_deg + spec.yaw_rate_dps * t,
+                roll_deg=spec.roll_amp_deg * math.sin(w),
+                pitch_deg=spec.pitch_amp_deg * math.cos(w))
+
+
+def truth_for(spec: FlightSpec, index: int) -> dict:
+    """The ground truth row of frame ``index`` (see the module docstring)."""
+    dt = 1.0 / spec.fps
+    t = index * dt
+    p, q = pose_at(spec, t), pose_at(spec, t - dt)
+    d = np.array([p.x_m - q.x_m, p.y_m - q.y_m])
+    v = yaw_matrix(p.yaw_deg)[:2, :2].T @ d / dt
+    vx, vy = float(v[0]), float(v[1])
+    return {"frame": index, "t_s": t, "x_m": p.x_m, "y_m": p.y_m, "altitude_m": p.altitude_m,
+            "yaw_deg": wrap_deg(p.yaw_deg), "roll_deg": p.roll_deg, "pitch_deg": p.pitch_deg,
+            "vx_mps": vx, "vy_mps": vy, "speed_mps": math.hypot(vx, vy),
+            "heading_deg": math.degrees(math.atan2(vx, -vy)),
+            "yaw_rate_dps": (p.yaw_deg - q.yaw_deg) / dt,
+            "climb_mps": (p.altitude_m - q.altitude_m) / dt}
+
+
+# -- per-camera precomputation -----------------------------------------------------------------
+@functools.lru_cache(maxsize=8)
+def normalized_grid(camera: CameraModel) -> np.ndarray:
+    """Undistorted normalized coordinates of every (distorted) pixel: float32 (H, W, 2), read-only."""
+    xs, ys = np.meshgrid(np.arange(camera.width, dtype=np.float64),
+                         np.arange(camera.height, dtype=np.float64))
+    pts = np.column_stack((xs.ravel(), ys.ravel()))
+    n = camera.normalize(pts).reshape(camera.height, camera.width, 2).astype(np.float32)
+    n.setflags(write=False)
+    return n
+
+
+def _border_pixels(camera: CameraModel, per_side: int = 24) -> np.ndarray:
+    w, h = camera.width - 1.0, camera.height - 1.0
+    s = np.linspace(0.0, 1.0, per_side, endpoint=False)
+    top = np.column_stack((s * w, np.zeros_like(s)))
+    right = np.column_stack((np.full_like(s, w), s * h))
+    bottom = np.column_stack(((1 - s) * w, np.full_like(s, h)))
+    left = np.column_stack((np.zeros_like(s), (1 - s) * h))
+    return np.vstack((top, right, bottom, left))
+
+
+# -- procedural texture --------------------------------------------------------------------------
+# RGB field colours (converted to BGR when drawn)
+_FIELD_RGB = np.array([
+    (96, 128, 62), (70, 104, 48), (122, 140, 74), (186, 168, 112), (150, 120, 84),
+    (104, 82, 60), (166, 160, 112), (128, 100, 74), (84, 116, 70), (140, 134, 96)], np.float64)
+
+
+def _octave_noise(rng: np.random.Generator, width: int, height: int, mpp: float,
+                  coarse_m: float = 16.0, persistence: float = 0.62) -> np.ndarray:
+    """Multi-octave value noise, float32 (H, W), zero mean, unit std; octaves from ``coarse_m``
+    metres down to about 2 texels, built coarse to fine by repeated 2x cubic upsampling."""
+    w_m, h_m = width * mpp, height * mpp
+    cell = coarse_m
+    acc = rng.standard_normal((max(2, math.ceil(h_m / cell) + 2), max(2, math.ceil(w_m / cell) + 2))).astype(np.float32)
+    amp = 1.0
+    while cell / 2.0 >= 2.0 * mpp:
+        cell /= 2.0
+        amp *= persistence
+        shape = (max(2, math.ceil(h_m / cell) + 2), max(2, math.ceil(w_m / cell) + 2))
+        acc = cv2.resize(acc, (shape[1], shape[0]), interpolation=cv2.INTER_CUBIC)
+        acc += amp * rng.standard_normal(shape).astype(np.float32)
+    # the grid starts one cell before the texture: texel j (centre j * mpp metres) -> 1 + j mpp / cell
+    M = np.array([[mpp / cell, 0.0, 1.0], [0.0, mpp / cell, 1.0]], np.float64)
+    out = cv2.warpAffine(acc, M, (width, height), flags=cv2.INTER_CUBIC | cv2.WARP_INVERSE_MAP,
+                         borderMode=cv2.BORDER_REFLECT)
+    out -= float(out.mean())
+    out *= 1.0 / max(float(out.std()), 1e-6)
+    return out
+
+
+def _bgr(rgb) -> tuple[float, float, float]:
+    r, g, b = (float(np.clip(v, 0, 255)) for v in rgb)
+    return (b, g, r)
+
+
+@functools.lru_cache(maxsize=2)
+def _procedural_texture_cached(width: int, height: int, mpp: float, seed: int) -> np.ndarray:
+    tex = _make_procedural(width, height, mpp, seed)
+    tex.setflags(write=False)
+    return tex
+
+
+def procedural_texture(width: int, height: int, mpp: float, seed: int = 0) -> np.ndarray:
+    """A seeded landscape (fields, crop rows, roads with dashed markings, paths, buildings,
+    bushes, trees and rocks, multi-octave noise) as BGR uint8 (height, width, 3).
+
+    Everything is laid out in metres (``mpp`` metres per texel), so the scene is the same at any
+    texel size. Cached per (width, height, mpp, seed); the array is read-only."""
+    return _procedural_texture_cached(int(width), int(height), float(mpp), int(seed))
+
+
+def _make_procedural(width: int, height: int, mpp: float, seed: int) -> np.ndarray:
+    rng = np.random.default_rng([int(seed), 0x7E27])
+    s = 1.0 / mpp                      # texels per metre
+    SHIFT = 4
+    sub = float(1 << SHIFT)
+    w_m, h_m = width * mpp, height * mpp
+
+    def px(pts_m: np.ndarray) -> np.ndarray:   # metres -> fixed-point texel coordinates
+        return np.round(np.asarray(pts_m) * s * sub).astype(np.int32)
+
+    base = np.empty((height, width, 3), np.uint8)
+    labels = np.zeros((height, width), np.uint16)
+    amps: list[float] = []          # per label: relative amplitude of the noise
+    stripes: list[tuple] = []       # (label, angle, period_m, contrast, bbox)
+
+    # 1. fields: a jittered grid of quadrilaterals, some split in two
+    spacing = 26.0
+    nx, ny = math.ceil(w_m / spacing) + 3, math.ceil(h_m / spacing) + 3
+    gx, gy = np.meshgrid(np.arange(nx) - 1.0, np.arange(ny) - 1.0)
+    vx = gx * spacing + rng.uniform(-0.3, 0.3, gx.shape) * spacing
+    vy = gy * spacing + rng.uniform(-0.3, 0.3, gy.shape) * spacing
+    polys = []
+    for j in range(ny - 1):
+        for i in range(nx - 1):
+            q = np.array([(vx[j, i], vy[j, i]), (vx[j, i + 1], vy[j, i + 1]),
+                          (vx[j + 1, i + 1], vy[j + 1, i + 1]), (vx[j + 1, i], vy[j + 1, i])])
+            if rng.random() < 0.45:         # split into two strips across the longer side
+                f = rng.uniform(0.35, 0.65)
+                if np.linalg.norm(q[1] - q[0]) > np.linalg.norm(q[3] - q[0]):
+                    a, b = q[0] + f * (q[1] - q[0]), q[3] + f * (q[2] - q[3])
+                    polys += [np.array([q[0], a, b, q[3]]), np.array([a, q[1], q[2], b])]
+                else:
+                    a, b = q[0] + f * (q[3] - q[0]), q[1] + f * (q[2] - q[1])
+                    polys += [np.array([q[0], q[1], b, a]), np.array([a, b, q[2], q[3]])]
+            else:
+                polys.append(q)
+    for poly in polys:
+        lab = len(amps)
+        rgb = _FIELD_RGB[rng.integers(len(_FIELD_RGB))] + rng.normal(0, 9, 3)
+        p = px(poly)
+        cv2.fillPoly(base, [p], _bgr(rgb), cv2.LINE_AA, SHIFT)
+        cv2.fillPoly(labels, [p], lab, cv2.LINE_8, SHIFT)
+        amps.append(float(rng.uniform(0.06, 0.22)))
+        if rng.random() < 0.4:
+            e = poly[1] - poly[0] if rng.random() < 0.5 else poly[3] - poly[0]
+            ang = math.atan2(e[1], e[0]) + math.pi / 2 + rng.normal(0, 0.03)
+            period = max(float(rng.uniform(0.7, 1.8)), 3.0 * mpp)
+            x0, y0 = np.floor(poly.min(0) * s).astype(int)
+            x1, y1 = np.ceil(poly.max(0) * s).astype(int) + 1
+            stripes.append((lab, ang, period, float(rng.uniform(0.08, 0.2)), (x0, y0, x1, y1)))
+
+    def new_label(amp: float) -> int:
+        amps.append(amp)
+        return len(amps) - 1
+
+    def line(p0, p1, width_m: float, rgb, lab: int) -> None:
+        a, b = px(p0), px(p1)
+        t = max(1, int(round(width_m * s)))
+        cv2.line(base, tuple(map(int, a)), tuple(map(int, b)), _bgr(rgb), t, cv2.LINE_AA, SHIFT)
+        cv2.line(labels, tuple(map(int, a)), tuple(map(int, b)), lab, t, cv2.LINE_8, SHIFT)
+
+    def through(length_extra: float = 0.0):
+        c = np.array([rng.uniform(0.1, 0.9) * w_m, rng.uniform(0.1, 0.9) * h_m])
+        ang = rng.uniform(0, math.pi)
+        d = np.array([math.cos(ang), math.sin(ang)])
+        L = math.hypot(w_m, h_m) + length_extra
+        return c, d, L
+
+    # 2. roads (with dashed centre markings) and footpaths: straight, across the whole texture
+    road_lab, path_lab = new_label(0.04), new_label(0.10)
+    mark_lab = new_label(0.02)
+    n_roads = 1 + int(rng.integers(0, 2)) + int(w_m * h_m / 40000.0)
+    for _ in range(n_roads):
+        c, d, L = through()
+        width_m = float(rng.uniform(4.0, 7.0))
+        asphalt = rng.random() < 0.6
+        rgb = (88, 88, 92) if asphalt else (158, 142, 114)
+        line(c - d * L, c + d * L, width_m, rgb + rng.normal(0, 5, 3), road_lab)
+        if asphalt:
+            dash, gap = 3.0, 4.0
+            k = np.arange(-L, L, dash + gap)
+            for t0 in k:
+                line(c + d * t0, c + d * (t0 + dash), 0.2, (235, 235, 225), mark_lab)
+    for _ in range(2 + int(rng.integers(0, 2)) + int(w_m * h_m / 30000.0)):
+        c, d, L = through()
+        line(c - d * L, c + d * L, float(rng.uniform(0.8, 1.6)), (176, 156, 122) + rng.normal(0, 6, 3), path_lab)
+
+    # 3. buildings: rotated rectangles with a shadow and a two-tone roof (ridge line)
+    bld_lab, shadow_lab = new_label(0.03), new_label(0.05)
+    n_bld = rng.poisson(w_m * h_m / 3000.0)
+    sun = np.array([0.6, 0.8])                       # shadows fall toward +x, +y
+    for _ in range(n_bld):
+        c = np.array([rng.uniform(0, w_m), rng.uniform(0, h_m)])
+        a, b = rng.uniform(6, 14), rng.uniform(5, 10)
+        ang = rng.uniform(0, math.pi)
+        u, v = np.array([math.cos(ang), math.sin(ang)]), np.array([-math.sin(ang), math.cos(ang)])
+        corners = np.array([c + sa * a / 2 * u + sb * b / 2 * v for sa, sb in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+        sh = corners + sun * rng.uniform(1.5, 3.0)
+        hull = cv2.convexHull(px(np.vstack((corners, sh))).reshape(-1, 1, 2))
+        cv2.fillPoly(base, [hull], _bgr((52, 54, 50)), cv2.LINE_AA, SHIFT)
+        cv2.fillPoly(labels, [hull], shadow_lab, cv2.LINE_8, SHIFT)
+        roof = np.array(rng.choice([(150, 70, 60), (120, 120, 126), (170, 160, 150), (92, 60, 50)])) + rng.normal(0, 6, 3)
+        half1 = np.array([corners[0], corners[1], (corners[1] + corners[2]) / 2, (corners[0] + corners[3]) / 2])
+        half2 = np.array([(corners[0] + corners[3]) / 2, (corners[1] + corners[2]) / 2, corners[2], corners[3]])
+        for hpoly, k in ((half1, 1.12), (half2, 0.84)):
+            p = px(hpoly)
+            cv2.fillPoly(base, [p], _bgr(roof * k), cv2.LINE_AA, SHIFT)
+            cv2.fillPoly(labels, [p], bld_lab, cv2.LINE_8, SHIFT)
+
+    # 4. bushes, trees and rocks: shadowed blobs with a highlight
+    bush_lab, rock_lab = new_label(0.12), new_label(0.06)
+    n_blob = rng.poisson(w_m * h_m / 30.0)
+    for _ in range(n_blob):
+        c = np.array([rng.uniform(0, w_m), rng.uniform(0, h_m)])
+        kind = rng.random()
+        if kind < 0.12:                        # rock: small, grey, light
+            r = float(np.exp(rng.uniform(np.log(0.2), np.log(0.6))))
+            rgb, lab = (168, 164, 156) + rng.normal(0, 12, 3), rock_lab
+        elif kind < 0.2:                       # tree
+            r = float(rng.uniform(1.6, 3.5))
+            rgb, lab = (46, 74, 38) + rng.normal(0, 8, 3), bush_lab
+        else:                                  # bush
+            r = float(np.exp(rng.uniform(np.log(0.35), np.log(1.4))))
+            rgb, lab = (58, 88, 44) + rng.normal(0, 10, 3), bush_lab
+        axes_m = np.array([r, r * rng.uniform(0.7, 1.0)])
+        ang = float(rng.uniform(0, 180))
+        ax = tuple(int(v) for v in np.maximum(np.round(axes_m * s * sub), sub))
+        csh = px(c + sun * r * 0.55)
+        cv2.ellipse(base, tuple(map(int, csh)), ax, ang, 0, 360, _bgr((40, 44, 34)), -1, cv2.LINE_AA, SHIFT)
+        cv2.ellipse(labels, tuple(map(int, csh)), ax, ang, 0, 360, shadow_lab, -1, cv2.LINE_8, SHIFT)
+        cc = px(c)
+        cv2.ellipse(base, tuple(map(int, cc)), ax, ang, 0, 360, _bgr(rgb), -1, cv2.LINE_AA, SHIFT)
+        cv2.ellipse(labels, tuple(map(int, cc)), ax, ang, 0, 360, lab, -1, cv2.LINE_8, SHIFT)
+        hl = px(c - sun * r * 0.3)
+        hax = tuple(int(max(v * 0.45, 1)) for v in ax)
+        cv2.ellipse(base, tuple(map(int, hl)), hax, ang, 0, 360, _bgr(np.asarray(rgb) * 1.25 + 10), -1, cv2.LINE_AA, SHIFT)
+
+    # 5. luminance modulation: crop rows on striped fields, then multi-octave noise
+    mod = np.ones((height, width), np.float32)
+    for lab, ang, period, contrast, (x0, y0, x1, y1) in stripes:
+        x0, y0 = max(x0, 0), max(y0, 0)
+        x1, y1 = min(x1, width), min(y1, height)
+        if x1 <= x0 or y1 <= y0:
+            continue
+        k = 2.0 * math.pi / (period * s)
+        xr = (np.arange(x0, x1, dtype=np.float32) * np.float32(k * math.cos(ang)))[None, :]
+        yr = (np.arange(y0, y1, dtype=np.float32) * np.float32(k * math.sin(ang)))[:, None]
+        wave = np.sin(xr + yr)
+        m = labels[y0:y1, x0:x1] == lab
+        roi = mod[y0:y1, x0:x1]
+        roi[m] = 1.0 + contrast * wave[m]
+    noise = _octave_noise(rng, width, height, mpp)
+    amp_lut = np.asarray(amps, np.float32)
+    out = np.empty_like(base)
+    step = 256
+    for r0 in range(0, height, step):
+        r1 = min(height, r0 + step)
+        lum = mod[r0:r1] * (1.0 + amp_lut[labels[r0:r1]] * noise[r0:r1])
+        v = base[r0:r1].astype(np.float32) * lum[..., None]
+        np.clip(v, 0, 255, out=v)
+        out[r0:r1] = (v + 0.5).astype(np.uint8)
+    return out
+
+
+# -- image textures ------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=4)
+def load_texture_image(path: str) -> np.ndarray:
+    """An aerial image as BGR uint8. 4+ band GeoTIFFs (R,G,B,NIR as NAIP) use the first three
+    bands as RGB; other 4-channel images are taken as BGRA (how OpenCV reads them)."""
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise ValueError(f"texture {path!r} cannot be read as an image")
+    if img.dtype != np.uint8:
+        img = img.astype(np.float64)
+        hi = float(np.percentile(img, 99.9)) or 1.0
+        img = np.clip(img * (255.0 / hi), 0, 255).astype(np.uint8)
+    if img.ndim == 2:
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    elif img.shape[2] >= 4 and str(path).lower().endswith((".tif", ".tiff")):
+        img = np.ascontiguousarray(img[:, :, 2::-1])
+    elif img.shape[2] >= 3:
+        img = np.ascontiguousarray(img[:, :, :3])
+    else:
+        img = cv2.cvtColor(np.ascontiguousarray(img[:, :, 0]), cv2.COLOR_GRAY2BGR)
+    img.setflags(write=False)
+    return img
+
+
+# -- the renderer ----------------------------------------------------------------------------------
+class FlightRenderer:
+    """Everything precomputed for one spec: camera grid, texture, its placement, blur schedule.
+
+    ``texture`` is the image actually sampled; ``texture_mpp`` its metres per pixel; texture
+    pixel (u, v) (pixel centres at integers) shows world point
+    ((u - origin_px[0]) * texture_mpp, (v - origin_px[1]) * texture_mpp)."""
+
+    def __init__(self, spec: FlightSpec):
+        spec.validate()
+        self.spec = spec
+        self.camera = camera_for(spec)
+        self.dt = 1.0 / spec.fps
+        f = self.camera.f_px
+        times = self._times()
+        alts = [pose_at(spec, t).altitude_m for t in times]
+        gsd_min = min(alts) / f
+        # ground footprint of the image border over the flight (every rendered time)
+        border_n = self.camera.normalize(_border_pixels(self.camera))
+        rays_cam = np.column_stack((border_n, np.ones(len(border_n))))
+        lo, hi = np.array([np.inf, np.inf]), np.array([-np.inf, -np.inf])
+        for t in times:
+            p = pose_at(spec, t)
+            rays = rays_cam @ p.world_from_camera.T
+            if np.min(rays[:, 2]) < 0.1:
+                raise ValueError(
+                    f"the camera sees (near) the horizon: hfov_deg={spec.hfov_deg}, dist={tuple(spec.dist)}, "
+                    f"roll_amp_deg={spec.roll_amp_deg}, pitch_amp_deg={spec.pitch_amp_deg}")
+            g = np.array([p.x_m, p.y_m]) + p.altitude_m * rays[:, :2] / rays[:, 2:3]
+            lo, hi = np.minimum(lo, g.min(0)), np.maximum(hi, g.max(0))
+        ext = hi - lo
+        margin = 0.03 * ext + 2.0   # metres
+        lo, hi = lo - margin, hi + margin
+        need = hi - lo
+        if spec.texture == "procedural":
+            mpp = spec.texture_mpp
+            while mpp * 2.0 <= gsd_min:
+                mpp *= 2.0
+            if mpp > gsd_min:                # a coarse request: refine to the GSD
+                mpp = gsd_min
+            if max(need) / mpp > MAX_TEXTURE_SIDE:
+                raise ValueError(
+                    f"the flight needs a {need[0]:.0f} x {need[1]:.0f} m ground texture, more than "
+                    f"{MAX_TEXTURE_SIDE} px at {mpp:.4f} m/px: shorten it (n_frames={spec.n_frames}, "
+                    f"speed_mps={spec.speed_mps}, fps={spec.fps}) or lower altitude_m={spec.altitude_m}")
+            w_px, h_px = (int(math.ceil(v / mpp)) + 1 for v in need)
+            self.texture = procedural_texture(w_px, h_px, mpp, spec.seed)
+            self.texture_mpp = mpp
+            self.origin_px = (-lo[0] / mpp, -lo[1] / mpp)
+            self.pyramid_level = 0
+        else:
+            img = load_texture_image(spec.texture)
+            mpp = spec.texture_mpp
+            avail = np.array([img.shape[1] * mpp, img.shape[0] * mpp])
+            if np.any(need > avail):
+                raise ValueError(
+                    f"texture {spec.texture!r} covers {avail[0]:.0f} x {avail[1]:.0f} m at "
+                    f"texture_mpp={mpp} but the flight needs {need[0]:.0f} x {need[1]:.0f} m "
+                    f"(altitude_m={spec.altitude_m}, alt_rate_mps={spec.alt_rate_mps}, hfov_deg={spec.hfov_deg}, "
+                    f"speed_mps={spec.speed_mps}, n_frames={spec.n_frames}, fps={spec.fps}, "
+                    f"yaw_rate_dps={spec.yaw_rate_dps})")
+            level = 0
+            while mpp * 2.0 <= gsd_min and min(img.shape[:2]) > 16:
+                img = cv2.pyrDown(img)          # Gaussian pre-filter; pixel k <- source pixel 2k
+                mpp *= 2.0
+                level += 1
+            centre_world = (lo + hi) / 2.0
+            self.texture = img
+            self.texture_mpp = mpp
+            self.pyramid_level = level
+            self.origin_px = ((img.shape[1] - 1) / 2.0 - centre_world[0] / mpp,
+                              (img.shape[0] - 1) / 2.0 - centre_world[1] / mpp)
+        self.gsd_min_m = gsd_min
+        self._grid = normalized_grid(self.camera)
+        self._grid_flat = self._grid.reshape(1, -1, 2)
+        self.n_sub = self._blur_subframes()
+
+    # -- schedule ------------------------------------------------------------------------------
+    def _times(self) -> list[float]:
+        s, dt = self.spec, 1.0 / self.spec.fps
+        half = 0.5 * s.blur_exposure * dt
+        ts = []
+        for i in range(s.n_frames):
+            t = i * dt
+            ts += [t - half, t, t + half] if half > 0 else [t]
+        # attitude extremes between frames
+        if s.roll_amp_deg or s.pitch_amp_deg:
+            P = s.attitude_period_s
+            t_end = (s.n_frames - 1) * dt
+            k = np.arange(0.0, t_end + half + 1e-9, P / 16.0)
+            ts += list(k)
+        return ts
+
+    def _blur_subframes(self) -> int:
+        s = self.spec
+        if s.blur_exposure <= 0:
+            return 1
+        f = self.camera.f_px
+        h = min(pose_at(s, t).altitude_m for t in (0.0, (s.n_frames - 1) / s.fps))
+        r = math.hypot(s.width, s.height) / 2.0
+        att_rate = math.radians(math.hypot(s.roll_amp_deg, s.pitch_amp_deg)) * 2 * math.pi / s.attitude_period_s
+        px_per_s = (s.speed_mps * f / h + abs(math.radians(s.yaw_rate_dps)) * r
+                    + att_rate * f + abs(s.alt_rate_mps) / h * r)
+        moved = px_per_s * s.blur_exposure / s.fps
+        return int(min(MAX_BLUR_SUBFRAMES, max(1, math.ceil(moved / 0.5))))
+
+    # -- geometry ------------------------------------------------------------------------------
+    def texture_homography(self, pose: Pose) -> np.ndarray:
+        """Undistorted normalized camera coordinates -> texture pixels (3x3) for a pose."""
+        R = pose.world_from_camera
+        m = self.texture_mpp
+        A = np.array([[pose.altitude_m / m, 0.0, pose.x_m / m + self.origin_px[0]],
+                      [0.0, pose.altitude_m / m, pose.y_m / m + self.origin_px[1]],
+                      [0.0, 0.0, 1.0]])
+        return A @ R
+
+    def world_to_texture(self, xy_m) -> np.ndarray:
+        xy = np.asarray(xy_m, np.float64).reshape(-1, 2)
+        return xy / self.texture_mpp + np.asarray(self.origin_px)
+
+    def maps(self, t: float) -> np.ndarray:
+        """The remap table (H, W, 2) float32 of texture coordinates for time t."""
+        H = self.texture_homography(pose_at(self.spec, t))
+        m = cv2.perspectiveTransform(self._grid_flat, H)
+        return m.reshape(self.spec.height, self.spec.width, 2)
+
+    def _sample(self, t: float) -> np.ndarray:
+        return cv2.remap(self.texture, self.maps(t), None, cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REFLECT)
+
+    # -- rendering -----------------------------------------------------------------------------
+    def render(self, index: int) -> np.ndarray:
+        """Frame ``index`` as BGR uint8 (H, W, 3)."""
+        s = self.spec
+        t = index * self.dt
+        if self.n_sub == 1:
+            img = self._sample(t)
+            if not (s.noise_sigma or s.gain_drift):
+                return img
+            acc = img.astype(np.float32)
+        else:
+            span = s.blur_exposure * self.dt
+            acc = np.zeros((s.height, s.width, 3), np.float32)
+            for k in range(self.n_sub):
+                tk = t + span * ((k + 0.5) / self.n_sub - 0.5)
+                cv2.accumulate(self._sample(tk), acc)
+            acc *= 1.0 / self.n_sub
+        if s.gain_drift:
+            acc *= np.float32(1.0 + s.gain_drift * math.sin(2.0 * math.pi * t / GAIN_PERIOD_S))
+        if s.noise_sigma:
+            rng = np.random.default_rng(s.seed + index)
+            noise = rng.standard_normal(acc.shape, dtype=np.float32)
+            noise *= np.float32(s.noise_sigma)
+            acc += noise
+        acc += 0.5
+        np.clip(acc, 0.0, 255.0, out=acc)
+        return acc.astype(np.uint8)
+
+    def frame(self, index: int) -> tuple[Frame, dict]:
+        truth = truth_for(self.spec, index)
+        tel = Telemetry(altitude_m=truth["altitude_m"], roll_deg=truth["roll_deg"],
+                        pitch_deg=truth["pitch_deg"], yaw_deg=truth["yaw_deg"])
+        return Frame(index=index, t=index * self.dt, image=self.render(index), telemetry=tel), truth
+
+
+def render_flight(spec: FlightSpec) -> Iterator[tuple[Frame, dict]]:
+    """(Frame, truth row) for every frame, in order. The renderer is set up on the first next()."""
+    r = FlightRenderer(spec)
+    for i in range(spec.n_frames):
+        yield r.frame(i)
+
+
+# -- files -----------------------------------------------------------------------------------------
+def _fmt(v) -> str:
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    v = float(v)
+    if v == 0.0:
+        return "0"      # also folds -0.0
+    return f"{v:.10g}"
+
+
+def camera_json(camera: CameraModel) -> dict:
+    return {"width": camera.width, "height": camera.height, "fx": camera.fx, "fy": camera.fy,
+            "cx": camera.cx, "cy": camera.cy, "dist": [float(v) for v in camera.dist]}
+
+
+def write_flight(spec: FlightSpec, out_dir, *, video: bool = True, codec: str = "mp4v",
+                 bitrate: int = DEFAULT_BITRATE) -> Path:
+    """Render ``spec`` into ``out_dir``: flight.mp4 (or frames/000000.png...), camera.json,
+    telemetry.csv, truth.csv and flight.json. Everything is written into a temporary folder
+    beside ``out_dir`` first and renamed into place at the end, so a failed run leaves the old
+    folder (or nothing) behind. Returns ``out_dir``.
+
+    The video is encoded single-threaded (OPENCV_FFMPEG_THREADS=1, cv2.setNumThreads(1)) at a
+    fixed bitrate so that the same spec gives the same bytes on any machine."""
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    renderer = FlightRenderer(spec)            # fails early on a bad spec
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=out_dir.parent))
+    try:
+        _write_into(renderer, tmp, video=video, codec=codec, bitrate=bitrate)
+        old = None
+        if out_dir.exists():
+            old = out_dir.with_name(f".{out_dir.name}.old-{os.getpid()}")
+            if old.exists():
+                shutil.rmtree(old)
+            out_dir.rename(old)
+        tmp.rename(out_dir)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out_dir
+
+
+def _write_into(r: FlightRenderer, d: Path, *, video: bool, codec: str, bitrate: int) -> None:
+    spec = r.spec
+    (d / "camera.json").write_text(json.dumps(camera_json(r.camera), indent=2) + "\n")
+    (d / "flight.json").write_text(json.dumps(spec.to_dict(), indent=2) + "\n")
+    tel = io.StringIO(newline="")
+    tru = io.StringIO(newline="")
+    wt, wr = csv.writer(tel, lineterminator="\n"), csv.writer(tru, lineterminator="\n")
+    wt.writerow(TELEMETRY_COLUMNS)
+    wr.writerow(TRUTH_COLUMNS)
+    writer = None
+    prev_threads = cv2.getNumThreads()
+    prev_env = os.environ.get("OPENCV_FFMPEG_THREADS")
+    try:
+        if video:
+            if len(codec) != 4:
+                raise ValueError(f"codec {codec!r} must be a 4-character fourcc")
+            os.environ["OPENCV_FFMPEG_THREADS"] = "1"
+            cv2.setNumThreads(1)
+            writer = cv2.VideoWriter(str(d / "flight.mp4"), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*codec),
+                                     float(spec.fps), (spec.width, spec.height),
+                                     [cv2.VIDEOWRITER_PROP_BITRATE, int(bitrate)])
+            if not writer.isOpened():
+                raise RuntimeError(f"cv2.VideoWriter cannot write {d / 'flight.mp4'} with codec {codec!r}")
+        else:
+            (d / "frames").mkdir()
+        for i in range(spec.n_frames):
+            frame, truth = r.frame(i)
+            if writer is not None:
+                writer.write(frame.image)
+            else:
+                if not cv2.imwrite(str(d / "frames" / f"{i:06d}.png"), frame.image):
+                    raise RuntimeError(f"cannot write frame {i} into {d / 'frames'}")
+            wt.writerow([_fmt(truth[k]) for k in TELEMETRY_COLUMNS])
+            wr.writerow([_fmt(truth[k]) for k in TRUTH_COLUMNS])
+    finally:
+        if writer is not None:
+            writer.release()
+        cv2.setNumThreads(prev_threads)
+        if prev_env is None:
+            os.environ.pop("OPENCV_FFMPEG_THREADS", None)
+        else:
+            os.environ["OPENCV_FFMPEG_THREADS"] = prev_env
+    (d / "telemetry.csv").write_text(tel.getvalue())
+    (d / "truth.csv").write_text(tru.getvalue())

@@ -1,0 +1,17 @@
+"""uavtune's algorithms: numpy in, typed results out (no GUI, no Rerun, no file formats).
+
+Importing this package registers every pipeline in :data:`REGISTRY`.
+"""
+from .base import REGISTRY, Context, Frame, Pipeline, Telemetry, UnknownPipeline, get_pipeline, register
+from .camera import CameraModel
+from .params import Param, ParamError, ParamSet
+
+from .groundspeed import corners as _corners  # noqa: F401  (registers groundspeed.corners)
+try:  # the edges method lives in its own module
+    from .groundspeed import edges as _edges  # noqa: F401
+except ImportError as _e:  # pragma: no cover - only while the module is being written
+    if "edges" not in str(_e):
+        raise
+
+__all__ = ["REGISTRY", "Context", "Frame", "Pipeline", "Telemetry", "UnknownPipeline",
+           "get_pipeline", "register", "CameraModel", "Param", "ParamError", "ParamSet"]

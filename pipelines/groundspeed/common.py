@@ -1,0 +1,75 @@
+"""What both ground-speed methods share: the result type and the pixels-to-metres step.
+
+Geometry (nadir camera, pinhole model). A ground point G seen from camera centre C at height h
+with yaw R projects to  p - c = (f/h) R^T (G - C)  in ideal (undistorted) pixels. For two frames
+the scene motion is therefore a similarity about the principal point c:
+
+    p_i - c = (h_{i-1}/h_i) R_i^T R_{i-1} (p_{i-1} - c) + t,    t = -(f/h_i) R_i^T (C_i - C_{i-1})
+
+so the translation *at the principal point* of the fitted similarity gives the vehicle's
+displacement in the current image axes, free of the yaw rotation and of the altitude change:
+d = -t h_i / f. Velocity is d / Δt. (seeds/000 §2.2 writes V = Δ·t_h; multiplying a
+displacement by a time is dimensionally wrong: velocity is displacement divided by the time
+between the frames.)
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class GroundSpeedResult:
+    frame: int
+    t_s: float
+    vx_mps: float | None = None        # vehicle velocity along image +x (right)
+    vy_mps: float | None = None        # vehicle velocity along image +y (down)
+    quality: int = 0                   # 0..255, PX4Flow style: share of valid flow vectors
+    n_points: int = 0                  # points (or regions) supporting the estimate
+    flow_px: tuple[float, float] | None = None   # scene translation at the principal point, px/frame (input pixels)
+    rotation_deg: float | None = None  # scene rotation between the frames (= -yaw change)
+    scale: float | None = None         # h_prev / h_cur
+    yaw_rate_dps: float | None = None
+    climb_mps: float | None = None
+    altitude_m: float | None = None
+    dt_s: float | None = None
+    # pixel geometry for overlays, in input-image pixels (distorted, as seen)
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))      # current tracked points
+    prev_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32)) # their previous positions
+    inliers: np.ndarray = field(default_factory=lambda: np.zeros((0,), bool))
+    lost: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))        # previous positions of lost points
+    track_ids: np.ndarray = field(default_factory=lambda: np.zeros((0,), np.int64))
+    tails: list[np.ndarray] = field(default_factory=list)      # per current point, its last positions
+    regions: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))     # edges: x,y,w,h boxes
+    matches: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))     # edges: x0,y0,x1,y1 of matched pairs
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    intermediates: dict[str, np.ndarray] = field(default_factory=dict)
+    note: str = ""                     # why there is no estimate, when there is none
+
+    @property
+    def ok(self) -> bool:
+        return self.vx_mps is not None and self.vy_mps is not None
+
+    @property
+    def speed_mps(self) -> float | None:
+        return None if not self.ok else math.hypot(self.vx_mps, self.vy_mps)
+
+    @property
+    def heading_deg(self) -> float | None:
+        """atan2(vx, -vy): 0 = image-up (forward), 90 = right, in (-180, 180]."""
+        return None if not self.ok else math.degrees(math.atan2(self.vx_mps, -self.vy_mps))
+
+
+def velocity_from_translation(t_px: np.ndarray, f_px: float, altitude_m: float, dt_s: float) -> tuple[float, float]:
+    """Scene translation at the principal point (ideal pixels, focal ``f_px``) -> vehicle velocity."""
+    d = -np.asarray(t_px, dtype=np.float64) * (altitude_m / f_px)
+    return float(d[0] / dt_s), float(d[1] / dt_s)
+
+
+def quality_0_255(valid: int, total: int) -> int:
+    """PX4Flow's quality: the share of flow vectors that passed the checks, scaled to 0..255."""
+    if total <= 0:
+        return 0
+    return int(round(255.0 * min(1.0, valid / total)))

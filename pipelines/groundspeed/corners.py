@@ -1,0 +1,389 @@
+"""``groundspeed.corners``: ground speed from Shi-Tomasi corners tracked by pyramidal Lucas-Kanade
+(seeds/000 §3), made robust.
+
+Per frame:
+
+1. grey, downscaled to ``work_width`` when wider (metres stay right: the camera is scaled too);
+2. a global initial estimate of the scene shift by phase correlation at low resolution
+   (``global_init``), so that large frame-to-frame motion (photo pairs seconds apart, a fast low
+   pass) does not break LK: the tracker starts every point at the predicted position;
+3. pyramidal LK forward and backward; a point survives when the forward-backward error is below
+   ``fb_max_px`` (Kalal et al.'s check, as PX4-OpticalFlow does);
+4. the surviving points are undistorted (the camera's distortion), levelled with the telemetry
+   roll/pitch when there is some (rotation about the camera centre, see below), and a similarity
+   (rotation + uniform scale + translation) is fitted with RANSAC (``ransac_px``) and refined on
+   the inliers. Yaw rotation and altitude change go into the rotation and scale, not into the
+   translation, which is read at the principal point (see ``common.py`` for the geometry);
+5. metres from the altitude and the focal length, velocity = displacement / Δt. seeds/000
+   writes V = Δ·t_h, which is dimensionally wrong: velocity is displacement divided by the time
+   between frames;
+6. quality 0..255 as PX4Flow reports it: the share of the points sent to the tracker that ended
+   as inliers of the fit, times 255;
+7. re-seeding: when fewer than ``reseed_fraction`` of ``max_corners`` points remain (the paper
+   asks that at least half the points stay visible), new Shi-Tomasi corners are detected at
+   ``detect_scale`` of the working resolution, away from the surviving points.
+
+Rotation-induced flow (roll/pitch from telemetry): the model is a rigid nadir mount with no
+gimbal. Each frame's undistorted rays are rotated into a virtual levelled camera with the same
+yaw (``pipelines.camera.level_from_camera``) and re-projected; between two levelled cameras the
+ground moves as a similarity again, so the same fit applies. The velocity is reported in the
+levelled camera's axes (horizontal, image +x right, +y back). Without roll/pitch the camera is
+assumed nadir (a stabilised gimbal).
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import cv2
+import numpy as np
+
+from ..base import Frame, Pipeline, StageTimer, register
+from ..camera import CameraModel, level_from_camera
+from ..params import Param
+from .common import GroundSpeedResult, quality_0_255, velocity_from_translation
+
+
+def to_gray(image: np.ndarray) -> np.ndarray:
+    if image.ndim == 2:
+        return image
+    return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+
+
+def working_image(gray: np.ndarray, work_width: int) -> tuple[np.ndarray, float]:
+    """Downscale (INTER_AREA) to at most ``work_width`` columns; return it and the scale."""
+    h, w = gray.shape[:2]
+    if w <= work_width:
+        return gray, 1.0
+    s = work_width / w
+    return cv2.resize(gray, (work_width, max(1, int(round(h * s)))), interpolation=cv2.INTER_AREA), s
+
+
+class GlobalShift:
+    """Phase correlation of low-resolution frames: the scene's translation, px at full scale."""
+
+    def __init__(self, width: int = 240):
+        self.width = width
+        self._window: np.ndarray | None = None
+        self._prev: np.ndarray | None = None
+        self._scale = 1.0
+
+    def reset(self) -> None:
+        self._prev = None
+
+    def _small(self, gray: np.ndarray) -> np.ndarray:
+        h, w = gray.shape[:2]
+        s = min(1.0, self.width / w)
+        self._scale = s
+        small = cv2.resize(gray, (max(8, int(round(w * s))), max(8, int(round(h * s)))),
+                           interpolation=cv2.INTER_AREA).astype(np.float32)
+        if self._window is None or self._window.shape != small.shape:
+            self._window = cv2.createHanningWindow(small.shape[::-1], cv2.CV_32F)
+        return small
+
+    def update(self, gray: np.ndarray) -> tuple[float, float, float] | None:
+        small = self._small(gray)
+        prev, self._prev = self._prev, small
+        if prev is None or prev.shape != small.shape:
+            return None
+        (dx, dy), response = cv2.phaseCorrelate(prev - prev.mean(), small - small.mean(), self._window)
+        return dx / self._scale, dy / self._scale, float(response)
+
+
+PARAMS = [
+    # detect
+    Param("max_corners", 300, "int", 10, 3000, 10, "points", "Shi-Tomasi: the most corners kept (strongest first)", "detect"),
+    Param("quality_level", 0.01, "float", 0.0005, 0.5, 0.0005, "", "Shi-Tomasi: minimum corner score relative to the best corner", "detect"),
+    Param("min_distance", 12.0, "float", 1.0, 100.0, 1.0, "px", "Shi-Tomasi: minimum distance between corners (working pixels)", "detect"),
+    Param("block_size", 5, "int", 3, 15, 1, "px", "Shi-Tomasi: window of the structure tensor (detection pixels)", "detect"),
+    Param("detect_scale", 0.5, "float", 0.25, 1.0, 0.05, "x", "detect corners at this fraction of the working resolution (speed)", "detect"),
+    Param("reseed_fraction", 0.6, "float", 0.05, 1.0, 0.05, "", "detect new corners when fewer than this share of max_corners survive (paper: 0.5)", "detect"),
+    # track
+    Param("win_size", 21, "int", 5, 61, 2, "px", "Lucas-Kanade window side", "track"),
+    Param("max_level", 3, "int", 0, 6, 1, "levels", "Lucas-Kanade pyramid levels above the base", "track"),
+    Param("lk_iters", 20, "int", 1, 100, 1, "", "Lucas-Kanade termination: iterations", "track"),
+    Param("lk_eps", 0.01, "float", 0.0001, 1.0, 0.001, "px", "Lucas-Kanade termination: update smaller than this", "track"),
+    Param("fb_max_px", 0.7, "float", 0.05, 20.0, 0.05, "px", "forward-backward check: max round-trip error", "track"),
+    Param("global_init", "phasecorr", "enum", choices=("phasecorr", "previous", "none"), stage="track",
+          help="initial shift for LK: phase correlation at low resolution, the previous frame's motion, or none"),
+    Param("rescue", True, "bool", stage="track",
+          help="when tracking fails (large motion), match ORB features for a global estimate and track again"),
+    Param("work_width", 960, "int", 160, 4096, 16, "px", "frames wider than this are downscaled before tracking", "track"),
+    # fit
+    Param("ransac_px", 1.0, "float", 0.05, 20.0, 0.05, "px", "RANSAC tolerance of the similarity fit (undistorted working pixels)", "fit"),
+    Param("min_inliers", 8, "int", 3, 500, 1, "points", "fewer inliers than this: no estimate", "fit"),
+    Param("tail_length", 12, "int", 0, 100, 1, "frames", "track tail length kept for the overlay", "fit", resets=False),
+]
+
+
+@register
+class CornersGroundSpeed(Pipeline):
+    name = "groundspeed.corners"
+    title = "Ground speed: Shi-Tomasi corners + pyramidal LK (seeds/000 §3)"
+    PARAMS = PARAMS
+    INTERMEDIATES = ("corner_response",)
+    NEEDS = ("altitude",)
+
+    def reset(self) -> None:
+        self._prev_pyr = None
+        self._prev_gray: np.ndarray | None = None
+        self._prev_pts = np.zeros((0, 1, 2), np.float32)     # working pixels
+        self._prev_ids = np.zeros((0,), np.int64)
+        self._prev_t: float | None = None
+        self._prev_R: np.ndarray | None = None
+        self._next_id = 0
+        self._tails: dict[int, deque] = {}
+        self._last_flow = (0.0, 0.0)
+        self._global = GlobalShift()
+
+    # -- helpers -----------------------------------------------------------------------------
+    def _camera(self, w: int, h: int) -> CameraModel:
+        cam = self.context.camera or CameraModel.default_for(w, h)
+        return cam.for_size(w, h)
+
+    def _pyramid(self, gray: np.ndarray):
+        # OpenCV 5's Python binding no longer accepts a prebuilt pyramid
+        # (buildOpticalFlowPyramid output) in calcOpticalFlowPyrLK: pass the image.
+        return gray
+
+    def _detect(self, gray: np.ndarray, existing: np.ndarray, n: int) -> np.ndarray:
+        p = self.params
+        s = float(p["detect_scale"])
+        small = gray if s >= 0.999 else cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+        mask = np.full(small.shape, 255, np.uint8)
+        md = max(1.0, float(p["min_distance"]) * s)
+        for x, y in existing.reshape(-1, 2):
+            cv2.circle(mask, (int(x * s), int(y * s)), int(math.ceil(md)), 0, -1)
+        # keep away from the border: LK windows there are truncated
+        b = max(2, int(self.params["win_size"]) // 2 * s)
+        b = int(b)
+        mask[:b, :] = 0; mask[-b:, :] = 0; mask[:, :b] = 0; mask[:, -b:] = 0
+        pts = cv2.goodFeaturesToTrack(small, maxCorners=int(n), qualityLevel=float(p["quality_level"]),
+                                      minDistance=md, mask=mask, blockSize=int(p["block_size"]))
+        if pts is None:
+            return np.zeros((0, 1, 2), np.float32)
+        return (pts / s + (0.5 / s - 0.5)).astype(np.float32)   # pixel-centre convention
+
+    def _level(self, xy_ideal: np.ndarray, R: np.ndarray | None, f: float) -> np.ndarray:
+        """Undistorted normalized coords (N,2) -> levelled, scaled by f (ideal px about the pp)."""
+        if R is None:
+            return xy_ideal * f
+        rays = np.column_stack((xy_ideal, np.ones(len(xy_ideal)))) @ R.T
+        return rays[:, :2] / rays[:, 2:3] * f
+
+    def _attempt(self, cur, prev_pts, init, cam: CameraModel, R):
+        """LK forward + backward from ``init``, then the robust similarity fit.
+
+        Returns (p0, p1, ids, lost, inlier mask, M) in working pixels; M maps levelled ideal
+        pixels about the principal point (prev -> cur), or None."""
+        p = self.params
+        win = int(p["win_size"])
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, int(p["lk_iters"]), float(p["lk_eps"]))
+        flags = cv2.OPTFLOW_USE_INITIAL_FLOW if init is not None else 0
+        nxt, st, _ = cv2.calcOpticalFlowPyrLK(self._prev_pyr, cur, prev_pts, init, winSize=(win, win),
+                                              maxLevel=int(p["max_level"]), criteria=crit, flags=flags)
+        back, st2, _ = cv2.calcOpticalFlowPyrLK(cur, self._prev_pyr, nxt, prev_pts.copy(), winSize=(win, win),
+                                                maxLevel=int(p["max_level"]), criteria=crit,
+                                                flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        fb = np.linalg.norm((back - prev_pts).reshape(-1, 2), axis=1)
+        hgt, wid = cur.shape[:2]
+        q = nxt.reshape(-1, 2)
+        inside = (q[:, 0] >= 0) & (q[:, 1] >= 0) & (q[:, 0] <= wid - 1) & (q[:, 1] <= hgt - 1)
+        good = (st.reshape(-1) == 1) & (st2.reshape(-1) == 1) & (fb < float(p["fb_max_px"])) & inside
+        p0 = prev_pts.reshape(-1, 2)[good]
+        p1 = q[good]
+        ids = self._prev_ids[good]
+        lost = prev_pts.reshape(-1, 2)[~good]
+        inl = np.zeros(len(p0), bool)
+        M = None
+        if len(p0) >= max(3, int(p["min_inliers"])):
+            f = cam.f_px
+            a0 = self._level(cam.normalize(p0), self._prev_R, f)
+            a1 = self._level(cam.normalize(p1), R, f)
+            M0, mask = cv2.estimateAffinePartial2D(a0, a1, method=cv2.RANSAC,
+                                                   ransacReprojThreshold=float(p["ransac_px"]),
+                                                   maxIters=2000, confidence=0.995, refineIters=10)
+            if M0 is not None and mask is not None:
+                inl = mask.reshape(-1).astype(bool)
+                if inl.sum() >= 3:
+                    M = _lsq_similarity(a0[inl], a1[inl])
+        return p0, p1, ids, lost, inl, M
+
+    # -- the step ----------------------------------------------------------------------------
+    def step(self, frame: Frame) -> GroundSpeedResult:
+        p = self.params
+        tm = StageTimer()
+        res = GroundSpeedResult(frame=frame.index, t_s=frame.t)
+        img = frame.image
+        H0, W0 = img.shape[:2]
+        gray_full = to_gray(img)
+        gray, s = working_image(gray_full, int(p["work_width"]))
+        inv = 1.0 / s
+        cam = self._camera(gray.shape[1], gray.shape[0])
+        f = cam.f_px
+        tel = frame.telemetry
+        R = None
+        if tel is not None and (tel.roll_deg or tel.pitch_deg):
+            R = level_from_camera(tel.roll_deg or 0.0, tel.pitch_deg or 0.0)
+        pyr = self._pyramid(gray)
+        tm.lap("prepare")
+
+        guess = None
+        if p["global_init"] == "phasecorr":
+            g = self._global.update(gray)
+            if g is not None and g[2] > 0.02:
+                guess = (g[0], g[1])
+        elif p["global_init"] == "previous":
+            guess = self._last_flow
+        tm.lap("global")
+
+        altitude = self.context.altitude_for(frame)
+        res.altitude_m = altitude
+        prev_pts = self._prev_pts
+        n_sent = len(prev_pts)
+        cur_keep = np.zeros((0, 1, 2), np.float32)
+        ids_keep = np.zeros((0,), np.int64)
+        if self._prev_pyr is not None and n_sent > 0:
+            init = None
+            if guess is not None:
+                init = (prev_pts + np.array(guess, np.float32).reshape(1, 1, 2)).astype(np.float32)
+            att = self._attempt(pyr, prev_pts, init, cam, R)
+            tm.lap("track")
+            # rescue: a global estimate from ORB matches + a robust similarity, then LK again
+            if p["rescue"] and (att[5] is None or att[4].sum() < max(int(p["min_inliers"]), 0.25 * n_sent)):
+                G = orb_similarity(self._prev_gray, gray)
+                tm.lap("rescue")
+                if G is not None:
+                    init2 = cv2.transform(prev_pts, G).astype(np.float32)
+                    att2 = self._attempt(pyr, prev_pts, init2, cam, R)
+                    if att2[4].sum() > att[4].sum():
+                        att = att2
+                        res.note = "rescued by ORB"
+                tm.lap("track")
+            p0, p1, ids, lost, inl, M = att
+            if M is not None and inl.sum() >= int(p["min_inliers"]):
+                dt = frame.t - self._prev_t if self._prev_t is not None else None
+                sc = math.hypot(M[0, 0], M[1, 0])
+                rot = math.degrees(math.atan2(M[1, 0], M[0, 0]))
+                t_pp = M[:, 2]                 # the principal point is the origin here
+                res.flow_px = (float(t_pp[0] * inv), float(t_pp[1] * inv))
+                res.rotation_deg = rot
+                res.scale = sc
+                res.n_points = int(inl.sum())
+                res.quality = quality_0_255(int(inl.sum()), n_sent)
+                if dt is None or dt <= 0:
+                    res.note = "frame time does not increase: no velocity"
+                elif altitude is None:
+                    res.note = "no altitude (give --altitude or telemetry): no metric velocity"
+                else:
+                    res.dt_s = dt
+                    res.vx_mps, res.vy_mps = velocity_from_translation(t_pp, f, altitude, dt)
+                    res.yaw_rate_dps = -rot / dt
+                    res.climb_mps = altitude * (1.0 - sc) / dt
+                self._last_flow = (float(t_pp[0]), float(t_pp[1]))
+            elif len(p0) < max(3, int(p["min_inliers"])):
+                res.note = f"only {len(p0)} points survived tracking"
+            else:
+                res.note = f"only {int(inl.sum())} inliers (min_inliers {int(p['min_inliers'])})"
+            tm.lap("fit")
+            # overlay geometry (input pixels)
+            res.points = (p1 + 0.5) * inv - 0.5 if s != 1.0 else p1.copy()
+            res.prev_points = (p0 + 0.5) * inv - 0.5 if s != 1.0 else p0.copy()
+            res.inliers = inl
+            res.lost = (lost + 0.5) * inv - 0.5 if s != 1.0 else lost
+            res.track_ids = ids
+            # keep the inliers (outliers: moving objects, bad tracks)
+            keep = inl if inl.any() else np.zeros(len(p0), bool)
+            cur_keep = p1[keep].reshape(-1, 1, 2).astype(np.float32)
+            ids_keep = ids[keep]
+        else:
+            res.note = "first frame" if self._prev_pyr is None else "no points to track"
+            tm.lap("track")
+
+        # re-seed
+        target = int(p["max_corners"])
+        if len(cur_keep) < float(p["reseed_fraction"]) * target:
+            new = self._detect(gray, cur_keep, target - len(cur_keep))
+            if len(new):
+                new_ids = np.arange(self._next_id, self._next_id + len(new), dtype=np.int64)
+                self._next_id += len(new)
+                cur_keep = np.concatenate([cur_keep, new]) if len(cur_keep) else new
+                ids_keep = np.concatenate([ids_keep, new_ids])
+        tm.lap("detect")
+
+        # tails
+        L = int(p["tail_length"])
+        if L > 0:
+            alive = set(int(i) for i in ids_keep)
+            for k in [k for k in self._tails if k not in alive]:
+                del self._tails[k]
+            pts_in = (cur_keep.reshape(-1, 2) + 0.5) * inv - 0.5
+            for i, xy in zip(ids_keep, pts_in):
+                dq = self._tails.get(int(i))
+                if dq is None or dq.maxlen != L + 1:
+                    dq = deque(dq or (), maxlen=L + 1)
+                    self._tails[int(i)] = dq
+                dq.append((float(xy[0]), float(xy[1])))
+            if len(res.track_ids):
+                res.tails = [np.array(self._tails[int(i)], np.float32) for i in res.track_ids
+                             if int(i) in self._tails]
+        if "corner_response" in self.want:
+            resp = cv2.cornerMinEigenVal(gray, int(p["block_size"]))
+            resp = cv2.normalize(np.sqrt(np.maximum(resp, 0)), None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+            res.intermediates["corner_response"] = cv2.resize(resp, (W0, H0)) if s != 1.0 else resp
+
+        self._prev_pyr = pyr
+        self._prev_gray = gray
+        self._prev_pts = cur_keep
+        self._prev_ids = ids_keep
+        self._prev_t = frame.t
+        self._prev_R = R
+        res.timings_ms = tm.ms
+        return res
+
+
+_ORB = None
+
+
+def orb_similarity(prev: np.ndarray, cur: np.ndarray, width: int = 640) -> np.ndarray | None:
+    """A global prev -> cur similarity (2x3, working pixels) from ORB matches and RANSAC.
+
+    Used to seed LK when the motion is too large for the pyramid (photo pairs seconds apart)."""
+    global _ORB
+    if _ORB is None:
+        _ORB = cv2.ORB_create(nfeatures=1500, fastThreshold=10)
+    s = min(1.0, width / prev.shape[1])
+    a = prev if s == 1.0 else cv2.resize(prev, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+    b = cur if s == 1.0 else cv2.resize(cur, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+    ka, da = _ORB.detectAndCompute(a, None)
+    kb, db = _ORB.detectAndCompute(b, None)
+    if da is None or db is None or len(ka) < 10 or len(kb) < 10:
+        return None
+    m = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(da, db)
+    if len(m) < 10:
+        return None
+    pa = np.float32([ka[x.queryIdx].pt for x in m])
+    pb = np.float32([kb[x.trainIdx].pt for x in m])
+    G, mask = cv2.estimateAffinePartial2D(pa, pb, method=cv2.RANSAC, ransacReprojThreshold=3.0,
+                                          maxIters=3000, confidence=0.999)
+    if G is None or mask is None or mask.sum() < 8:
+        return None
+    # back to working pixels
+    G = G.astype(np.float64)
+    G[:, 2] /= s
+    return G
+
+
+def _lsq_similarity(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Least-squares similarity b ~ s R a + t (Umeyama without reflection), as a 2x3 matrix."""
+    a = np.asarray(a, np.float64)
+    b = np.asarray(b, np.float64)
+    ma, mb = a.mean(0), b.mean(0)
+    A, B = a - ma, b - mb
+    # closed form for 2-D similarity: [c -s; s c]
+    den = (A * A).sum()
+    c = ((A * B).sum()) / den
+    sn = (A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0]).sum() / den
+    M = np.array([[c, -sn, 0.0], [sn, c, 0.0]])
+    M[:, 2] = mb - M[:, :2] @ ma
+    return M

@@ -1,0 +1,199 @@
+"""Parameters declared once.
+
+Each pipeline declares its tunable parameters as a list of :class:`Param`. Everything else
+(GUI controls, preset validation, ``--set key=value`` overrides, the ``uavtune params`` table)
+is derived from these declarations; nothing about a parameter is written down twice.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Sequence
+
+KINDS = ("float", "int", "bool", "enum", "file", "str")
+
+
+class ParamError(ValueError):
+    """A parameter value (from a preset, the command line or the GUI) is not acceptable.
+
+    The message is one line that names the key and what was expected."""
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    default: Any
+    kind: str = "float"
+    min: float | None = None
+    max: float | None = None
+    step: float | None = None
+    unit: str = ""
+    help: str = ""
+    stage: str = "general"
+    choices: tuple[str, ...] = ()
+    extensions: tuple[str, ...] = ()      # for kind == "file": accepted suffixes, e.g. (".onnx",)
+    resets: bool = True                  # a change invalidates the pipeline's state across frames
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise TypeError(f"param {self.name}: unknown kind {self.kind!r}")
+        if self.kind == "enum" and self.default not in self.choices:
+            raise TypeError(f"param {self.name}: default {self.default!r} not in choices")
+
+    # -- description -------------------------------------------------------------------------
+    def range_text(self) -> str:
+        if self.kind == "enum":
+            return "one of " + ", ".join(self.choices)
+        if self.kind == "bool":
+            return "true or false"
+        if self.kind == "file":
+            return "a file path" + (f" ({', '.join(self.extensions)})" if self.extensions else "")
+        if self.kind == "str":
+            return "text"
+        lo = "-inf" if self.min is None else _fmt(self.min)
+        hi = "inf" if self.max is None else _fmt(self.max)
+        what = "an integer" if self.kind == "int" else "a number"
+        return f"{what} in [{lo}, {hi}]"
+
+    # -- coercion ----------------------------------------------------------------------------
+    def coerce(self, value: Any, *, where: str = "") -> Any:
+        """Return ``value`` converted to this parameter's type, or raise ParamError.
+
+        Strings are accepted for every kind (they come from ``--set`` and from text fields)."""
+        prefix = f"{where}: " if where else ""
+        bad = ParamError(f"{prefix}{self.name} = {value!r} is not valid: expected {self.range_text()}")
+        k = self.kind
+        if k == "bool":
+            if isinstance(value, bool):
+                return value
+            if isinstance(value, str) and value.strip().lower() in ("1", "true", "yes", "on"):
+                return True
+            if isinstance(value, str) and value.strip().lower() in ("0", "false", "no", "off"):
+                return False
+            if isinstance(value, (int,)) and value in (0, 1):
+                return bool(value)
+            raise bad
+        if k == "enum":
+            if isinstance(value, str) and value.strip() in self.choices:
+                return value.strip()
+            raise bad
+        if k in ("file", "str"):
+            if value is None and k == "file":
+                return None
+            if isinstance(value, str):
+                v = value.strip()
+                if k == "file" and v and self.extensions and not v.lower().endswith(
+                        tuple(e.lower() for e in self.extensions)):
+                    raise bad
+                return (v or None) if k == "file" else v
+            raise bad
+        # numbers
+        if isinstance(value, bool):
+            raise bad
+        if isinstance(value, str):
+            s = value.strip()
+            try:
+                num = int(s) if k == "int" else float(s)
+            except ValueError:
+                if k == "int":
+                    try:
+                        f = float(s)
+                    except ValueError:
+                        raise bad from None
+                    if f != int(f):
+                        raise bad from None
+                    num = int(f)
+                else:
+                    raise bad from None
+        elif isinstance(value, (int, float)):
+            if k == "int":
+                if float(value) != int(value):
+                    raise bad
+                num = int(value)
+            else:
+                num = float(value)
+        else:
+            raise bad
+        if num != num:  # NaN
+            raise bad
+        if (self.min is not None and num < self.min) or (self.max is not None and num > self.max):
+            raise bad
+        return num
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}"
+
+
+class ParamSet:
+    """The declared parameters of one pipeline, and validated values for them."""
+
+    def __init__(self, params: Sequence[Param]):
+        self.params = list(params)
+        self.by_name = {p.name: p for p in self.params}
+        if len(self.by_name) != len(self.params):
+            raise TypeError("duplicate parameter names")
+
+    def defaults(self) -> dict[str, Any]:
+        return {p.name: p.default for p in self.params}
+
+    def stages(self) -> list[str]:
+        out: list[str] = []
+        for p in self.params:
+            if p.stage not in out:
+                out.append(p.stage)
+        return out
+
+    def validate(self, values: dict[str, Any], *, where: str = "", partial: bool = True) -> dict[str, Any]:
+        """Validate ``values``; return them coerced. Unknown keys are an error, never ignored."""
+        prefix = f"{where}: " if where else ""
+        out: dict[str, Any] = {}
+        for key, value in values.items():
+            p = self.by_name.get(key)
+            if p is None:
+                known = ", ".join(sorted(self.by_name))
+                raise ParamError(f"{prefix}unknown parameter {key!r} (known: {known})")
+            out[key] = p.coerce(value, where=where)
+        if not partial:
+            missing = [p.name for p in self.params if p.name not in out]
+            if missing:
+                raise ParamError(f"{prefix}missing parameters: {', '.join(missing)}")
+        return out
+
+    def resolve(self, *layers: dict[str, Any], where: str = "") -> dict[str, Any]:
+        """Defaults, then each layer on top (each validated)."""
+        out = self.defaults()
+        for layer in layers:
+            out.update(self.validate(layer, where=where))
+        return out
+
+    def parse_overrides(self, items: Iterable[str]) -> dict[str, Any]:
+        """``["key=value", ...]`` from ``--set`` into validated values."""
+        out: dict[str, Any] = {}
+        for item in items:
+            if "=" not in item:
+                raise ParamError(f"--set {item!r}: expected key=value")
+            k, v = item.split("=", 1)
+            out.update(self.validate({k.strip(): v}, where="--set"))
+        return out
+
+    def table(self) -> str:
+        """A plain-text table of the declarations (``uavtune params NAME``)."""
+        rows = [("stage", "name", "default", "range", "step", "unit", "help")]
+        for p in self.params:
+            rows.append((p.stage, p.name, _val(p.default), p.range_text(),
+                         "" if p.step is None else _fmt(p.step), p.unit, p.help))
+        widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
+        lines = []
+        for j, r in enumerate(rows):
+            lines.append("  ".join(c.ljust(w) for c, w in zip(r[:-1], widths)) + "  " + r[-1])
+            if j == 0:
+                lines.append("  ".join("-" * w for w in widths) + "  " + "-" * 4)
+        return "\n".join(lines)
+
+
+def _val(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return _fmt(v)
+    return "" if v is None else str(v)
