@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -119,9 +120,12 @@ def _from_filestorage(where: str, path: str) -> CameraModel:
 
     try:
         fs = cv2.FileStorage(path, cv2.FILE_STORAGE_READ)
-    except cv2.error as e:
-        msg = " ".join(str(e).split())
-        raise UserError(f"{where}: not a valid OpenCV YAML/XML file ({msg[-160:]})") from None
+    except (cv2.error, SystemError) as e:   # cv2 can wrap its parse error in a SystemError
+        err = e if isinstance(e, cv2.error) else (e.__cause__ or e)
+        msg = " ".join(str(err).split())
+        m = re.search(r"\((\d+)\): (.*?)'?$", msg)
+        detail = f"line {m.group(1)}: {m.group(2)}" if m else msg[-160:]
+        raise UserError(f"{where}: not a valid OpenCV YAML/XML file ({detail})") from None
     try:
         if not fs.isOpened():
             raise UserError(f"{where}: not a valid OpenCV YAML/XML file")

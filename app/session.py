@@ -68,9 +68,47 @@ class Session:
             frame.telemetry = self.telemetry.at(frame.t)
         return frame
 
-    def frames(self) -> Iterator[Frame]:
-        for fr in self.source:
-            yield self.attach(fr)
+    def frames(self, prefetch: int = 4) -> Iterator[Frame]:
+        """The frames in order, telemetry attached. With ``prefetch`` > 0 a reader thread decodes
+        ahead (OpenCV releases the GIL while decoding), so decoding overlaps processing on a
+        second core."""
+        if prefetch <= 0:
+            for fr in self.source:
+                yield self.attach(fr)
+            return
+        import queue
+        import threading
+        q: queue.Queue = queue.Queue(maxsize=prefetch)
+        stop = threading.Event()
+        END = object()
+
+        def reader():
+            try:
+                for fr in self.source:
+                    if stop.is_set():
+                        return
+                    q.put(fr)
+                q.put(END)
+            except BaseException as e:  # handed to the consumer
+                q.put(e)
+
+        th = threading.Thread(target=reader, name="uavtune-reader", daemon=True)
+        th.start()
+        try:
+            while True:
+                item = q.get()
+                if item is END:
+                    break
+                if isinstance(item, BaseException):
+                    raise item
+                yield self.attach(item)
+        finally:
+            stop.set()
+            while th.is_alive():
+                try:
+                    q.get_nowait()
+                except queue.Empty:
+                    th.join(0.05)
 
     def read(self, index: int) -> Frame:
         return self.attach(self.source.read(index))

@@ -58,8 +58,8 @@ class CorruptFrame(UserError):
 def natural_key(name: str) -> tuple:
     """Sort key that orders digit runs by value: "img2" < "img10" (case-insensitive)."""
     parts = [p for p in re.split(r"(\d+)", name) if p]
-    key = tuple((0, int(p), p) if p.isdigit() else (1, p.casefold(), p) for p in parts)
-    return key + ((2, 0, name),)
+    key = tuple((0, int(p)) if p.isdigit() else (1, p.casefold()) for p in parts)
+    return key + ((2, name),)        # ties ("img02" vs "img2", "A" vs "a"): by the plain name
 
 
 def _check_fps(fps: float | None, where: str) -> float | None:

@@ -204,13 +204,28 @@ def truth_for(spec: FlightSpec, index: int) -> dict:
 
 
 # -- per-camera precomputation -----------------------------------------------------------------
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-10)
+
+
+def normalize_px(camera: CameraModel, pts_px: np.ndarray) -> np.ndarray:
+    """``camera.normalize`` (distorted pixels -> undistorted normalized coordinates), with a
+    fallback for OpenCV 5, whose ``undistortPoints`` takes ``criteria`` as its 7th argument (and
+    has no ``undistortPointsIter``), which CameraModel.normalize does not handle yet."""
+    try:
+        return camera.normalize(pts_px)
+    except cv2.error:
+        pts = np.asarray(pts_px, dtype=np.float64).reshape(-1, 1, 2)
+        out = cv2.undistortPoints(pts, camera.K, camera.D, None, None, None, _UNDISTORT_CRITERIA)
+        return out.reshape(-1, 2)
+
+
 @functools.lru_cache(maxsize=8)
 def normalized_grid(camera: CameraModel) -> np.ndarray:
     """Undistorted normalized coordinates of every (distorted) pixel: float32 (H, W, 2), read-only."""
     xs, ys = np.meshgrid(np.arange(camera.width, dtype=np.float64),
                          np.arange(camera.height, dtype=np.float64))
     pts = np.column_stack((xs.ravel(), ys.ravel()))
-    n = camera.normalize(pts).reshape(camera.height, camera.width, 2).astype(np.float32)
+    n = normalize_px(camera, pts).reshape(camera.height, camera.width, 2).astype(np.float32)
     n.setflags(write=False)
     return n
 
@@ -233,7 +248,7 @@ _FIELD_RGB = np.array([
 
 
 def _octave_noise(rng: np.random.Generator, width: int, height: int, mpp: float,
-                  coarse_m: float = 16.0, persistence: float = 0.62) -> np.ndarray:
+                  coarse_m: float = 16.0, persistence: float = 0.75) -> np.ndarray:
     """Multi-octave value noise, float32 (H, W), zero mean, unit std; octaves from ``coarse_m``
     metres down to about 2 texels, built coarse to fine by repeated 2x cubic upsampling."""
     w_m, h_m = width * mpp, height * mpp
@@ -248,10 +263,11 @@ def _octave_noise(rng: np.random.Generator, width: int, height: int, mpp: float,
         acc += amp * rng.standard_normal(shape).astype(np.float32)
     # the grid starts one cell before the texture: texel j (centre j * mpp metres) -> 1 + j mpp / cell
     M = np.array([[mpp / cell, 0.0, 1.0], [0.0, mpp / cell, 1.0]], np.float64)
-    out = cv2.warpAffine(acc, M, (width, height), flags=cv2.INTER_CUBIC | cv2.WARP_INVERSE_MAP,
+    out = cv2.warpAffine(acc, M, (width, height), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                          borderMode=cv2.BORDER_REFLECT)
-    out -= float(out.mean())
-    out *= 1.0 / max(float(out.std()), 1e-6)
+    probe = out[::7, ::7]
+    out -= float(probe.mean())
+    out *= 1.0 / max(float(probe.std()), 1e-6)
     return out
 
 
@@ -352,7 +368,7 @@ def _make_procedural(width: int, height: int, mpp: float, seed: int) -> np.ndarr
         c, d, L = through()
         width_m = float(rng.uniform(4.0, 7.0))
         asphalt = rng.random() < 0.6
-        rgb = (88, 88, 92) if asphalt else (158, 142, 114)
+        rgb = (86, 87, 85) if asphalt else (158, 142, 114)
         line(c - d * L, c + d * L, width_m, rgb + rng.normal(0, 5, 3), road_lab)
         if asphalt:
             dash, gap = 3.0, 4.0
@@ -393,7 +409,7 @@ def _make_procedural(width: int, height: int, mpp: float, seed: int) -> np.ndarr
         kind = rng.random()
         if kind < 0.12:                        # rock: small, grey, light
             r = float(np.exp(rng.uniform(np.log(0.2), np.log(0.6))))
-            rgb, lab = (168, 164, 156) + rng.normal(0, 12, 3), rock_lab
+            rgb, lab = np.array((168, 164, 156)) * rng.uniform(0.8, 1.1), rock_lab
         elif kind < 0.2:                       # tree
             r = float(rng.uniform(1.6, 3.5))
             rgb, lab = (46, 74, 38) + rng.normal(0, 8, 3), bush_lab
@@ -413,8 +429,25 @@ def _make_procedural(width: int, height: int, mpp: float, seed: int) -> np.ndarr
         hax = tuple(int(max(v * 0.45, 1)) for v in ax)
         cv2.ellipse(base, tuple(map(int, hl)), hax, ang, 0, 360, _bgr(np.asarray(rgb) * 1.25 + 10), -1, cv2.LINE_AA, SHIFT)
 
-    # 5. luminance modulation: crop rows on striped fields, then multi-octave noise
-    mod = np.ones((height, width), np.float32)
+    # 4b. clutter: grass tufts, stones and dark patches of 0.08..0.3 m (texture for corners at low
+    # altitude); the ones smaller than a texel would only average out, so they are skipped
+    n_small = rng.poisson(w_m * h_m / 2.0)
+    cxy = rng.uniform(0, 1, (n_small, 2)) * (w_m, h_m)
+    rad = np.exp(rng.uniform(np.log(0.08), np.log(0.3), n_small))
+    tone = rng.uniform(0.55, 1.4, n_small)
+    stone = rng.random(n_small) < 0.25
+    keep = rad >= 0.7 * mpp
+    for (x, y), r, k, st in zip(cxy[keep], rad[keep], tone[keep], stone[keep]):
+        cc = (int(round(x * s * sub)), int(round(y * s * sub)))
+        ax = max(int(round(r * s * sub)), int(sub))
+        if st:
+            col, lab = (150.0 * k, 148.0 * k, 140.0 * k), rock_lab
+        else:
+            col, lab = (60.0 * k, 92.0 * k, 48.0 * k), bush_lab
+        cv2.circle(base, cc, ax, _bgr(col), -1, cv2.LINE_AA, SHIFT)
+        cv2.circle(labels, cc, ax, lab, -1, cv2.LINE_8, SHIFT)
+
+    # 5. crop rows on striped fields (modulating the field colour), then multi-octave noise
     for lab, ang, period, contrast, (x0, y0, x1, y1) in stripes:
         x0, y0 = max(x0, 0), max(y0, 0)
         x1, y1 = min(x1, width), min(y1, height)
@@ -423,20 +456,20 @@ def _make_procedural(width: int, height: int, mpp: float, seed: int) -> np.ndarr
         k = 2.0 * math.pi / (period * s)
         xr = (np.arange(x0, x1, dtype=np.float32) * np.float32(k * math.cos(ang)))[None, :]
         yr = (np.arange(y0, y1, dtype=np.float32) * np.float32(k * math.sin(ang)))[:, None]
-        wave = np.sin(xr + yr)
         m = labels[y0:y1, x0:x1] == lab
-        roi = mod[y0:y1, x0:x1]
-        roi[m] = 1.0 + contrast * wave[m]
+        gain = 1.0 + contrast * np.sin((xr + yr)[m])
+        roi = base[y0:y1, x0:x1]
+        roi[m] = np.clip(roi[m] * gain[:, None] + 0.5, 0, 255).astype(np.uint8)
     noise = _octave_noise(rng, width, height, mpp)
     amp_lut = np.asarray(amps, np.float32)
     out = np.empty_like(base)
-    step = 256
-    for r0 in range(0, height, step):
+    step = 128
+    for r0 in range(0, height, step):        # out = base * (1 + amp[label] * noise), in row chunks
         r1 = min(height, r0 + step)
-        lum = mod[r0:r1] * (1.0 + amp_lut[labels[r0:r1]] * noise[r0:r1])
-        v = base[r0:r1].astype(np.float32) * lum[..., None]
-        np.clip(v, 0, 255, out=v)
-        out[r0:r1] = (v + 0.5).astype(np.uint8)
+        lum = np.take(amp_lut, labels[r0:r1])
+        lum *= noise[r0:r1]
+        lum += 1.0
+        out[r0:r1] = cv2.multiply(base[r0:r1], cv2.merge((lum, lum, lum)), dtype=cv2.CV_8U)
     return out
 
 
@@ -482,7 +515,7 @@ class FlightRenderer:
         alts = [pose_at(spec, t).altitude_m for t in times]
         gsd_min = min(alts) / f
         # ground footprint of the image border over the flight (every rendered time)
-        border_n = self.camera.normalize(_border_pixels(self.camera))
+        border_n = normalize_px(self.camera, _border_pixels(self.camera))
         rays_cam = np.column_stack((border_n, np.ones(len(border_n))))
         lo, hi = np.array([np.inf, np.inf]), np.array([-np.inf, -np.inf])
         for t in times:
@@ -652,20 +685,25 @@ def camera_json(camera: CameraModel) -> dict:
 
 
 def write_flight(spec: FlightSpec, out_dir, *, video: bool = True, codec: str = "mp4v",
-                 bitrate: int = DEFAULT_BITRATE) -> Path:
+                 bitrate: int = DEFAULT_BITRATE, extra: dict[str, str] | None = None) -> Path:
     """Render ``spec`` into ``out_dir``: flight.mp4 (or frames/000000.png...), camera.json,
-    telemetry.csv, truth.csv and flight.json. Everything is written into a temporary folder
+    telemetry.csv, truth.csv and flight.json, plus ``extra`` text files (name -> content).
+    ``bitrate`` (bits/s) sets the video encoder's rate. Everything is written into a temporary folder
     beside ``out_dir`` first and renamed into place at the end, so a failed run leaves the old
     folder (or nothing) behind. Returns ``out_dir``.
 
-    The video is encoded single-threaded (OPENCV_FFMPEG_THREADS=1, cv2.setNumThreads(1)) at a
-    fixed bitrate so that the same spec gives the same bytes on any machine."""
+    The same spec gives the same bytes: rendering is deterministic, the video is encoded at a
+    fixed bitrate, and OpenCV's FFmpeg mp4v encoder output was checked to be independent of its
+    thread count (OPENCV_FFMPEG_THREADS 0/1/2/8 and cv2.setNumThreads give identical files) and
+    of the wall clock (no creation time is written)."""
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     renderer = FlightRenderer(spec)            # fails early on a bad spec
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=out_dir.parent))
     try:
         _write_into(renderer, tmp, video=video, codec=codec, bitrate=bitrate)
+        for name, text in (extra or {}).items():
+            (tmp / name).write_text(text)
         old = None
         if out_dir.exists():
             old = out_dir.with_name(f".{out_dir.name}.old-{os.getpid()}")
@@ -691,14 +729,10 @@ def _write_into(r: FlightRenderer, d: Path, *, video: bool, codec: str, bitrate:
     wt.writerow(TELEMETRY_COLUMNS)
     wr.writerow(TRUTH_COLUMNS)
     writer = None
-    prev_threads = cv2.getNumThreads()
-    prev_env = os.environ.get("OPENCV_FFMPEG_THREADS")
     try:
         if video:
             if len(codec) != 4:
                 raise ValueError(f"codec {codec!r} must be a 4-character fourcc")
-            os.environ["OPENCV_FFMPEG_THREADS"] = "1"
-            cv2.setNumThreads(1)
             writer = cv2.VideoWriter(str(d / "flight.mp4"), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*codec),
                                      float(spec.fps), (spec.width, spec.height),
                                      [cv2.VIDEOWRITER_PROP_BITRATE, int(bitrate)])
@@ -718,10 +752,5 @@ def _write_into(r: FlightRenderer, d: Path, *, video: bool, codec: str, bitrate:
     finally:
         if writer is not None:
             writer.release()
-        cv2.setNumThreads(prev_threads)
-        if prev_env is None:
-            os.environ.pop("OPENCV_FFMPEG_THREADS", None)
-        else:
-            os.environ["OPENCV_FFMPEG_THREADS"] = prev_env
     (d / "telemetry.csv").write_text(tel.getvalue())
     (d / "truth.csv").write_text(tru.getvalue())

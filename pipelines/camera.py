@@ -86,11 +86,9 @@ class CameraModel:
         if len(pts) == 0:
             return np.zeros((0, 2))
         if self.has_distortion:
-            out = cv2.undistortPointsIter(pts, self.K, self.D, None, None,
-                                          (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-10)) \
-                if hasattr(cv2, "undistortPointsIter") else \
-                cv2.undistortPoints(pts, self.K, self.D, None, None,
-                                    (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-10))
+            # iterate to convergence: the default (5 fixed iterations) leaves errors at the corners
+            out = cv2.undistortPoints(pts, self.K, self.D,
+                                      criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-9))
             return out.reshape(-1, 2)
         p = pts.reshape(-1, 2)
         return np.column_stack(((p[:, 0] - self.cx) / self.fx, (p[:, 1] - self.cy) / self.fy))

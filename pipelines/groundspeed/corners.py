@@ -92,13 +92,15 @@ class GlobalShift:
 
 PARAMS = [
     # detect
-    Param("max_corners", 300, "int", 10, 3000, 10, "points", "Shi-Tomasi: the most corners kept (strongest first)", "detect"),
+    Param("max_corners", 200, "int", 10, 3000, 10, "points", "Shi-Tomasi: the most corners kept (strongest first)", "detect"),
     Param("quality_level", 0.01, "float", 0.0005, 0.5, 0.0005, "", "Shi-Tomasi: minimum corner score relative to the best corner", "detect"),
     Param("min_distance", 12.0, "float", 1.0, 100.0, 1.0, "px", "Shi-Tomasi: minimum distance between corners (working pixels)", "detect"),
     Param("block_size", 5, "int", 3, 15, 1, "px", "Shi-Tomasi: window of the structure tensor (detection pixels)", "detect"),
     Param("detect_scale", 0.5, "float", 0.25, 1.0, 0.05, "x", "detect corners at this fraction of the working resolution (speed)", "detect"),
     Param("reseed_fraction", 0.6, "float", 0.05, 1.0, 0.05, "", "detect new corners when fewer than this share of max_corners survive (paper: 0.5)", "detect"),
     # track
+    Param("presmooth", 1.0, "float", 0.0, 3.0, 0.1, "px",
+          "Gaussian sigma before tracking: reduces LK's sub-pixel bias (pixel locking); 0 = off", "track"),
     Param("win_size", 21, "int", 5, 61, 2, "px", "Lucas-Kanade window side", "track"),
     Param("max_level", 3, "int", 0, 6, 1, "levels", "Lucas-Kanade pyramid levels above the base", "track"),
     Param("lk_iters", 20, "int", 1, 100, 1, "", "Lucas-Kanade termination: iterations", "track"),
@@ -111,6 +113,10 @@ PARAMS = [
     Param("work_width", 960, "int", 160, 4096, 16, "px", "frames wider than this are downscaled before tracking", "track"),
     # fit
     Param("ransac_px", 1.0, "float", 0.05, 20.0, 0.05, "px", "RANSAC tolerance of the similarity fit (undistorted working pixels)", "fit"),
+    Param("fit_model", "similarity", "enum", choices=("similarity", "rigid", "translation"), stage="fit",
+          help="scene motion model: similarity (rotation+scale+shift), rigid (scale from the altitudes), translation"),
+    Param("layer", "dominant", "enum", choices=("dominant", "farthest"), stage="fit",
+          help="which surface is the ground: the best-supported motion, or the farthest well-supported one (trees, roofs)"),
     Param("min_inliers", 8, "int", 3, 500, 1, "points", "fewer inliers than this: no estimate", "fit"),
     Param("tail_length", 12, "int", 0, 100, 1, "frames", "track tail length kept for the overlay", "fit", resets=False),
 ]
@@ -131,6 +137,8 @@ class CornersGroundSpeed(Pipeline):
         self._prev_ids = np.zeros((0,), np.int64)
         self._prev_t: float | None = None
         self._prev_R: np.ndarray | None = None
+        self._prev_alt: float | None = None
+        self._n_fits = 0
         self._next_id = 0
         self._tails: dict[int, deque] = {}
         self._last_flow = (0.0, 0.0)
@@ -171,7 +179,7 @@ class CornersGroundSpeed(Pipeline):
         rays = np.column_stack((xy_ideal, np.ones(len(xy_ideal)))) @ R.T
         return rays[:, :2] / rays[:, 2:3] * f
 
-    def _attempt(self, cur, prev_pts, init, cam: CameraModel, R):
+    def _attempt(self, cur, prev_pts, init, cam: CameraModel, R, alt_cur=None):
         """LK forward + backward from ``init``, then the robust similarity fit.
 
         Returns (p0, p1, ids, lost, inlier mask, M) in working pixels; M maps levelled ideal
@@ -200,14 +208,48 @@ class CornersGroundSpeed(Pipeline):
             f = cam.f_px
             a0 = self._level(cam.normalize(p0), self._prev_R, f)
             a1 = self._level(cam.normalize(p1), R, f)
+            M, inl = self._fit(a0, a1, alt_cur)
+            if M is not None and p["layer"] == "farthest":
+                # sequential fits: the ground is the farthest surface with enough support (trees,
+                # roofs and vehicles are closer to the camera and move faster in the image)
+                need = max(int(p["min_inliers"]), int(0.15 * len(a0)))
+                rest = ~inl
+                for _ in range(2):
+                    if rest.sum() < need:
+                        break
+                    M2, inl2 = self._fit(a0[rest], a1[rest], alt_cur)
+                    if M2 is None or inl2.sum() < need:
+                        break
+                    full = np.zeros(len(a0), bool)
+                    full[np.flatnonzero(rest)[inl2]] = True
+                    if np.hypot(*M2[:, 2]) < np.hypot(*M[:, 2]):
+                        M, inl = M2, full
+                    rest &= ~full
+        return p0, p1, ids, lost, inl, M
+
+    def _fit(self, a0: np.ndarray, a1: np.ndarray, alt_cur):
+        """One robust fit of the chosen motion model: (2x3 M or None, inlier mask)."""
+        p = self.params
+        if p["fit_model"] == "similarity":
             M0, mask = cv2.estimateAffinePartial2D(a0, a1, method=cv2.RANSAC,
                                                    ransacReprojThreshold=float(p["ransac_px"]),
                                                    maxIters=2000, confidence=0.995, refineIters=10)
-            if M0 is not None and mask is not None:
-                inl = mask.reshape(-1).astype(bool)
-                if inl.sum() >= 3:
-                    M = _lsq_similarity(a0[inl], a1[inl])
-        return p0, p1, ids, lost, inl, M
+            if M0 is None or mask is None:
+                return None, np.zeros(len(a0), bool)
+            inl = mask.reshape(-1).astype(bool)
+            if inl.sum() < 3:
+                return None, inl
+            return _lsq_similarity(a0[inl], a1[inl]), inl
+        # scale fixed by the altitudes (h_prev / h_cur) when both are known, else 1
+        scale = 1.0
+        if self._prev_alt and alt_cur:
+            scale = self._prev_alt / alt_cur
+        M, inl = ransac_rigid(a0 * scale, a1, float(p["ransac_px"]),
+                              rotation=p["fit_model"] == "rigid", seed=self._n_fits)
+        self._n_fits += 1
+        if M is not None:
+            M[:, :2] *= scale
+        return M, inl
 
     # -- the step ----------------------------------------------------------------------------
     def step(self, frame: Frame) -> GroundSpeedResult:
@@ -225,6 +267,9 @@ class CornersGroundSpeed(Pipeline):
         R = None
         if tel is not None and (tel.roll_deg or tel.pitch_deg):
             R = level_from_camera(tel.roll_deg or 0.0, tel.pitch_deg or 0.0)
+        sig = float(p["presmooth"])
+        if sig > 0:
+            gray = cv2.GaussianBlur(gray, (0, 0), sig)
         pyr = self._pyramid(gray)
         tm.lap("prepare")
 
@@ -247,7 +292,7 @@ class CornersGroundSpeed(Pipeline):
             init = None
             if guess is not None:
                 init = (prev_pts + np.array(guess, np.float32).reshape(1, 1, 2)).astype(np.float32)
-            att = self._attempt(pyr, prev_pts, init, cam, R)
+            att = self._attempt(pyr, prev_pts, init, cam, R, altitude)
             tm.lap("track")
             # rescue: a global estimate from ORB matches + a robust similarity, then LK again
             if p["rescue"] and (att[5] is None or att[4].sum() < max(int(p["min_inliers"]), 0.25 * n_sent)):
@@ -255,7 +300,7 @@ class CornersGroundSpeed(Pipeline):
                 tm.lap("rescue")
                 if G is not None:
                     init2 = cv2.transform(prev_pts, G).astype(np.float32)
-                    att2 = self._attempt(pyr, prev_pts, init2, cam, R)
+                    att2 = self._attempt(pyr, prev_pts, init2, cam, R, altitude)
                     if att2[4].sum() > att[4].sum():
                         att = att2
                         res.note = "rescued by ORB"
@@ -338,6 +383,7 @@ class CornersGroundSpeed(Pipeline):
         self._prev_ids = ids_keep
         self._prev_t = frame.t
         self._prev_R = R
+        self._prev_alt = altitude
         res.timings_ms = tm.ms
         return res
 
@@ -372,6 +418,51 @@ def orb_similarity(prev: np.ndarray, cur: np.ndarray, width: int = 640) -> np.nd
     G = G.astype(np.float64)
     G[:, 2] /= s
     return G
+
+
+def ransac_rigid(a: np.ndarray, b: np.ndarray, tol: float, *, rotation: bool = True,
+                 iters: int = 400, seed: int = 0) -> tuple[np.ndarray | None, np.ndarray]:
+    """RANSAC for b ~ R a + t (rotation + translation, no scale) or b ~ a + t, then least squares
+    on the inliers. Vectorised over hypotheses. Returns (2x3 matrix or None, inlier mask)."""
+    n = len(a)
+    mask = np.zeros(n, bool)
+    if n < 2:
+        return None, mask
+    rng = np.random.default_rng(seed)
+    k = 2 if rotation else 1
+    idx = np.stack([rng.choice(n, k, replace=False) for _ in range(iters)])
+    if rotation:
+        da = a[idx[:, 1]] - a[idx[:, 0]]
+        db = b[idx[:, 1]] - b[idx[:, 0]]
+        th = np.arctan2(db[:, 1], db[:, 0]) - np.arctan2(da[:, 1], da[:, 0])
+    else:
+        th = np.zeros(iters)
+    c, s = np.cos(th), np.sin(th)
+    a0 = a[idx[:, 0]]
+    t = b[idx[:, 0]] - np.column_stack((c * a0[:, 0] - s * a0[:, 1], s * a0[:, 0] + c * a0[:, 1]))
+    px = c[:, None] * a[None, :, 0] - s[:, None] * a[None, :, 1] + t[:, :1]
+    py = s[:, None] * a[None, :, 0] + c[:, None] * a[None, :, 1] + t[:, 1:]
+    err2 = (px - b[None, :, 0]) ** 2 + (py - b[None, :, 1]) ** 2
+    inl = err2 < tol * tol
+    best = int(np.argmax(inl.sum(1)))
+    mask = inl[best]
+    if mask.sum() < k + 1:
+        return None, mask
+    for _ in range(2):                      # refine on the inliers, re-select once
+        A, B = a[mask], b[mask]
+        ma, mb = A.mean(0), B.mean(0)
+        if rotation:
+            A0, B0 = A - ma, B - mb
+            ang = math.atan2((A0[:, 0] * B0[:, 1] - A0[:, 1] * B0[:, 0]).sum(), (A0 * B0).sum())
+        else:
+            ang = 0.0
+        Rm = np.array([[math.cos(ang), -math.sin(ang)], [math.sin(ang), math.cos(ang)]])
+        M = np.column_stack((Rm, mb - Rm @ ma))
+        res = np.linalg.norm(a @ Rm.T + M[:, 2] - b, axis=1)
+        mask = res < tol
+        if mask.sum() < k + 1:
+            return None, mask
+    return M, mask
 
 
 def _lsq_similarity(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -1,50 +1,74 @@
-"""Ground speed from Canny edge regions matched across frames by histogram comparison (seeds/000 §2).
+"""``groundspeed.edges``: ground speed from Canny edge regions matched across frames by their
+grey-level histograms (seeds/000 §2), made to work on real flights.
 
-The paper's method, made to work on real flights:
+Per frame:
 
-1. **prefilter** grey (downscaled to ``work_width`` when the frame is wider), Gaussian blur.
-2. **canny** the edge map.
-3. **regions** external contours of the edge map -> bounding boxes, kept when their box area is
-   within [min_area, max_area] and they do not touch the image border (a cut region's centre moves
-   with the border, not with the ground); at most ``max_regions``, the strongest (most edge
-   pixels) first.
-4. **histogram** a grey-level histogram of each region's box in the blurred image (the box, not
-   the filled contour: the contour of an edge curve is the curve itself, and the grey levels *on*
-   an edge say little about the region). Regions are matched to the previous frame's with
-   ``cv2.compareHist``: a pair is a candidate only inside a spatial gate around its predicted
-   position; a match is the mutual best candidate with similarity >= ``hist_threshold`` (the
-   paper's "95 % similarity"). Every method is turned into a similarity where 1 = identical:
+1. **prefilter** grey, downscaled (INTER_AREA) to ``work_width`` when wider (the camera is
+   scaled with it, so metres stay right), Gaussian blur.
+2. **canny** the edge map (``cv2.Canny``).
+3. **regions** external contours of the edge map (``cv2.findContours``, RETR_EXTERNAL) ->
+   bounding boxes. A region is kept when its box area is within [min_area, max_area] and the box
+   does not touch the image border (a region cut by the border moves with the border, not with
+   the ground); at most ``max_regions``, the strongest first (strength = contour length, i.e.
+   how many edge pixels the region has).
+4. **histogram** a grey-level histogram of each region's *box* in the blurred image (the box,
+   not the filled contour: the contour of an edge curve is the curve itself, and the grey levels
+   on an edge say little about the region). Regions are matched to the previous frame's with
+   ``cv2.compareHist``: a pair is a candidate only when the current region's centre lies within
+   ``gate_px`` of the previous region's *predicted* position, so identical-looking regions far
+   away never match; a match is the mutual best candidate with similarity >= ``hist_threshold``
+   (the paper's "95 % similarity"). Every method is converted into a similarity where 1 means
+   identical, on L1-normalised histograms:
 
    ==============  ======================================================================
    correl          the correlation coefficient itself (-1..1)
-   chisqr          1 - d/4 with d = HISTCMP_CHISQR_ALT on L1-normalised histograms, i.e.
-                   1 - ½Σ(a-b)²/(a+b), in 0..1 (the symmetric form: the plain HISTCMP_CHISQR
-                   divides by the first histogram only, so "mutual best" would be lopsided)
-   intersect       Σ min(a, b) on L1-normalised histograms, 0..1
+   chisqr          1 - d/4, d = HISTCMP_CHISQR_ALT, i.e. 1 - ½Σ(a-b)²/(a+b), 0..1 (the
+                   symmetric chi-square: the plain HISTCMP_CHISQR divides by the first
+                   histogram only, which makes "mutual best" lopsided)
+   intersect       Σ min(a, b), 0..1
    bhattacharyya   the Bhattacharyya coefficient Σ√(ab) = 1 - d², d = HISTCMP_BHATTACHARYYA
-   hellinger       1 - d, the same OpenCV distance (OpenCV's HELLINGER *is* BHATTACHARYYA);
-                   stricter than ``bhattacharyya`` at the same threshold
+   hellinger       1 - d with the same OpenCV distance (OpenCV's HELLINGER *is*
+                   BHATTACHARYYA), so it is the stricter of the two at one threshold
    ==============  ======================================================================
 
-   The prediction for the gate is a cheap global phase correlation of the blurred frames at
-   1/4 resolution (always available, also on the first pair and after a dropout), combined
-   with the last estimate's rotation and scale about the principal point; when the phase
-   correlation's response is too weak the last estimate's translation is used instead.
-5. **motion** a coarse robust similarity fit on the matched region centres, then sub-pixel
-   refinement of every coarse inlier: the previous frame's patch of the region (its box, clipped
-   to 15..41 px) is found in the current frame by normalised cross-correlation within ±3 px of
-   the coarse prediction, with a parabolic fit of the peak and one Lucas-Kanade (Gauss-Newton)
-   polish step on the patch, which removes the parabola's "pixel locking" bias. The final fit is
-   a RANSAC similarity (cv2.estimateAffinePartial2D, then least squares on the inliers) on the
-   refined pairs in *undistorted, levelled* coordinates (CameraModel.normalize, rotated by the
-   telemetry roll/pitch, times f_px), so that its translation is the one at the principal point
-   (see common.py): yaw shows up in ``rotation_deg`` and altitude change in ``scale``, and neither
-   leaks into the velocity. Without refinement (``subpixel`` off) the fit uses the region
-   centroids (mean of the contour pixels), sub-pixel but noisy.
+   Prediction (``predict``): ``previous`` uses the last estimate (rotation, scale and
+   translation of the previous frame pair) and falls back to a global phase correlation of the
+   two blurred frames at 1/4 resolution (translation only) when there is no last estimate or
+   the gated match finds no consistent motion; ``phasecorr`` always uses the phase correlation
+   (composed with the last rotation and scale when there are some); ``none`` assumes no motion.
+   Predictions are applied in undistorted, levelled coordinates (as the fit below), so barrel
+   distortion does not shift the gate towards the image corners.
+5. **motion** a coarse robust similarity fit on the matched box centres (tolerance
+   max(3 px, 2 x ``fit_tol_px``): box centres jitter by a pixel or so when an edge chain grows or
+   shrinks), then **sub-pixel refinement** of every coarse inlier (``subpixel``): the previous
+   frame's patch around the region's centre, sized to the region's box (15, 23 or 31 px), is
+   aligned in the current frame by iterative gradient-based template matching (Lucas-Kanade,
+   translation only, ``cv2.calcOpticalFlowPyrLK`` at a single level) started at the coarse
+   model's prediction, which is well within a pixel of the answer. (Integer NCC template
+   matching with a parabolic peak fit was tried first: it is biased towards whole pixels by up
+   to 0.06 px, 1.7 % at 3.4 px/frame, and costs ~20 µs a region; per-patch phase correlation
+   costs more still.) Patches whose alignment moves more than 1.5 px from the prediction are
+   dropped. Without refinement the fit uses the regions' centroids (mean of the contour pixels):
+   sub-pixel but noisy.
 
-Velocity is displacement / Δt (the paper's V = Δ·t_h is dimensionally wrong). Distances in the
-``regions``, ``histogram`` and ``motion`` parameters are in input-image pixels; the blur kernel
-acts on the working image.
+   The final fit is a RANSAC similarity (``cv2.estimateAffinePartial2D``, tolerance
+   ``fit_tol_px``, then least squares on the inliers) in *undistorted, levelled* pixels about
+   the principal point (CameraModel.normalize, rays rotated by the telemetry roll/pitch with
+   ``level_from_camera`` and re-projected, times f_px). Between two frames of a nadir camera
+   the ground moves as a similarity about the principal point (see common.py), so the fitted
+   translation *is* the one at the principal point: yaw goes into ``rotation_deg``, altitude
+   change into ``scale``, and neither leaks into the velocity.
+
+Metres from the altitude (telemetry, else the context's fixed altitude) and the focal length;
+velocity = displacement / Δt with Δt from the frame times (seeds/000 §2.2 writes V = Δ·t_h,
+which is dimensionally wrong). ``quality`` (0..255, PX4Flow style) is the share of regions that
+were matched *and* are inliers of the final fit, out of the regions that could have been
+matched (the smaller of the two frames' region counts).
+
+Pixel parameters (areas, gate, tolerance) are in input-image pixels and scaled to the working
+image internally; the blur kernel acts on the working image. ``matches`` are previous region
+centre -> where refinement found it in the current frame (the matched centroids when
+``subpixel`` is off), in input pixels; ``points``/``prev_points`` carry the same ends.
 """
 from __future__ import annotations
 
@@ -65,39 +89,40 @@ _CV_METHOD = {"correl": cv2.HISTCMP_CORREL, "chisqr": cv2.HISTCMP_CHISQR_ALT,
               "intersect": cv2.HISTCMP_INTERSECT, "bhattacharyya": cv2.HISTCMP_BHATTACHARYYA,
               "hellinger": cv2.HISTCMP_HELLINGER}
 
-_MIN_PAIRS = 4          # fewer inlier pairs than this: no estimate
-_SEARCH_R = 3           # refinement search radius around the coarse prediction (working px)
-_PATCH_MIN, _PATCH_MAX = 15, 41
-_PC_WIDTH = 240         # width of the images for the global phase-correlation prediction
-_PC_MIN_RESPONSE = 0.03
+_WINDOWS = (15, 23, 31)      # refinement patch sides; a region gets the smallest >= its box + 4 px
+_MAX_MOVE_PX = 1.5           # refinement may move a patch at most this far from the coarse prediction
+_COARSE_TOL_PX = 3.0         # least tolerance of the coarse fit on box centres (working px)
+_PC_WIDTH = 240              # width of the images for the phase-correlation prediction
+_PC_MIN_RESPONSE = 0.02
+_LK_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.003)
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-10)
 
 
 def hist_similarity(h0: np.ndarray, h1: np.ndarray, method: str) -> float:
-    """``cv2.compareHist`` turned into a similarity (1 = identical) as the module docstring says.
-
-    ``h0``/``h1`` are L1-normalised float32 histograms."""
+    """``cv2.compareHist`` of two L1-normalised float32 histograms as a similarity (1 = identical),
+    converted as the module docstring's table says."""
     d = cv2.compareHist(h0, h1, _CV_METHOD[method])
-    if method in ("correl", "intersect"):
-        return float(d)
     if method == "chisqr":
         return 1.0 - d / 4.0
     if method == "bhattacharyya":
         return 1.0 - d * d
-    return 1.0 - d  # hellinger
+    if method == "hellinger":
+        return 1.0 - d
+    return float(d)            # correl, intersect
 
 
 @dataclass
-class _State:
+class _FrameState:
     t: float
     size: tuple[int, int]            # working image (w, h)
     blur: np.ndarray                 # blurred working grey image
-    low: np.ndarray                  # float32 low-resolution image for the phase correlation
-    boxes: np.ndarray                # (N, 4) x, y, w, h (working px)
-    centres: np.ndarray              # (N, 2) box centres (working px)
-    centroids: np.ndarray            # (N, 2) contour centroids (working px)
-    hists: list                      # N float32 histograms
-    level: np.ndarray                # 3x3 levelling rotation of this frame
+    boxes: np.ndarray                # (N, 4) x, y, w, h, working px
+    centres: np.ndarray              # (N, 2) box centres, working px
+    contours: list                   # N contours (for centroids, computed when needed)
+    hists: list                      # N L1-normalised float32 histograms
+    level: np.ndarray | None         # levelling rotation (None = nadir)
     altitude: float | None
+    low: np.ndarray | None = None    # low-resolution float32 image for phase correlation (lazy)
 
 
 @register
@@ -105,22 +130,32 @@ class EdgesGroundSpeed(Pipeline):
     name = "groundspeed.edges"
     title = "Ground speed: Canny edge regions matched by histogram (seeds/000 §2)"
     INTERMEDIATES = ("edges",)
+    NEEDS = ("altitude",)
     PARAMS = [
-        Param("blur_ksize", 5, "int", 1, 31, 2, "px", "Gaussian blur kernel size on the working image (odd; even rounds up; 1 = none)", "prefilter"),
-        Param("blur_sigma", 1.2, "float", 0.0, 10.0, 0.1, "px", "Gaussian sigma (0 = derived from the kernel size)", "prefilter"),
-        Param("canny_low", 40.0, "float", 0.0, 5000.0, 1.0, "", "Canny hysteresis low threshold (gradient magnitude; swapped if above high)", "canny"),
-        Param("canny_high", 100.0, "float", 0.0, 5000.0, 1.0, "", "Canny hysteresis high threshold (aperture 5/7 gradients are much larger)", "canny"),
+        # prefilter
+        Param("blur_ksize", 5, "int", 1, 31, 2, "px", "Gaussian blur kernel side on the working image (odd; even rounds up; 1 = none)", "prefilter"),
+        Param("blur_sigma", 1.2, "float", 0.0, 10.0, 0.1, "px", "Gaussian sigma (0 = from the kernel size)", "prefilter"),
+        # canny
+        Param("canny_low", 40.0, "float", 0.0, 5000.0, 1.0, "", "hysteresis low threshold on the gradient magnitude (swapped if above high)", "canny"),
+        Param("canny_high", 100.0, "float", 0.0, 5000.0, 1.0, "", "hysteresis high threshold (aperture 5 or 7 gives much larger gradients)", "canny"),
         Param("canny_aperture", "3", "enum", help="Sobel aperture of Canny", stage="canny", choices=("3", "5", "7")),
-        Param("canny_l2", False, "bool", help="use the L2 gradient norm instead of L1", stage="canny"),
+        Param("canny_l2", False, "bool", help="L2 gradient norm instead of L1", stage="canny"),
+        # regions
         Param("min_area", 64.0, "float", 1.0, 1e7, 1.0, "px²", "smallest region bounding-box area (input pixels)", "regions"),
         Param("max_area", 40000.0, "float", 1.0, 1e7, 100.0, "px²", "largest region bounding-box area (input pixels)", "regions"),
-        Param("max_regions", 120, "int", 4, 5000, 1, "", "region cap: keep the strongest (most edge pixels)", "regions"),
-        Param("hist_bins", 32, "int", 2, 256, 1, "", "grey-level histogram bins per region", "histogram"),
-        Param("hist_method", "correl", "enum", help="cv2.compareHist method, converted to a similarity (1 = identical)", stage="histogram", choices=HIST_METHODS),
+        Param("max_regions", 120, "int", 4, 5000, 1, "regions", "region cap: the strongest (longest contours) are kept", "regions"),
+        # histogram
+        Param("hist_bins", 32, "int", 2, 256, 1, "bins", "grey-level histogram bins per region", "histogram"),
+        Param("hist_method", "correl", "enum", help="cv2.compareHist method, converted to a similarity (1 = identical)",
+              stage="histogram", choices=HIST_METHODS, resets=False),
         Param("hist_threshold", 0.95, "float", -1.0, 1.0, 0.01, "", "least similarity for a match (paper: 95 %)", "histogram", resets=False),
-        Param("gate_px", 24.0, "float", 1.0, 500.0, 1.0, "px", "search gate radius around the predicted position of a region (input pixels)", "motion", resets=False),
+        # motion
+        Param("predict", "previous", "enum", help="gate centre: previous estimate (phase correlation when none/failed), phase correlation, or no motion",
+              stage="motion", choices=("previous", "phasecorr", "none"), resets=False),
+        Param("gate_px", 24.0, "float", 1.0, 1000.0, 1.0, "px", "search gate radius around a region's predicted position (input pixels)", "motion", resets=False),
         Param("fit_tol_px", 1.0, "float", 0.05, 50.0, 0.05, "px", "RANSAC inlier tolerance of the similarity fit (input pixels)", "motion", resets=False),
-        Param("subpixel", True, "bool", help="refine each match by patch correlation (else: contour centroids)", stage="motion", resets=False),
+        Param("min_inliers", 6, "int", 2, 1000, 1, "pairs", "fewer inlier pairs than this: no estimate", "motion", resets=False),
+        Param("subpixel", True, "bool", help="refine each match by sub-pixel patch alignment (else: contour centroids)", stage="motion", resets=False),
         Param("work_width", 960, "int", 160, 8192, 16, "px", "frames wider than this are downscaled first (speed)", "motion"),
     ]
 
@@ -129,10 +164,10 @@ class EdgesGroundSpeed(Pipeline):
         super().__init__(params, context)
 
     def reset(self) -> None:
-        self._prev: _State | None = None
-        self._last: np.ndarray | None = None     # last fitted 2x3 similarity (working ideal px)
+        self._prev: _FrameState | None = None
+        self._last: np.ndarray | None = None     # last fitted similarity (2x3, levelled ideal working px)
 
-    # ---------------------------------------------------------------------------------------
+    # -- the step ----------------------------------------------------------------------------
     def step(self, frame: Frame) -> GroundSpeedResult:
         p = self.params
         timer = StageTimer()
@@ -140,288 +175,320 @@ class EdgesGroundSpeed(Pipeline):
         img = frame.image
         H, W = img.shape[:2]
 
-        # -- prefilter ------------------------------------------------------------------------
-        grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+        # prefilter
+        if img.ndim == 3:
+            grey = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY)
+        else:
+            grey = img
         if grey.dtype != np.uint8:
             grey = np.clip(grey, 0, 255).astype(np.uint8)
-        scale = min(1.0, p["work_width"] / W)
-        if scale < 1.0:
-            ww, wh = max(1, int(round(W * scale))), max(1, int(round(H * scale)))
+        if W > p["work_width"]:
+            ww = int(p["work_width"])
+            wh = max(1, int(round(H * ww / W)))
             grey = cv2.resize(grey, (ww, wh), interpolation=cv2.INTER_AREA)
         else:
             ww, wh = W, H
         sx, sy = ww / W, wh / H
+        s_lin = 0.5 * (sx + sy)
         k = int(p["blur_ksize"]) | 1
         blur = cv2.GaussianBlur(grey, (k, k), p["blur_sigma"]) if k > 1 else grey
         timer.lap("prefilter")
 
-        # -- canny ----------------------------------------------------------------------------
+        # canny
         edges = cv2.Canny(blur, p["canny_low"], p["canny_high"], apertureSize=int(p["canny_aperture"]),
-                          L2gradient=p["canny_l2"])
+                          L2gradient=bool(p["canny_l2"]))
         if "edges" in self.want:
             res.intermediates["edges"] = edges if (ww, wh) == (W, H) else \
                 cv2.resize(edges, (W, H), interpolation=cv2.INTER_NEAREST)
         timer.lap("canny")
 
-        # -- regions --------------------------------------------------------------------------
-        boxes, centroids = self._regions(edges, sx * sy)
-        centres = boxes[:, :2] + (boxes[:, 2:] - 1) * 0.5
-        res.regions = np.column_stack((boxes[:, 0] / sx, boxes[:, 1] / sy,
-                                       boxes[:, 2] / sx, boxes[:, 3] / sy)).astype(np.float32) \
-            if len(boxes) else np.zeros((0, 4), np.float32)
+        # regions
+        boxes, contours = self._regions(edges, sx * sy)
+        centres = boxes[:, :2] + (boxes[:, 2:] - 1.0) * 0.5
+        if len(boxes):
+            res.regions = (boxes / np.array([sx, sy, sx, sy])).astype(np.float32)
         timer.lap("regions")
 
-        # -- histogram ------------------------------------------------------------------------
+        # histogram
         bins = int(p["hist_bins"])
         hists = []
-        for x, y, w, h in boxes.astype(int):
-            hh = cv2.calcHist([blur[y:y + h, x:x + w]], [0], None, [bins], [0, 256])
-            hists.append(hh / max(1.0, float(w * h)))
+        for x, y, w, h in boxes.astype(int).tolist():
+            hh = cv2.calcHist([blur[y:y + h, x:x + w]], [0], None, [bins], (0, 256))
+            hh *= 1.0 / (w * h)
+            hists.append(hh)
         tel = frame.telemetry
-        roll = (tel.roll_deg if tel is not None and tel.roll_deg is not None else 0.0)
-        pitch = (tel.pitch_deg if tel is not None and tel.pitch_deg is not None else 0.0)
-        low = cv2.resize(blur, (_PC_WIDTH, max(8, int(round(wh * _PC_WIDTH / ww)))),
-                         interpolation=cv2.INTER_AREA).astype(np.float32) if ww > _PC_WIDTH \
-            else blur.astype(np.float32)
-        cur = _State(t=float(frame.t), size=(ww, wh), blur=blur, low=low, boxes=boxes, centres=centres,
-                     centroids=centroids, hists=hists, level=level_from_camera(roll, pitch),
-                     altitude=self.context.altitude_for(frame))
-        prev = self._prev
-        self._prev = cur
+        roll = tel.roll_deg if tel is not None and tel.roll_deg is not None else 0.0
+        pitch = tel.pitch_deg if tel is not None and tel.pitch_deg is not None else 0.0
+        cur = _FrameState(t=float(frame.t), size=(ww, wh), blur=blur, boxes=boxes, centres=centres,
+                          contours=contours, hists=hists,
+                          level=level_from_camera(roll, pitch) if (roll or pitch) else None,
+                          altitude=self.context.altitude_for(frame))
+        prev, self._prev = self._prev, cur
+        last, self._last = self._last, None
         if prev is None or prev.size != cur.size:
-            if prev is not None:
-                self._last = None
+            res.note = "first frame: nothing to compare with yet"
             timer.lap("histogram")
-            res.note = "first frame: no previous frame to compare with"
             res.timings_ms = timer.ms
             return res
-
         cam = self.context.camera.for_size(W, H) if self.context.camera is not None \
             else CameraModel.default_for(W, H)
         camw = cam.for_size(ww, wh)
-        pred = self._predict(prev, cur, camw)
-        pairs, sims = self._match(prev, cur, pred, p["gate_px"] * 0.5 * (sx + sy))
-        timer.lap("histogram")
+        u_prev = _ideal(prev.centres, camw, prev.level)
+        u_cur = _ideal(cur.centres, camw, cur.level)
+        gate = p["gate_px"] * s_lin
+        mode = p["predict"]
+        attempts = {"previous": ["previous", "phasecorr"], "phasecorr": ["phasecorr"], "none": ["none"]}[mode]
+        if mode == "previous" and last is None:
+            attempts = ["phasecorr"]
+        out = None
+        for how in attempts:
+            pred = self._prediction(how, last, prev, cur)
+            if pred is None:
+                continue
+            pairs = self._match(prev, cur, u_prev @ pred[:, :2].T + pred[:, 2], u_cur, gate)
+            timer.lap("histogram")
+            out = self._motion(prev, cur, pairs, u_prev, u_cur, camw, s_lin)
+            timer.lap("motion")
+            if out.get("M") is not None:
+                break
+        if out is None:   # pragma: no cover - every attempt list has a usable prediction
+            out = {"note": "no prediction", "pairs": np.zeros((0, 2), int)}
 
-        # -- motion ---------------------------------------------------------------------------
-        self._motion(prev, cur, pairs, camw, res, sx, sy, cam)
-        timer.lap("motion")
+        # results
+        total = min(len(prev.boxes), len(cur.boxes))
+        if "pts0" in out:
+            m = np.column_stack((out["pts0"], out["pts1"]))
+            m = (m + 0.5) / np.array([sx, sy, sx, sy]) - 0.5
+            res.matches = m.astype(np.float32)
+            res.prev_points = res.matches[:, :2].copy()
+            res.points = res.matches[:, 2:].copy()
+            res.inliers = out["inliers"]
+        M = out.get("M")
+        if M is None:
+            res.note = out["note"]
+            res.quality = 0
+            res.timings_ms = timer.ms
+            return res
+        n_in = int(res.inliers.sum())
+        self._last = M
+        res.n_points = n_in
+        res.quality = quality_0_255(n_in, total)
+        t = M[:, 2]
+        rot = math.degrees(math.atan2(M[1, 0], M[0, 0]))
+        sc = math.hypot(M[0, 0], M[1, 0])
+        res.flow_px = (float(t[0] * cam.f_px / camw.f_px), float(t[1] * cam.f_px / camw.f_px))
+        res.rotation_deg = rot
+        res.scale = sc
+        h = cur.altitude
+        dt = cur.t - prev.t
+        res.altitude_m = None if h is None else float(h)
+        if not dt > 0:
+            res.note = f"frame time does not increase (dt = {dt:g} s): no velocity"
+        elif h is None or not h > 0:
+            res.note = "no altitude (give --altitude or telemetry): no metric velocity"
+        else:
+            res.dt_s = dt
+            res.vx_mps, res.vy_mps = velocity_from_translation(t, camw.f_px, h, dt)
+            res.yaw_rate_dps = -rot / dt
+            res.climb_mps = float(h) * (1.0 - sc) / dt
         res.timings_ms = timer.ms
         return res
 
-    # ---------------------------------------------------------------------------------------
-    def _regions(self, edges: np.ndarray, area_scale: float) -> tuple[np.ndarray, np.ndarray]:
+    # -- stages ------------------------------------------------------------------------------
+    def _regions(self, edges: np.ndarray, area_scale: float) -> tuple[np.ndarray, list]:
+        """Boxes (N, 4) of the strongest external contours that pass the area and border checks."""
         p = self.params
         contours, _ = cv2.findContours(edges, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-        if not contours:
-            return np.zeros((0, 4), np.float64), np.zeros((0, 2))
-        wh = edges.shape
-        rects = np.array([cv2.boundingRect(c) for c in contours], np.float64).reshape(-1, 4)
-        lengths = np.array([len(c) for c in contours])
-        area = rects[:, 2] * rects[:, 3]
-        ok = (area >= p["min_area"] * area_scale) & (area <= p["max_area"] * area_scale)
-        ok &= (rects[:, 0] > 0) & (rects[:, 1] > 0) & (rects[:, 0] + rects[:, 2] < wh[1]) \
-            & (rects[:, 1] + rects[:, 3] < wh[0])
-        idx = np.flatnonzero(ok)
-        idx = idx[np.argsort(-lengths[idx], kind="stable")][: int(p["max_regions"])]
-        cents = np.array([contours[i].reshape(-1, 2).mean(axis=0) for i in idx]).reshape(-1, 2)
-        return rects[idx], cents
+        lo, hi = p["min_area"] * area_scale, p["max_area"] * area_scale
+        cap = int(p["max_regions"])
+        if not contours or lo > hi:
+            return np.zeros((0, 4)), []
+        lengths = np.fromiter(map(len, contours), np.int64, len(contours))
+        # a contour spanning a w x h box has at least max(w, h) >= sqrt(w h) points
+        order = np.flatnonzero(lengths >= math.sqrt(lo))
+        order = order[np.argsort(-lengths[order], kind="stable")]
+        hgt, wid = edges.shape
+        boxes, kept = [], []
+        for i in order.tolist():
+            x, y, w, h = cv2.boundingRect(contours[i])
+            a = w * h
+            if a < lo or a > hi or x <= 0 or y <= 0 or x + w >= wid or y + h >= hgt:
+                continue
+            boxes.append((x, y, w, h))
+            kept.append(contours[i])
+            if len(boxes) >= cap:
+                break
+        return np.array(boxes, np.float64).reshape(-1, 4), kept
 
-    def _predict(self, prev: _State, cur: _State, camw: CameraModel) -> np.ndarray:
-        """Predicted current positions (working px) of the previous regions' centres."""
+    def _prediction(self, how: str, last: np.ndarray | None, prev: _FrameState,
+                    cur: _FrameState) -> np.ndarray | None:
+        """The predicted similarity (2x3, levelled ideal working px) from the previous frame to this."""
+        if how == "none":
+            return np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+        if how == "previous":
+            return last
+        for st in (prev, cur):
+            if st.low is None:
+                w, h = st.size
+                s = min(1.0, _PC_WIDTH / w)
+                st.low = cv2.resize(st.blur, (max(8, int(round(w * s))), max(8, int(round(h * s)))),
+                                    interpolation=cv2.INTER_AREA).astype(np.float32)
+                st.low -= float(st.low.mean())
         (dx, dy), resp = cv2.phaseCorrelate(prev.low, cur.low)
         f = cur.size[0] / cur.low.shape[1]
-        t = np.array([dx * f, dy * f])
-        A = np.eye(2)
-        if self._last is not None:
-            A = self._last[:, :2]
-            if resp < _PC_MIN_RESPONSE:
-                t = self._last[:, 2]
-        c = np.array([camw.cx, camw.cy])
-        return (prev.centres - c) @ A.T + c + t
+        A = last[:, :2] if last is not None else np.eye(2)
+        if resp < _PC_MIN_RESPONSE:
+            return np.column_stack((A, last[:, 2])) if last is not None else np.column_stack((A, np.zeros(2)))
+        return np.column_stack((A, np.array([dx * f, dy * f])))
 
-    def _match(self, prev: _State, cur: _State, pred: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]:
+    def _match(self, prev: _FrameState, cur: _FrameState, pred: np.ndarray, u_cur: np.ndarray,
+               gate: float) -> np.ndarray:
+        """Mutual-best histogram matches inside the gate: (K, 2) indices (previous, current)."""
         n0, n1 = len(prev.boxes), len(cur.boxes)
         if n0 == 0 or n1 == 0:
-            return np.zeros((0, 2), int), np.zeros(0)
-        d2 = ((pred[:, None, :] - cur.centres[None, :, :]) ** 2).sum(-1)
-        cand = np.argwhere(d2 <= gate * gate)
+            return np.zeros((0, 2), int)
+        d2 = ((pred[:, None, :] - u_cur[None, :, :]) ** 2).sum(-1)
+        ii, jj = np.nonzero(d2 <= gate * gate)
         S = np.full((n0, n1), -np.inf)
         method = self.params["hist_method"]
-        for i, j in cand:
-            S[i, j] = hist_similarity(prev.hists[i], cur.hists[j], method)
+        h0, h1 = prev.hists, cur.hists
+        S[ii, jj] = [hist_similarity(h0[i], h1[j], method) for i, j in zip(ii.tolist(), jj.tolist())]
         best_j = S.argmax(axis=1)
         best_i = S.argmax(axis=0)
         i = np.arange(n0)
-        mutual = (best_i[best_j] == i) & (S[i, best_j] >= self.params["hist_threshold"])
-        pairs = np.column_stack((i[mutual], best_j[mutual]))
-        return pairs, S[pairs[:, 0], pairs[:, 1]]
+        ok = (best_i[best_j] == i) & (S[i, best_j] >= self.params["hist_threshold"])
+        return np.column_stack((i[ok], best_j[ok]))
 
-    # ---------------------------------------------------------------------------------------
-    def _motion(self, prev: _State, cur: _State, pairs: np.ndarray, camw: CameraModel,
-                res: GroundSpeedResult, sx: float, sy: float, cam: CameraModel) -> None:
+    def _motion(self, prev: _FrameState, cur: _FrameState, pairs: np.ndarray, u_prev: np.ndarray,
+                u_cur: np.ndarray, camw: CameraModel, s_lin: float) -> dict:
+        """Coarse fit, refinement, final fit (working pixels). Returns the pieces for the result."""
         p = self.params
-        total = min(len(prev.boxes), len(cur.boxes))
-        fw = camw.f_px
-        tol = p["fit_tol_px"] * 0.5 * (sx + sy)
-        dt = cur.t - prev.t
-        if len(pairs) < _MIN_PAIRS:
-            res.note = f"too few matched regions ({len(pairs)} of {total})"
-            res.quality = quality_0_255(0, total)
-            return
+        need = max(2, int(p["min_inliers"]))
+        tol = float(p["fit_tol_px"]) * s_lin
+        n = len(pairs)
+        if n < need:
+            return {"note": f"too few matched regions ({n}, need {need})", "pairs": pairs}
         if p["subpixel"]:
-            # coarse fit on box centres, then refine the coarse inliers
-            a0 = prev.centres[pairs[:, 0]]
-            a1 = cur.centres[pairs[:, 1]]
-            u0 = _ideal(a0, camw, prev.level)
-            u1 = _ideal(a1, camw, cur.level)
-            M, inl = _fit(u0, u1, max(3.0, 2.0 * tol))
-            if M is None:
-                res.note = f"no consistent motion among {len(pairs)} matched regions"
-                return
-            keep = np.flatnonzero(inl)
-            q0, q1, ok = self._refine(prev, cur, prev.boxes[pairs[keep, 0]], M, camw)
-            pts0 = a0.copy(); pts1 = a1.copy()
-            valid = np.zeros(len(pairs), bool)
-            pts0[keep[ok]] = q0[ok]
+            Mc, inl_c = _fit(u_prev[pairs[:, 0]], u_cur[pairs[:, 1]], max(_COARSE_TOL_PX, 2.0 * tol))
+            if Mc is None or inl_c.sum() < need:
+                return {"note": f"no consistent motion among {n} matched regions", "pairs": pairs}
+            pts0 = prev.centres[pairs[:, 0]].copy()
+            pts1 = cur.centres[pairs[:, 1]].copy()
+            keep = np.flatnonzero(inl_c)
+            pred = _from_ideal(u_prev[pairs[keep, 0]] @ Mc[:, :2].T + Mc[:, 2], camw, cur.level)
+            q1, ok = _refine(prev.blur, cur.blur, pts0[keep], prev.boxes[pairs[keep, 0]], pred)
             pts1[keep[ok]] = q1[ok]
+            valid = np.zeros(n, bool)
             valid[keep[ok]] = True
         else:
-            pts0 = prev.centroids[pairs[:, 0]]
-            pts1 = cur.centroids[pairs[:, 1]]
-            valid = np.ones(len(pairs), bool)
-        res.matches = np.column_stack(((pts0[:, 0] + 0.5) / sx - 0.5, (pts0[:, 1] + 0.5) / sy - 0.5,
-                                       (pts1[:, 0] + 0.5) / sx - 0.5, (pts1[:, 1] + 0.5) / sy - 0.5)).astype(np.float32)
-        res.prev_points = res.matches[:, :2].copy()
-        res.points = res.matches[:, 2:].copy()
-        res.inliers = np.zeros(len(pairs), bool)
+            pts0 = np.array([prev.contours[i].reshape(-1, 2).mean(0) for i in pairs[:, 0]]).reshape(-1, 2)
+            pts1 = np.array([cur.contours[j].reshape(-1, 2).mean(0) for j in pairs[:, 1]]).reshape(-1, 2)
+            valid = np.ones(n, bool)
+        out = {"pairs": pairs, "pts0": pts0, "pts1": pts1, "inliers": np.zeros(n, bool)}
         vi = np.flatnonzero(valid)
-        if len(vi) < _MIN_PAIRS:
-            res.note = f"too few refined matches ({len(vi)} of {len(pairs)})"
-            return
-        u0 = _ideal(pts0[vi], camw, prev.level)
-        u1 = _ideal(pts1[vi], camw, cur.level)
-        M, inl = _fit(u0, u1, tol)
-        if M is None or inl.sum() < _MIN_PAIRS:
-            res.note = f"no consistent motion among {len(vi)} matched regions"
-            return
-        res.inliers[vi[inl]] = True
-        n_in = int(inl.sum())
-        res.n_points = n_in
-        res.quality = quality_0_255(n_in, total)
-        self._last = M
-        t = M[:, 2]
-        rot = math.degrees(math.atan2(M[1, 0], M[0, 0]))
-        s = math.hypot(M[0, 0], M[1, 0])
-        res.flow_px = (float(t[0] * cam.f_px / fw), float(t[1] * cam.f_px / fw))
-        res.rotation_deg = rot
-        res.scale = s
-        if dt <= 0:
-            res.note = f"time does not advance between frames (dt = {dt:g} s)"
-            return
-        res.dt_s = dt
-        res.yaw_rate_dps = -rot / dt
-        h = cur.altitude
-        if h is None or not (h > 0):
-            res.note = "no altitude: give one (--altitude) or telemetry"
-            return
-        res.altitude_m = float(h)
-        res.climb_mps = float(h * (1.0 - s) / dt)
-        res.vx_mps, res.vy_mps = velocity_from_translation(t, fw, h, dt)
-
-    def _refine(self, prev: _State, cur: _State, boxes: np.ndarray, M: np.ndarray,
-                camw: CameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Template-match each previous region's patch in the current frame near the coarse model."""
-        n = len(boxes)
-        q0 = np.zeros((n, 2)); q1 = np.zeros((n, 2)); ok = np.zeros(n, bool)
-        if n == 0:
-            return q0, q1, ok
-        W, H = cur.size
-        cxy = boxes[:, :2] + (boxes[:, 2:] - 1) * 0.5
-        half = np.clip(np.floor(boxes[:, 2:] / 2), (_PATCH_MIN - 1) // 2, (_PATCH_MAX - 1) // 2).astype(int)
-        ic = np.round(cxy).astype(int)
-        # predicted positions of the patch centres through the coarse model (distorted working px)
-        pr = _from_ideal(_ideal(ic.astype(np.float64), camw, prev.level) @ M[:, :2].T + M[:, 2], camw, cur.level)
-        r = _SEARCH_R
-        A, B = prev.blur, cur.blur
-        for k in range(n):
-            hx, hy = half[k]
-            x0, y0 = ic[k]
-            if x0 - hx < 0 or y0 - hy < 0 or x0 + hx >= W or y0 + hy >= H:
-                continue
-            px, py = int(round(pr[k, 0])), int(round(pr[k, 1]))
-            if px - hx - r - 1 < 0 or py - hy - r - 1 < 0 or px + hx + r + 1 >= W or py + hy + r + 1 >= H:
-                continue
-            tpl = A[y0 - hy:y0 + hy + 1, x0 - hx:x0 + hx + 1]
-            win = B[py - hy - r:py + hy + r + 1, px - hx - r:px + hx + r + 1]
-            cc = cv2.matchTemplate(win, tpl, cv2.TM_CCOEFF_NORMED)
-            _, mx, _, (bx, by) = cv2.minMaxLoc(cc)
-            if not (0 < bx < 2 * r and 0 < by < 2 * r) or mx < 0.5:
-                continue
-            ox = _parabola(cc[by, bx - 1], cc[by, bx], cc[by, bx + 1])
-            oy = _parabola(cc[by - 1, bx], cc[by, bx], cc[by + 1, bx])
-            q0[k] = (x0, y0)
-            q1[k] = (px - r + bx + ox, py - r + by + oy)
-            ok[k] = True
-        return q0, q1, ok
+        if len(vi) < need:
+            out["note"] = f"too few refined matches ({len(vi)} of {n}, need {need})"
+            return out
+        M, inl = _fit(_ideal(pts0[vi], camw, prev.level), _ideal(pts1[vi], camw, cur.level), tol)
+        if M is None or inl.sum() < need:
+            out["note"] = f"only {0 if M is None else int(inl.sum())} inliers among {len(vi)} matches (need {need})"
+            return out
+        out["inliers"][vi[inl]] = True
+        out["M"] = M
+        return out
 
 
-def _parabola(a: float, b: float, c: float) -> float:
-    den = a - 2.0 * b + c
-    if den >= 0:
-        return 0.0
-    return float(np.clip(0.5 * (a - c) / den, -0.5, 0.5))
+def _refine(A: np.ndarray, B: np.ndarray, c0: np.ndarray, boxes: np.ndarray,
+            pred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel position in B of the patch of A around each c0 (working px), from ``pred``.
+
+    Single-level Lucas-Kanade (iterative gradient template alignment), one call per patch size;
+    the patch side is the smallest of _WINDOWS that covers the region's box plus 2 px a side."""
+    n = len(c0)
+    q1 = pred.astype(np.float64).copy()
+    ok = np.zeros(n, bool)
+    if n == 0:
+        return q1, ok
+    need = boxes[:, 2:].max(1) + 4
+    which = np.searchsorted(np.array(_WINDOWS), need)
+    which = np.minimum(which, len(_WINDOWS) - 1)
+    for k, win in enumerate(_WINDOWS):
+        sel = np.flatnonzero(which == k)
+        if len(sel) == 0:
+            continue
+        p0 = c0[sel].astype(np.float32).reshape(-1, 1, 2)
+        p1 = pred[sel].astype(np.float32).reshape(-1, 1, 2)
+        nxt, st, _ = cv2.calcOpticalFlowPyrLK(A, B, p0, p1, winSize=(win, win), maxLevel=0,
+                                              criteria=_LK_CRITERIA, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        nxt = nxt.reshape(-1, 2).astype(np.float64)
+        good = (st.reshape(-1) == 1) & (np.abs(nxt - pred[sel]).max(1) <= _MAX_MOVE_PX)
+        q1[sel] = nxt
+        ok[sel] = good
+    return q1, ok
 
 
-def _ideal(pts: np.ndarray, cam: CameraModel, level: np.ndarray) -> np.ndarray:
-    """Distorted pixels -> undistorted, levelled coordinates times f_px (origin at the principal point)."""
-    n = cam.normalize(pts)
-    if not np.allclose(level, np.eye(3)):
+def _normalize(cam: CameraModel, pts: np.ndarray) -> np.ndarray:
+    """``cam.normalize``, with a fallback for OpenCV 5, whose ``undistortPoints`` takes the
+    criteria as its 7th argument (CameraModel.normalize passes it 6th there)."""
+    try:
+        return cam.normalize(pts)
+    except cv2.error:
+        q = np.asarray(pts, np.float64).reshape(-1, 1, 2)
+        return cv2.undistortPoints(q, cam.K, cam.D, None, None, None, _UNDISTORT_CRITERIA).reshape(-1, 2)
+
+
+def _ideal(pts: np.ndarray, cam: CameraModel, level: np.ndarray | None) -> np.ndarray:
+    """Distorted pixels -> undistorted, levelled pixels about the principal point (times f_px)."""
+    pts = np.asarray(pts, np.float64).reshape(-1, 2)
+    if len(pts) == 0:
+        return np.zeros((0, 2))
+    n = _normalize(cam, pts)
+    if level is not None:
         r = np.column_stack((n, np.ones(len(n)))) @ level.T
         n = r[:, :2] / r[:, 2:3]
     return n * cam.f_px
 
 
-def _from_ideal(u: np.ndarray, cam: CameraModel, level: np.ndarray) -> np.ndarray:
-    n = np.asarray(u, np.float64) / cam.f_px
-    if not np.allclose(level, np.eye(3)):
-        r = np.column_stack((n, np.ones(len(n)))) @ level  # level.T^-1 = level
+def _from_ideal(u: np.ndarray, cam: CameraModel, level: np.ndarray | None) -> np.ndarray:
+    """Inverse of :func:`_ideal`."""
+    n = np.asarray(u, np.float64).reshape(-1, 2) / cam.f_px
+    if level is not None:
+        r = np.column_stack((n, np.ones(len(n)))) @ level   # level^-1 = level^T
         n = r[:, :2] / r[:, 2:3]
     return cam.project_normalized(n)
 
 
 def _fit(u0: np.ndarray, u1: np.ndarray, tol: float) -> tuple[np.ndarray | None, np.ndarray]:
-    """Robust similarity u1 = s R u0 + t: RANSAC, then least squares on the inliers (twice)."""
+    """Robust similarity u1 = s R u0 + t: RANSAC, then least squares on the inliers, twice
+    (re-selecting the inliers with the refined model, which also makes the answer independent
+    of RANSAC's random draws)."""
     inl = np.zeros(len(u0), bool)
     if len(u0) < 2:
         return None, inl
-    M, mask = cv2.estimateAffinePartial2D(u0.astype(np.float64), u1.astype(np.float64), method=cv2.RANSAC,
-                                          ransacReprojThreshold=tol, maxIters=500, confidence=0.995,
-                                          refineIters=0)
+    M, mask = cv2.estimateAffinePartial2D(u0, u1, method=cv2.RANSAC, ransacReprojThreshold=tol,
+                                          maxIters=1000, confidence=0.995, refineIters=0)
     if M is None or mask is None:
         return None, inl
-    inl = mask.ravel().astype(bool)
+    inl = mask.reshape(-1).astype(bool)
     for _ in range(2):
         if inl.sum() < 2:
             return None, inl
         M = _lsq_similarity(u0[inl], u1[inl])
-        err = np.linalg.norm(u0 @ M[:, :2].T + M[:, 2] - u1, axis=1)
-        inl = err <= tol
+        inl = np.linalg.norm(u0 @ M[:, :2].T + M[:, 2] - u1, axis=1) <= tol
     if inl.sum() < 2:
         return None, inl
     return M, inl
 
 
 def _lsq_similarity(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Least-squares similarity b = [[p, -q], [q, p]] a + t."""
+    """Least-squares similarity b = [[p, -q], [q, p]] a + t (2x3)."""
     ma, mb = a.mean(0), b.mean(0)
     a0, b0 = a - ma, b - mb
-    den = (a0 ** 2).sum()
-    if den <= 0:
+    den = float((a0 * a0).sum())
+    if den <= 0.0:
         pp, qq = 1.0, 0.0
     else:
-        pp = (a0 * b0).sum() / den
-        qq = (a0[:, 0] * b0[:, 1] - a0[:, 1] * b0[:, 0]).sum() / den
+        pp = float((a0 * b0).sum()) / den
+        qq = float((a0[:, 0] * b0[:, 1] - a0[:, 1] * b0[:, 0]).sum()) / den
     R = np.array([[pp, -qq], [qq, pp]])
-    t = mb - R @ ma
-    return np.column_stack((R, t))
+    return np.column_stack((R, mb - R @ ma))

@@ -1,0 +1,170 @@
+"""End to end: `uavtune run` on generated flights against truth.csv, and every bad input."""
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.cli import main
+from app.synth import FlightSpec, write_flight
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    d = tmp_path_factory.mktemp("flight") / "f"
+    spec = FlightSpec(width=480, height=270, fps=30.0, n_frames=24, altitude_m=30.0, speed_mps=6.0,
+                      course_deg=40.0, yaw_rate_dps=6.0, noise_sigma=1.0, dist=(-0.05, 0, 0, 0, 0), seed=5)
+    write_flight(spec, d)
+    return d
+
+
+@pytest.fixture(scope="module")
+def frames_folder(tmp_path_factory):
+    d = tmp_path_factory.mktemp("frames") / "f"
+    spec = FlightSpec(width=320, height=180, fps=10.0, n_frames=8, altitude_m=30.0, speed_mps=3.0, seed=6)
+    write_flight(spec, d, video=False)
+    return d
+
+
+def read_csv(p):
+    with open(p) as f:
+        return list(csv.DictReader(f))
+
+
+def run_cli(*args):
+    return main(list(args))
+
+
+@pytest.mark.parametrize("pipeline,med_tol,max_tol", [("groundspeed.corners", 1.0, 4.0),
+                                                      ("groundspeed.edges", 5.0, 25.0)])
+def test_run_matches_truth(flight, tmp_path, pipeline, med_tol, max_tol):
+    out = tmp_path / "out.csv"
+    rc = run_cli("run", str(flight / "flight.mp4"), "--pipeline", pipeline,
+                 "--camera", str(flight / "camera.json"), "--telemetry", str(flight / "telemetry.csv"),
+                 "--csv", str(out), "--quiet")
+    assert rc == 0
+    rows = read_csv(out)
+    truth = read_csv(flight / "truth.csv")
+    assert list(rows[0]) == ["frame", "t_s", "vx_mps", "vy_mps", "speed_mps", "heading_deg", "quality", "n_points"]
+    assert len(rows) == len(truth) == 24
+    assert rows[0]["vx_mps"] == ""                 # no estimate on the first frame
+    errs = []
+    for r, t in zip(rows[1:], truth[1:]):
+        if r["speed_mps"] == "":
+            continue
+        assert 0 <= int(r["quality"]) <= 255
+        ts = float(t["speed_mps"])
+        errs.append(abs(float(r["speed_mps"]) - ts) / ts * 100)
+        # heading convention: atan2(vx, -vy)
+        assert float(r["heading_deg"]) == pytest.approx(
+            math.degrees(math.atan2(float(r["vx_mps"]), -float(r["vy_mps"]))), abs=1e-3)
+    assert len(errs) >= 20
+    assert np.median(errs) < med_tol and max(errs) < max_tol
+
+
+def test_fixed_altitude_and_image_folder(frames_folder, tmp_path):
+    out = tmp_path / "o.csv"
+    rc = run_cli("run", str(frames_folder / "frames"), "--pipeline", "groundspeed.corners", "--fps", "10",
+                 "--camera", str(frames_folder / "camera.json"), "--altitude", "30", "--csv", str(out), "--quiet")
+    assert rc == 0
+    rows = read_csv(out)
+    assert len(rows) == 8
+    assert float(rows[1]["t_s"]) == pytest.approx(0.1)
+    truth = read_csv(frames_folder / "truth.csv")
+    assert float(rows[4]["speed_mps"]) == pytest.approx(float(truth[4]["speed_mps"]), rel=0.02)
+
+
+def test_set_override_changes_result(flight, tmp_path):
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    common = [str(flight / "flight.mp4"), "--pipeline", "groundspeed.corners", "--camera", str(flight / "camera.json"),
+              "--altitude", "30", "--quiet"]
+    assert run_cli("run", *common, "--csv", str(a)) == 0
+    assert run_cli("run", *common, "--csv", str(b), "--set", "max_corners=20", "--set", "min_inliers=5") == 0
+    na = [int(r["n_points"]) for r in read_csv(a)[1:]]
+    nb = [int(r["n_points"]) for r in read_csv(b)[1:]]
+    assert max(nb) <= 20 < max(na)
+
+
+def test_params_and_presets_commands(capsys, tmp_path):
+    assert run_cli("params", "groundspeed.corners") == 0
+    out = capsys.readouterr().out
+    assert "max_corners" in out and "quality_level" in out and "[10, 3000]" in out
+    assert run_cli("presets", "list") == 0
+    assert "photo-pairs.json" in capsys.readouterr().out
+    assert run_cli("presets", "validate", "presets/photo-pairs.json") == 0
+
+
+def bad(capsys, *args, expect):
+    rc = run_cli(*args)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, err
+    assert len(err.splitlines()) == 1, err
+    assert "Traceback" not in err
+    for e in ([expect] if isinstance(expect, str) else expect):
+        assert e in err, err
+    return err
+
+
+def test_bad_inputs(capsys, tmp_path, flight):
+    gs = ["--pipeline", "groundspeed.corners", "--altitude", "30", "--quiet"]
+    out = tmp_path / "x.csv"
+    bad(capsys, "run", str(tmp_path / "nope.mp4"), *gs, expect="nope.mp4")
+    empty = tmp_path / "empty"; empty.mkdir()
+    bad(capsys, "run", str(empty), *gs, "--fps", "10", expect="empty")
+    junk = tmp_path / "junk"; junk.mkdir(); (junk / "a.txt").write_text("hello"); (junk / "b.csv").write_text("1,2")
+    bad(capsys, "run", str(junk), *gs, "--fps", "10", expect="junk")
+    bad(capsys, "run", str(flight / "truth.csv"), *gs, expect="truth.csv")
+    bad(capsys, "run", str(flight / "flight.mp4"), "--pipeline", "groundspeed.nope", "--altitude", "3",
+        expect=["groundspeed.nope", "groundspeed.corners"])
+    cam = tmp_path / "cam.json"; cam.write_text(json.dumps({"width": 480, "height": 270, "fx": 300, "cx": 240, "cy": 135}))
+    bad(capsys, "run", str(flight / "flight.mp4"), *gs, "--camera", str(cam), expect=["cam.json", "fy"])
+    tel = tmp_path / "tel.csv"; tel.write_text("t_s,altitude_m\n0,30\n0.2,30\n")
+    bad(capsys, "run", str(flight / "flight.mp4"), "--pipeline", "groundspeed.corners", "--telemetry", str(tel),
+        "--csv", str(out), expect="tel.csv")
+    preset = tmp_path / "p.json"
+    preset.write_text(json.dumps({"schema": 1, "pipeline": "groundspeed.corners", "params": {"maxCorners": 10}}))
+    bad(capsys, "run", str(flight / "flight.mp4"), *gs, "--preset", str(preset), expect=["p.json", "maxCorners"])
+    bad(capsys, "run", str(flight / "flight.mp4"), *gs, "--set", "max_corners=99999", expect=["max_corners", "3000"])
+    bad(capsys, "run", str(flight / "flight.mp4"), "--pipeline", "groundspeed.corners", expect="--altitude")
+    bad(capsys, "run", str(flight / "flight.mp4"), *gs, "--csv", str(tmp_path / "no" / "such" / "o.csv"),
+        expect="does not exist")
+    assert not out.exists()          # nothing written half-way
+
+
+def test_folder_without_fps(capsys, frames_folder):
+    bad(capsys, "run", str(frames_folder / "frames"), "--pipeline", "groundspeed.corners", "--altitude", "30",
+        expect=["--fps", "frames"])
+
+
+def test_corrupt_frame_in_the_middle_is_skipped(tmp_path, frames_folder, capsys):
+    d = tmp_path / "frames"
+    d.mkdir()
+    files = sorted((frames_folder / "frames").iterdir())
+    for i, f in enumerate(files):
+        (d / f.name).write_bytes(f.read_bytes() if i != 4 else b"\x89PNG\r\n\x1a\n garbage")
+    out = tmp_path / "o.csv"
+    rc = run_cli("run", str(d), "--pipeline", "groundspeed.corners", "--fps", "10", "--altitude", "30",
+                 "--csv", str(out))
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert "1 corrupt frame(s) skipped" in err
+    rows = read_csv(out)
+    assert [int(r["frame"]) for r in rows] == [0, 1, 2, 3, 5, 6, 7]
+
+
+def test_console_script_exit_code_and_pipe_is_quiet(flight, tmp_path):
+    exe = Path(sys.executable).parent / "uavtune"
+    if not exe.exists():
+        pytest.skip("console script not installed in this environment")
+    p = subprocess.run([str(exe), "run", str(flight / "flight.mp4"), "--pipeline", "groundspeed.corners",
+                        "--altitude", "30", "--csv", str(tmp_path / "o.csv")], capture_output=True, text=True)
+    assert p.returncode == 0
+    assert "[" not in p.stderr and "fps" not in p.stderr      # no progress bar into a pipe
+    p = subprocess.run([str(exe), "run", "missing.mp4", "--pipeline", "groundspeed.corners", "--altitude", "3"],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and p.stderr.count("\n") == 1
