@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 import pipelines
-from pipelines.base import Context, Frame, Pipeline
+from pipelines.base import Context, Frame, InputError, Pipeline
 from pipelines.camera import CameraModel
 from pipelines.params import ParamError
 
@@ -54,13 +54,18 @@ class Session:
     def pipeline_name(self) -> str:
         return self.pipeline_cls.name
 
-    def context(self) -> Context:
-        return Context(camera=self.camera, altitude_m=self.altitude)
+    def context(self, params: dict[str, Any] | None = None) -> Context:
+        """The pipeline's context; file parameters (a runway reference image, ...) are loaded
+        by app.loaders and passed in ``extra``."""
+        from .loaders import load_file_params
+        extra = load_file_params(self.pipeline_cls.param_set(), self.params if params is None else params)
+        return Context(camera=self.camera, altitude_m=self.altitude, extra=extra)
 
     def make_pipeline(self, params: dict[str, Any] | None = None) -> Pipeline:
+        params = dict(self.params if params is None else params)
         try:
-            return self.pipeline_cls(dict(self.params if params is None else params), self.context())
-        except (ParamError, ValueError) as e:
+            return self.pipeline_cls(params, self.context(params))
+        except (ParamError, InputError) as e:
             raise UserError(str(e)) from None
 
     def attach(self, frame: Frame) -> Frame:

@@ -2,7 +2,7 @@
 
 Importing this package registers every pipeline in :data:`REGISTRY`.
 """
-from .base import REGISTRY, Context, Frame, Pipeline, Telemetry, UnknownPipeline, get_pipeline, register
+from .base import REGISTRY, Context, Frame, InputError, Pipeline, Telemetry, UnknownPipeline, get_pipeline, register
 from .camera import CameraModel
 from .params import Param, ParamError, ParamSet
 
@@ -13,5 +13,7 @@ except ImportError as _e:  # pragma: no cover - only while the module is being w
     if "edges" not in str(_e):
         raise
 
-__all__ = ["REGISTRY", "Context", "Frame", "Pipeline", "Telemetry", "UnknownPipeline",
+__all__ = ["REGISTRY", "Context", "Frame", "InputError", "Pipeline", "Telemetry", "UnknownPipeline",
            "get_pipeline", "register", "CameraModel", "Param", "ParamError", "ParamSet"]
+
+from . import runway as _runway  # noqa: F401,E402  (registers runway)

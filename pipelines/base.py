@@ -17,6 +17,12 @@ from .camera import CameraModel
 from .params import Param, ParamSet
 
 
+class InputError(ValueError):
+    """A pipeline's input (a model file, a reference, an image size) cannot be used.
+
+    One line naming the input and what was expected; the app shows it as a user error."""
+
+
 @dataclass
 class Telemetry:
     """Per-frame telemetry, interpolated to the frame time. Angles in degrees; None = unknown."""

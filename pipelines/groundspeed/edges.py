@@ -89,7 +89,7 @@ _CV_METHOD = {"correl": cv2.HISTCMP_CORREL, "chisqr": cv2.HISTCMP_CHISQR_ALT,
               "intersect": cv2.HISTCMP_INTERSECT, "bhattacharyya": cv2.HISTCMP_BHATTACHARYYA,
               "hellinger": cv2.HISTCMP_HELLINGER}
 
-_WINDOWS = (15, 23, 31)      # refinement patch sides; a region gets the smallest >= its box + 4 px
+_WIN = 21                    # side of the refinement patch around a region's centre (working px)
 _MAX_MOVE_PX = 1.5           # refinement may move a patch at most this far from the coarse prediction
 _COARSE_TOL_PX = 3.0         # least tolerance of the coarse fit on box centres (working px)
 _PC_WIDTH = 240              # width of the images for the phase-correlation prediction
@@ -98,17 +98,20 @@ _LK_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.003)
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-10)
 
 
-def hist_similarity(h0: np.ndarray, h1: np.ndarray, method: str) -> float:
-    """``cv2.compareHist`` of two L1-normalised float32 histograms as a similarity (1 = identical),
-    converted as the module docstring's table says."""
-    d = cv2.compareHist(h0, h1, _CV_METHOD[method])
+def _similarity(d, method: str):
+    """A ``cv2.compareHist`` result (scalar or array) -> similarity, as the module docstring says."""
     if method == "chisqr":
         return 1.0 - d / 4.0
     if method == "bhattacharyya":
         return 1.0 - d * d
     if method == "hellinger":
         return 1.0 - d
-    return float(d)            # correl, intersect
+    return d                   # correl, intersect
+
+
+def hist_similarity(h0: np.ndarray, h1: np.ndarray, method: str) -> float:
+    """``cv2.compareHist`` of two L1-normalised float32 histograms as a similarity (1 = identical)."""
+    return float(_similarity(cv2.compareHist(h0, h1, _CV_METHOD[method]), method))
 
 
 @dataclass
@@ -166,6 +169,7 @@ class EdgesGroundSpeed(Pipeline):
     def reset(self) -> None:
         self._prev: _FrameState | None = None
         self._last: np.ndarray | None = None     # last fitted similarity (2x3, levelled ideal working px)
+        self._last_dt = 0.0                       # its frame interval
 
     # -- the step ----------------------------------------------------------------------------
     def step(self, frame: Frame) -> GroundSpeedResult:
@@ -225,6 +229,7 @@ class EdgesGroundSpeed(Pipeline):
                           altitude=self.context.altitude_for(frame))
         prev, self._prev = self._prev, cur
         last, self._last = self._last, None
+        last_dt = self._last_dt
         if prev is None or prev.size != cur.size:
             res.note = "first frame: nothing to compare with yet"
             timer.lap("histogram")
@@ -242,7 +247,7 @@ class EdgesGroundSpeed(Pipeline):
             attempts = ["phasecorr"]
         out = None
         for how in attempts:
-            pred = self._prediction(how, last, prev, cur)
+            pred = self._prediction(how, last, last_dt, prev, cur, camw)
             if pred is None:
                 continue
             pairs = self._match(prev, cur, u_prev @ pred[:, :2].T + pred[:, 2], u_cur, gate)
@@ -271,6 +276,7 @@ class EdgesGroundSpeed(Pipeline):
             return res
         n_in = int(res.inliers.sum())
         self._last = M
+        self._last_dt = cur.t - prev.t
         res.n_points = n_in
         res.quality = quality_0_255(n_in, total)
         t = M[:, 2]
@@ -320,13 +326,17 @@ class EdgesGroundSpeed(Pipeline):
                 break
         return np.array(boxes, np.float64).reshape(-1, 4), kept
 
-    def _prediction(self, how: str, last: np.ndarray | None, prev: _FrameState,
-                    cur: _FrameState) -> np.ndarray | None:
+    def _prediction(self, how: str, last: np.ndarray | None, last_dt: float, prev: _FrameState,
+                    cur: _FrameState, camw: CameraModel) -> np.ndarray | None:
         """The predicted similarity (2x3, levelled ideal working px) from the previous frame to this."""
         if how == "none":
             return np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
         if how == "previous":
-            return last
+            if last is None:
+                return None
+            dt = cur.t - prev.t
+            k = dt / last_dt if dt > 0 and last_dt > 0 else 1.0    # constant velocity
+            return np.column_stack((last[:, :2], last[:, 2] * k))
         for st in (prev, cur):
             if st.low is None:
                 w, h = st.size
@@ -335,11 +345,14 @@ class EdgesGroundSpeed(Pipeline):
                                     interpolation=cv2.INTER_AREA).astype(np.float32)
                 st.low -= float(st.low.mean())
         (dx, dy), resp = cv2.phaseCorrelate(prev.low, cur.low)
-        f = cur.size[0] / cur.low.shape[1]
         A = last[:, :2] if last is not None else np.eye(2)
         if resp < _PC_MIN_RESPONSE:
             return np.column_stack((A, last[:, 2])) if last is not None else np.column_stack((A, np.zeros(2)))
-        return np.column_stack((A, np.array([dx * f, dy * f])))
+        # the image shift, taken at the principal point, into levelled ideal pixels
+        f = cur.size[0] / cur.low.shape[1]
+        pp = np.array([[camw.cx, camw.cy]])
+        t = _ideal(pp + (dx * f, dy * f), camw, cur.level)[0] - A @ _ideal(pp, camw, prev.level)[0]
+        return np.column_stack((A, t))
 
     def _match(self, prev: _FrameState, cur: _FrameState, pred: np.ndarray, u_cur: np.ndarray,
                gate: float) -> np.ndarray:
@@ -347,12 +360,18 @@ class EdgesGroundSpeed(Pipeline):
         n0, n1 = len(prev.boxes), len(cur.boxes)
         if n0 == 0 or n1 == 0:
             return np.zeros((0, 2), int)
-        d2 = ((pred[:, None, :] - u_cur[None, :, :]) ** 2).sum(-1)
+        a, c = pred.astype(np.float32), u_cur.astype(np.float32)
+        d2 = a[:, 0:1] - c[:, 0]           # in place: big temporaries are slow here
+        d2 *= d2
+        dy = a[:, 1:2] - c[:, 1]
+        dy *= dy
+        d2 += dy
         ii, jj = np.nonzero(d2 <= gate * gate)
         S = np.full((n0, n1), -np.inf)
         method = self.params["hist_method"]
-        h0, h1 = prev.hists, cur.hists
-        S[ii, jj] = [hist_similarity(h0[i], h1[j], method) for i, j in zip(ii.tolist(), jj.tolist())]
+        h0, h1, cmp, m = prev.hists, cur.hists, cv2.compareHist, _CV_METHOD[method]
+        d = np.array([cmp(h0[i], h1[j], m) for i, j in zip(ii.tolist(), jj.tolist())], np.float64)
+        S[ii, jj] = _similarity(d, method)
         best_j = S.argmax(axis=1)
         best_i = S.argmax(axis=0)
         i = np.arange(n0)
@@ -376,7 +395,8 @@ class EdgesGroundSpeed(Pipeline):
             pts1 = cur.centres[pairs[:, 1]].copy()
             keep = np.flatnonzero(inl_c)
             pred = _from_ideal(u_prev[pairs[keep, 0]] @ Mc[:, :2].T + Mc[:, 2], camw, cur.level)
-            q1, ok = _refine(prev.blur, cur.blur, pts0[keep], prev.boxes[pairs[keep, 0]], pred)
+            q0, q1, ok = _refine(prev.blur, cur.blur, pts0[keep], pred)
+            pts0[keep[ok]] = q0[ok]
             pts1[keep[ok]] = q1[ok]
             valid = np.zeros(n, bool)
             valid[keep[ok]] = True
@@ -398,33 +418,59 @@ class EdgesGroundSpeed(Pipeline):
         return out
 
 
-def _refine(A: np.ndarray, B: np.ndarray, c0: np.ndarray, boxes: np.ndarray,
-            pred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sub-pixel position in B of the patch of A around each c0 (working px), from ``pred``.
+def _refine(A: np.ndarray, B: np.ndarray, c0: np.ndarray, pred: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sub-pixel motion of the _WIN x _WIN patch of A around each integer point c0 (working px).
 
-    Single-level Lucas-Kanade (iterative gradient template alignment), one call per patch size;
-    the patch side is the smallest of _WINDOWS that covers the region's box plus 2 px a side."""
+    Single-level Lucas-Kanade (iterative gradient-based template alignment; one C call for all
+    patches) started at ``pred``. A translation-only alignment of a patch that also rotates or
+    scales measures the motion of the patch's *gradient-weighted centre*
+    c0 + G^-1 sum(g g^T (x - c0)) (G = sum g g^T, the structure tensor), not of its geometric
+    centre: with 2 % zoom and texture on one side of a patch that is 0.1 px. So the measured
+    displacement is attached to that point. Returns (points in A, points in B, trustworthy):
+    tracked, enough texture, moved at most _MAX_MOVE_PX from the prediction."""
     n = len(c0)
-    q1 = pred.astype(np.float64).copy()
     ok = np.zeros(n, bool)
+    q0 = np.asarray(c0, np.float64).reshape(-1, 2).copy()
+    q1 = np.asarray(pred, np.float64).reshape(-1, 2).copy()
     if n == 0:
-        return q1, ok
-    need = boxes[:, 2:].max(1) + 4
-    which = np.searchsorted(np.array(_WINDOWS), need)
-    which = np.minimum(which, len(_WINDOWS) - 1)
-    for k, win in enumerate(_WINDOWS):
-        sel = np.flatnonzero(which == k)
-        if len(sel) == 0:
-            continue
-        p0 = c0[sel].astype(np.float32).reshape(-1, 1, 2)
-        p1 = pred[sel].astype(np.float32).reshape(-1, 1, 2)
-        nxt, st, _ = cv2.calcOpticalFlowPyrLK(A, B, p0, p1, winSize=(win, win), maxLevel=0,
-                                              criteria=_LK_CRITERIA, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
-        nxt = nxt.reshape(-1, 2).astype(np.float64)
-        good = (st.reshape(-1) == 1) & (np.abs(nxt - pred[sel]).max(1) <= _MAX_MOVE_PX)
-        q1[sel] = nxt
-        ok[sel] = good
-    return q1, ok
+        return q0, q1, ok
+    h = _WIN // 2
+    hgt, wid = A.shape
+    ic = np.round(q0).astype(np.intp)
+    inside = (ic[:, 0] > h) & (ic[:, 1] > h) & (ic[:, 0] < wid - h - 1) & (ic[:, 1] < hgt - h - 1)
+    sel = np.flatnonzero(inside)
+    if len(sel) == 0:
+        return q0, q1, ok
+    ic = ic[sel]
+    p0 = ic.astype(np.float32).reshape(-1, 1, 2)
+    p1 = q1[sel].astype(np.float32).reshape(-1, 1, 2)
+    nxt, st, _ = cv2.calcOpticalFlowPyrLK(A, B, p0, p1, winSize=(_WIN, _WIN), maxLevel=0,
+                                          criteria=_LK_CRITERIA, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+    nxt = nxt.reshape(-1, 2).astype(np.float64)
+    # gradient-weighted centre of each patch (Scharr derivatives, as the LK tracker uses)
+    k = np.arange(-h, h + 1)
+    off = (k[:, None] * wid + k[None, :]).ravel()
+    X = np.tile(k, 2 * h + 1).astype(np.float32)
+    Y = np.repeat(k, 2 * h + 1).astype(np.float32)
+    idx = (ic[:, 1] * wid + ic[:, 0])[:, None] + off[None, :]
+    gx = cv2.Scharr(A, cv2.CV_16S, 1, 0).reshape(-1).take(idx).astype(np.float32)
+    gy = cv2.Scharr(A, cv2.CV_16S, 0, 1).reshape(-1).take(idx).astype(np.float32)
+    gxx, gxy, gyy = gx * gx, gx * gy, gy * gy
+    sxx, sxy, syy = gxx.sum(1), gxy.sum(1), gyy.sum(1)
+    vx = gxx @ X + gxy @ Y
+    vy = gxy @ X + gyy @ Y
+    det = sxx * syy - sxy * sxy
+    good = det > 1e-6 * (sxx + syy) ** 2 + 1e-12
+    with np.errstate(divide="ignore", invalid="ignore"):
+        shift = np.column_stack(((syy * vx - sxy * vy) / det, (sxx * vy - sxy * vx) / det))
+    shift[~good] = 0.0
+    np.clip(shift, -h, h, out=shift)
+    q0[sel] = ic + shift
+    q1[sel] = nxt + shift
+    ok[sel] = good & (st.reshape(-1) == 1) & (np.abs(nxt - p1.reshape(-1, 2)).max(1) <= _MAX_MOVE_PX) \
+        & np.isfinite(nxt).all(1)
+    return q0, q1, ok
 
 
 def _normalize(cam: CameraModel, pts: np.ndarray) -> np.ndarray:

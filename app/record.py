@@ -1,0 +1,940 @@
+"""Record a run to a Rerun file (``.rrd``) and serve recordings for review.
+
+Entity layout (DESIGN.md "Rerun entity layout"); every per-frame entity is logged on both
+timelines, ``frame`` (sequence: the source's frame index) and ``time`` (duration: ``Frame.t``,
+seconds of the video). The wall-clock ``log_time`` timeline is switched off so that a recording
+depends only on its input.
+
+============================  ====================================================================
+``camera/image``              the frame: JPEG ``EncodedImage`` (``jpeg_quality``, every
+                              ``image_every``-th frame), or a ``VideoFrameReference`` into
+                              ``assets/video`` (the source's own bytes, see *Video*)
+``camera/overlay/velocity``   ``Arrows2D``: the vehicle velocity from the principal point (below)
+``camera/overlay/points``     ``Points2D``: current points; class 1 = inlier, 0 = outlier
+``camera/overlay/lost``       ``Points2D``: previous positions of points lost this frame (class 2)
+``camera/overlay/tracks``     ``LineStrips2D``: one strip per track tail, label = the track id
+``camera/overlay/regions``    ``Boxes2D`` (edges): the edge regions, x/y/w/h (class 3)
+``camera/overlay/matches``    ``LineStrips2D`` (edges): previous -> current centre of each match
+``camera/overlay``            static ``AnnotationContext`` naming and colouring those classes
+``world``                     static ``ViewCoordinates.RBD``: the synthetic-scene world axes of
+                              app/synth.py (X right, Y back = image-down at yaw 0, Z down)
+``world/camera``              static ``Pinhole`` (camera model, image plane at the altitude) and a
+                              ``Transform3D`` per frame: centre at ``(x, y, -altitude)`` with
+                              ``x, y`` dead-reckoned from the estimated velocity, rotation
+                              ``yaw_matrix(yaw) @ level_from_camera(roll, pitch)`` (telemetry; yaw
+                              integrated from the estimated yaw rate when telemetry has none)
+``world/velocity``            ``Arrows3D`` from the camera centre, metres travelled in
+                              ``arrow_seconds`` (world axes; z = -climb)
+``metrics/*``                 ``Scalars``: ``speed_mps``, ``heading_deg`` (frames with an
+                              estimate), ``quality``, ``n_points`` (every frame)
+``session/preset``            static ``TextDocument`` (markdown): the preset file (schema,
+                              pipeline, params incl. ``--set`` overrides) in a ```json block;
+                              :func:`read_preset` parses it back
+``session/camera``            the camera model, its origin, altitude / telemetry, source
+``session/recording``         the recorder's settings, including the arrow formula
+============================  ====================================================================
+
+A default blueprint (2D camera + overlay, 3D world, time series, the session documents) is
+sent with the recording; the application id is ``"uavtune"``.
+
+Overlay entities other than the velocity arrow are logged only once a pipeline has produced
+something for them; after that, an empty batch clears them on frames without content (Rerun
+shows the latest value, so a stale overlay would otherwise stay on screen). The velocity arrow
+is logged on every frame (empty when there is no estimate).
+
+Velocity arrow (pixels). The ground-speed result is the *vehicle's* velocity over the ground in
+the (levelled) image axes, ``vx`` right, ``vy`` down, m/s, which is the opposite of the scene
+flow. It is drawn from the principal point ``(cx, cy)`` as the vehicle's displacement over
+``arrow_seconds``, projected at the ground at the frame's altitude::
+
+    vector_px = (vx_mps, vy_mps) * f_px / altitude_m * arrow_seconds
+
+with ``f_px = CameraModel.f_px`` (the mean of fx and fy) of the camera at the frame's size and
+``altitude_m`` the altitude the estimate used (``result.altitude_m``). ``f_px / altitude_m`` is
+the inverse of the ground sample distance: so at 1 s the arrow reaches the image point the
+vehicle will be above a second later. :func:`velocity_arrow_px` is that formula.
+
+Points and n_points. ``Points2D`` holds every point tracked into the frame; those of class 1
+(inliers of the motion fit) are the ones counted in the CSV's ``n_points`` when there is an
+estimate.
+
+Video. For a video source whose codec Rerun decodes (H.264, H.265, AV1, VP9; in an MP4
+container: Rerun 0.41's ``AssetVideo`` accepts only MP4 and refuses WebM/Matroska), ``video=
+"auto"`` logs the file's bytes once as a static ``AssetVideo`` and one ``VideoFrameReference``
+per frame (at the container's own presentation time of that frame) instead of re-encoding it.
+Anything else (the bundled mp4v samples, image folders, WebM) is logged as JPEG. The check is
+the fourcc OpenCV reports, confirmed by letting Rerun parse the container.
+
+Memory. Nothing is kept per frame: each frame's data goes to the RecordingStream, whose batcher
+writes to the file sink. The only large allocation is a referenced video's bytes (once).
+
+Output. The recording is written to a temporary file beside the target and renamed into place
+by ``close(ok=True)``; ``close(ok=False)`` removes it, so an interrupted run leaves no half file.
+
+Analytics (Rerun 0.41). Writing a recording from the Python SDK starts no analytics. The Rerun
+viewer processes (``rerun`` CLI: native viewer, web-viewer server) read the analytics switch
+of ``re_analytics``: off when the environment variable ``CI`` is set (to anything), or after
+``rerun analytics disable`` (``analytics_enabled: false`` in ``~/.config/rerun/analytics.json``);
+``FORCE_RERUN_ANALYTICS=1`` forces it on. There is no ``RERUN_ANALYTICS`` variable. The web
+viewer running *in the browser* has its own sender (to ``https://tel.rerun.io``) that no
+environment variable reaches. :func:`view` therefore starts the ``rerun`` process with ``CI=1``
+and serves the web viewer through a local proxy whose Content-Security-Policy only allows
+connections to this machine (which also keeps the page from fetching web fonts: it needs no
+internet). ``UAVTUNE_RERUN_ANALYTICS=1`` opts back in (no ``CI``, telemetry host allowed).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import queue
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import urllib.parse
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import cv2
+import numpy as np
+
+from pipelines.camera import CameraModel, level_from_camera, yaw_matrix
+
+from .errors import UserError
+
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
+APP_ID = "uavtune"
+DEFAULT_JPEG_QUALITY = 75
+DEFAULT_ARROW_SECONDS = 1.0
+VIDEO_MODES = ("auto", "jpeg", "reference")
+
+#: fourccs (as OpenCV reports them) of codecs the Rerun viewer decodes from an MP4 AssetVideo
+RERUN_VIDEO_FOURCCS = {
+    "avc1": "H.264", "avc3": "H.264", "h264": "H.264", "H264": "H.264", "x264": "H.264", "X264": "H.264",
+    "hev1": "H.265", "hvc1": "H.265", "hevc": "H.265", "HEVC": "H.265", "h265": "H.265", "H265": "H.265",
+    "av01": "AV1", "AV01": "AV1",
+    "vp09": "VP9", "VP90": "VP9", "vp90": "VP9",
+}
+MP4_SUFFIXES = (".mp4", ".m4v", ".mov")
+
+#: entity paths (tests and the GUI rely on them)
+E_IMAGE = "camera/image"
+E_OVERLAY = "camera/overlay"
+E_VELOCITY = "camera/overlay/velocity"
+E_POINTS = "camera/overlay/points"
+E_LOST = "camera/overlay/lost"
+E_TRACKS = "camera/overlay/tracks"
+E_REGIONS = "camera/overlay/regions"
+E_MATCHES = "camera/overlay/matches"
+E_VIDEO = "assets/video"
+E_WORLD = "world"
+E_CAMERA = "world/camera"
+E_WORLD_VELOCITY = "world/velocity"
+E_PRESET = "session/preset"
+E_CAMERA_DOC = "session/camera"
+E_RECORDING_DOC = "session/recording"
+
+# annotation classes of camera/overlay
+CLASS_OUTLIER, CLASS_INLIER, CLASS_LOST, CLASS_REGION, CLASS_MATCH = 0, 1, 2, 3, 4
+_CLASSES = [
+    (CLASS_OUTLIER, "outlier", (255, 70, 70)),
+    (CLASS_INLIER, "inlier", (60, 220, 90)),
+    (CLASS_LOST, "lost", (255, 170, 0)),
+    (CLASS_REGION, "edge region", (80, 170, 255)),
+    (CLASS_MATCH, "region match", (255, 230, 60)),
+]
+_ARROW_COLOR = (255, 40, 200)
+
+
+def _rr():
+    try:
+        import rerun as rr
+    except ImportError:  # pragma: no cover - rerun-sdk is a dependency
+        raise UserError("recording needs the rerun-sdk package (pip install rerun-sdk)") from None
+    return rr
+
+
+# -- small pure helpers --------------------------------------------------------------------------
+def velocity_arrow_px(vx_mps: float, vy_mps: float, f_px: float, altitude_m: float,
+                      arrow_seconds: float = DEFAULT_ARROW_SECONDS) -> tuple[float, float]:
+    """The velocity arrow in pixels: ``v * f_px / altitude_m * arrow_seconds`` (module docstring)."""
+    k = float(f_px) / float(altitude_m) * float(arrow_seconds)
+    return float(vx_mps) * k, float(vy_mps) * k
+
+
+def check_output_path(path: str | os.PathLike, flag: str = "--rrd") -> Path:
+    """UserError (one line) unless a file can be written at ``path``; before any processing."""
+    p = Path(path)
+    parent = p.parent if str(p.parent) else Path(".")
+    if p.is_dir():
+        raise UserError(f"{flag} {path}: is a folder, expected a file name")
+    if not parent.is_dir():
+        raise UserError(f"{flag} {path}: folder {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UserError(f"{flag} {path}: no permission to write in {parent}")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise UserError(f"{flag} {path}: the file exists and is read-only")
+    return p
+
+
+def track_colors(ids: np.ndarray) -> np.ndarray:
+    """A stable colour per track id (golden-ratio hues), uint8 RGB (N, 3)."""
+    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+    if len(ids) == 0:
+        return np.zeros((0, 3), np.uint8)
+    h = ((ids * 0.61803398875) % 1.0 * 180).astype(np.uint8)
+    hsv = np.stack([h, np.full_like(h, 200), np.full_like(h, 255)], axis=1).reshape(-1, 1, 3)
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB).reshape(-1, 3)
+
+
+def tail_track_ids(res) -> np.ndarray | None:
+    """The track id of each of ``res.tails`` (None when they cannot be told).
+
+    ``GroundSpeedResult.tails`` is a list without ids: the corners pipeline keeps tails for the
+    tracks it carries on (the inliers), in ``track_ids`` order. A ``tail_ids`` attribute, if a
+    result has one, wins. Otherwise each tail's last vertex is the current position of its
+    point, which identifies the point and hence its id."""
+    tails = list(getattr(res, "tails", []) or [])
+    if not tails:
+        return np.zeros((0,), np.int64)
+    explicit = getattr(res, "tail_ids", None)
+    if explicit is not None and len(explicit) == len(tails):
+        return np.asarray(explicit, np.int64)
+    ids = np.asarray(getattr(res, "track_ids", []), np.int64).reshape(-1)
+    pts = np.asarray(getattr(res, "points", np.zeros((0, 2))), np.float64).reshape(-1, 2)
+    if len(ids) == len(tails):
+        return ids
+    if len(ids) != len(pts) or len(ids) == 0:
+        return None
+    last = np.array([np.asarray(t, np.float64).reshape(-1, 2)[-1] for t in tails])
+    d = np.abs(last[:, None, :] - pts[None, :, :]).max(axis=2)
+    j = d.argmin(axis=1)
+    if np.all(d[np.arange(len(tails)), j] < 1e-3) and len(set(j.tolist())) == len(j):
+        return ids[j]
+    inl = np.asarray(getattr(res, "inliers", []), bool).reshape(-1)
+    if len(inl) == len(ids) and int(inl.sum()) == len(tails):
+        return ids[inl]
+    return None
+
+
+def strips_array(strips: list[np.ndarray]):
+    """LineStrip2D components as one Arrow array, built in numpy (Rerun's own conversion goes
+    strip by strip, which costs ~5 ms per frame for a few hundred tracks)."""
+    import pyarrow as pa
+    rr = _rr()
+    dtype = rr.components.LineStrip2DBatch._ARROW_DATATYPE
+    lens = np.fromiter((len(s) for s in strips), np.int32, len(strips))
+    offsets = np.zeros(len(strips) + 1, np.int32)
+    np.cumsum(lens, out=offsets[1:])
+    flat = (np.concatenate([np.asarray(s, np.float32).reshape(-1, 2) for s in strips]) if strips
+            else np.zeros((0, 2), np.float32)).reshape(-1)
+    inner = pa.FixedSizeListArray.from_arrays(pa.array(flat, pa.float32()), 2)
+    return pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), inner).cast(dtype)
+
+
+def video_fourcc(path: str) -> str | None:
+    cap = cv2.VideoCapture(str(path))
+    try:
+        if not cap.isOpened():
+            return None
+        v = int(cap.get(cv2.CAP_PROP_FOURCC))
+    finally:
+        cap.release()
+    if v <= 0:
+        return None
+    return bytes((v >> (8 * i)) & 0xFF for i in range(4)).decode("latin-1")
+
+
+def probe_video(path: str) -> tuple[bool, str, Any]:
+    """(usable as AssetVideo, why, (asset, frame timestamps in ns) or None)."""
+    rr = _rr()
+    fcc = video_fourcc(path)
+    codec = RERUN_VIDEO_FOURCCS.get(fcc or "")
+    if codec is None:
+        return False, f"codec {fcc!r} is not one Rerun decodes (H.264, H.265, AV1, VP9)", None
+    if Path(path).suffix.lower() not in MP4_SUFFIXES:
+        return False, f"{codec} in a {Path(path).suffix or 'suffix-less'} container (Rerun 0.41 reads MP4 only)", None
+    try:
+        asset = rr.AssetVideo(path=str(path))
+        ts = np.asarray(asset.read_frame_timestamps_nanos(), np.int64)
+    except Exception as e:  # rerun reports unsupported codecs/containers as RuntimeError
+        return False, f"Rerun cannot read the video ({str(e).splitlines()[0]})", None
+    if len(ts) == 0:
+        return False, "Rerun finds no frames in the video", None
+    return True, f"{codec} ({fcc}) referenced as AssetVideo", (asset, ts)
+
+
+def _json_block(obj: Any) -> str:
+    return "```json\n" + (obj if isinstance(obj, str) else json.dumps(obj, indent=2, default=str)).rstrip("\n") + "\n```\n"
+
+
+def extract_json_block(markdown: str) -> Any:
+    """The first ```json block of a markdown text, parsed."""
+    start = markdown.find("```json")
+    if start < 0:
+        raise ValueError("no ```json block")
+    start = markdown.index("\n", start) + 1
+    end = markdown.index("```", start)
+    return json.loads(markdown[start:end])
+
+
+# -- recording -----------------------------------------------------------------------------------
+@dataclass
+class FrameContext:
+    """What a family logger gets for one frame."""
+    rec: Any
+    frame: Any
+    camera: CameraModel              # for the frame's size
+    altitude_m: float | None          # telemetry / fixed altitude of this frame
+    arrow_seconds: float
+    seen: set                         # overlay entities that had content at least once
+    motion: dict = field(default_factory=dict)   # filled by the logger: v_level (3,), dt_s, yaw_rate_dps
+
+    def log_overlay(self, entity: str, archetype_or_none, empty_factory: Callable[[], Any]) -> None:
+        """Log content, or an empty batch to clear an entity that had content before."""
+        if archetype_or_none is not None:
+            self.rec.log(entity, archetype_or_none)
+            self.seen.add(entity)
+        elif entity in self.seen:
+            self.rec.log(entity, empty_factory())
+
+
+def _log_groundspeed(ctx: FrameContext, res) -> None:
+    """Overlay and metrics of a GroundSpeedResult. A non-empty batch of an entity always sets the
+    same components, and an empty one is logged with ``clear_unset=True``, so that no component
+    of an earlier frame (labels, classes) carries over to another frame's geometry."""
+    rr = _rr()
+    rec, cam = ctx.rec, ctx.camera
+    empty2 = np.zeros((0, 2), np.float32)
+    # velocity arrow: every frame (empty without an estimate)
+    alt = res.altitude_m if getattr(res, "altitude_m", None) else ctx.altitude_m
+    if res.ok and alt:
+        vec = velocity_arrow_px(res.vx_mps, res.vy_mps, cam.f_px, alt, ctx.arrow_seconds)
+        rec.log(E_VELOCITY, rr.Arrows2D.from_fields(
+            origins=[[cam.cx, cam.cy]], vectors=[vec], colors=[_ARROW_COLOR],
+            radii=[max(1.5, cam.width / 400)], labels=[f"{res.speed_mps:.2f} m/s, {res.heading_deg:.0f}°"]))
+    else:
+        rec.log(E_VELOCITY, rr.Arrows2D.from_fields(clear_unset=True, vectors=empty2))
+
+    pts = np.asarray(res.points, np.float32).reshape(-1, 2)
+    inl = np.asarray(res.inliers, bool).reshape(-1)
+    cls = np.where(inl, CLASS_INLIER, CLASS_OUTLIER) if len(inl) == len(pts) else np.full(len(pts), CLASS_OUTLIER)
+    r_pt = [max(1.0, cam.width / 480)]
+    ctx.log_overlay(E_POINTS, rr.Points2D.from_fields(positions=pts, class_ids=cls.astype(np.uint16),
+                                                      radii=r_pt) if len(pts) else None,
+                    lambda: rr.Points2D.from_fields(clear_unset=True, positions=empty2))
+    lost = np.asarray(res.lost, np.float32).reshape(-1, 2)
+    ctx.log_overlay(E_LOST, rr.Points2D.from_fields(positions=lost, class_ids=[CLASS_LOST],
+                                                    radii=r_pt) if len(lost) else None,
+                    lambda: rr.Points2D.from_fields(clear_unset=True, positions=empty2))
+
+    tails = [np.asarray(t, np.float32).reshape(-1, 2) for t in (res.tails or [])]
+    strips = None
+    keep = [i for i, t in enumerate(tails) if len(t) >= 2]
+    if keep:
+        ids = tail_track_ids(res)
+        kw: dict[str, Any] = {"radii": [max(0.75, cam.width / 960)], "show_labels": False,
+                              "labels": [], "colors": []}
+        if ids is not None:
+            kid = ids[keep]
+            kw.update(labels=[str(int(i)) for i in kid], colors=track_colors(kid))
+        strips = rr.LineStrips2D.from_fields(strips=strips_array([tails[i] for i in keep]), **kw)
+    ctx.log_overlay(E_TRACKS, strips, lambda: rr.LineStrips2D.from_fields(clear_unset=True, strips=[]))
+
+    regions = np.asarray(res.regions, np.float32).reshape(-1, 4)
+    half = regions[:, 2:] / 2
+    ctx.log_overlay(E_REGIONS, rr.Boxes2D.from_fields(centers=regions[:, :2] + half, half_sizes=half,
+                                                      class_ids=[CLASS_REGION]) if len(regions) else None,
+                    lambda: rr.Boxes2D.from_fields(clear_unset=True, half_sizes=empty2))
+    matches = np.asarray(res.matches, np.float32).reshape(-1, 4)
+    ctx.log_overlay(E_MATCHES, rr.LineStrips2D.from_fields(strips=matches.reshape(-1, 2, 2),
+                                                           class_ids=[CLASS_MATCH]) if len(matches) else None,
+                    lambda: rr.LineStrips2D.from_fields(clear_unset=True, strips=[]))
+
+    # metrics
+    if res.ok:
+        rec.log("metrics/speed_mps", rr.Scalars(res.speed_mps))
+        rec.log("metrics/heading_deg", rr.Scalars(res.heading_deg))
+        climb = res.climb_mps or 0.0
+        ctx.motion.update(v_level=np.array([res.vx_mps, res.vy_mps, -climb]), dt_s=res.dt_s)
+    rec.log("metrics/quality", rr.Scalars(float(res.quality)))
+    rec.log("metrics/n_points", rr.Scalars(float(res.n_points)))
+    if res.yaw_rate_dps is not None and res.dt_s:
+        ctx.motion.update(yaw_rate_dps=res.yaw_rate_dps, dt_s=res.dt_s)
+
+
+def _groundspeed_views():
+    import rerun.blueprint as rrb
+    return [rrb.TimeSeriesView(origin="metrics/speed_mps", name="speed (m/s)"),
+            rrb.TimeSeriesView(origin="metrics/heading_deg", name="heading (deg)"),
+            rrb.TimeSeriesView(origin="metrics", contents=["$origin/quality", "$origin/n_points"],
+                               name="quality / points")]
+
+
+@dataclass(frozen=True)
+class Family:
+    """How one result family is recorded: per-frame logger and its metric views."""
+    log: Callable[[FrameContext, Any], None]
+    views: Callable[[], list]
+    overlay_entities: tuple[str, ...]
+
+
+def _generic_views():
+    import rerun.blueprint as rrb
+    return [rrb.TimeSeriesView(origin="metrics", name="metrics")]
+
+
+#: pipeline-name prefix -> Family (runway adds camera/overlay/runway LineStrips2D; neighbours
+#: Boxes2D detections and world/neighbours Points3D)
+FAMILIES: dict[str, Family] = {
+    "groundspeed.": Family(_log_groundspeed, _groundspeed_views,
+                           (E_VELOCITY, E_POINTS, E_LOST, E_TRACKS, E_REGIONS, E_MATCHES)),
+}
+_GENERIC = Family(lambda ctx, res: None, _generic_views, ())
+
+
+def family_for(pipeline_name: str) -> Family | None:
+    for prefix, fam in FAMILIES.items():
+        if pipeline_name == prefix or pipeline_name.startswith(prefix):
+            return fam
+    return None
+
+
+def _blueprint(family: Family):
+    import rerun.blueprint as rrb
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial2DView(origin="camera", name="camera + overlay"),
+            rrb.Vertical(
+                rrb.Spatial3DView(origin="world", name="world"),
+                rrb.Tabs(*family.views(), rrb.TextDocumentView(origin="session", name="preset / camera")),
+                row_shares=[3, 2]),
+            column_shares=[3, 2]),
+        collapse_panels=True)
+
+
+class Recorder:
+    """Streams one run into a ``.rrd`` file: ``log(frame, result)`` per frame, then ``close(ok)``.
+
+    Parameters: ``params`` (what the pipeline runs with; default ``session.params``),
+    ``jpeg_quality`` 1..100, ``image_every`` N >= 1 (JPEG frames only: log the image of every
+    Nth logged frame; overlays, poses and metrics are logged on every frame), ``video`` "auto" |
+    "jpeg" | "reference" (see the module docstring), ``arrow_seconds`` > 0 (velocity arrows),
+    ``threaded`` (log from a background thread, see :meth:`log`; the counters ``frames``,
+    ``images``, ``image_bytes`` are final after ``close``), ``queue_size`` (frames in flight).
+    The output path is checked first (UserError, one line). Uses its own
+    ``rr.RecordingStream``, never the global one, so the GUI can record while it is showing.
+    """
+
+    def __init__(self, session, path: str | os.PathLike, *, params: dict[str, Any] | None = None,
+                 jpeg_quality: int = DEFAULT_JPEG_QUALITY, image_every: int = 1, video: str = "auto",
+                 arrow_seconds: float = DEFAULT_ARROW_SECONDS, threaded: bool = True, queue_size: int = 4):
+        self.path = check_output_path(path)
+        if isinstance(jpeg_quality, bool) or not isinstance(jpeg_quality, (int, np.integer)) or not 1 <= jpeg_quality <= 100:
+            raise UserError(f"jpeg_quality = {jpeg_quality!r}: expected an integer 1..100")
+        if isinstance(image_every, bool) or not isinstance(image_every, (int, np.integer)) or image_every < 1:
+            raise UserError(f"image_every = {image_every!r}: expected an integer >= 1")
+        if video not in VIDEO_MODES:
+            raise UserError(f"video = {video!r}: expected one of {', '.join(VIDEO_MODES)}")
+        if not (isinstance(arrow_seconds, (int, float)) and math.isfinite(arrow_seconds) and arrow_seconds > 0):
+            raise UserError(f"arrow_seconds = {arrow_seconds!r}: expected a number > 0")
+        rr = _rr()
+        self.session = session
+        self.params = dict(session.params if params is None else params)
+        self.jpeg_quality = int(jpeg_quality)
+        self.image_every = int(image_every)
+        self.arrow_seconds = float(arrow_seconds)
+        self.family = family_for(session.pipeline_name) or _GENERIC
+        self.frames = 0
+        self.images = 0
+        self.image_bytes = 0
+        self._seen: set[str] = set()
+        self._closed = False
+        self._cams: dict[tuple[int, int], CameraModel] = {}
+        self._pos = np.zeros(2)
+        self._yaw_int = 0.0
+        self._pinhole_size: tuple[int, int] | None = None
+        self._error: BaseException | None = None
+        self._queue: queue.Queue | None = None
+        self._worker: threading.Thread | None = None
+
+        # video referencing
+        self.image_mode, self.video_note, self._video_ts = "jpeg", "", None
+        src = session.source
+        asset = None
+        if getattr(src, "kind", "") == "video" and video != "jpeg":
+            ok, why, got = probe_video(src.path)
+            if ok:
+                self.image_mode = "video"
+                asset, self._video_ts = got
+            elif video == "reference":
+                raise UserError(f"{src.path}: cannot be referenced as video: {why}")
+            self.video_note = why
+        elif video == "reference":
+            raise UserError(f"{getattr(src, 'path', src)}: video='reference' needs a video source")
+
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
+        os.close(fd)
+        self._tmp = Path(tmp)
+        try:
+            self.rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4())
+            self.rec.set_log_time_enabled(False)
+            self.rec.set_log_tick_enabled(False)
+            self.rec.save(self._tmp, default_blueprint=_blueprint(self.family))
+            self._log_static(asset)
+        except BaseException:
+            self._discard()
+            raise
+        if threaded:
+            self._queue = queue.Queue(maxsize=max(1, int(queue_size)))
+            self._worker = threading.Thread(target=self._work, name="uavtune-recorder", daemon=True)
+            self._worker.start()
+
+    # -- static part -----------------------------------------------------------------------------
+    def _log_static(self, asset) -> None:
+        rr = _rr()
+        from .presets import preset_to_json
+        s = self.session
+        rec = self.rec
+        name = f"{s.pipeline_name} on {s.inputs.source or getattr(s.source, 'spec', '')}"
+        rec.send_recording_name(name)
+        preset_text = preset_to_json(s.pipeline_name, self.params, s.preset_note or f"recorded by uavtune: {name}")
+        rec.log(E_PRESET, rr.TextDocument(
+            f"# Preset used for this recording\n\nPipeline `{s.pipeline_name}`; the block below is a preset "
+            f"file (save it as .json and load it with --preset).\n\n" + _json_block(preset_text),
+            media_type=rr.MediaType.MARKDOWN), static=True)
+        cam = s.camera
+        cam_doc = {"camera_model": {"width": cam.width, "height": cam.height, "fx": cam.fx, "fy": cam.fy,
+                                    "cx": cam.cx, "cy": cam.cy, "dist": [float(v) for v in cam.dist]},
+                   "camera": s.camera_desc, "hfov_deg": cam.hfov_deg, "altitude_m": s.altitude,
+                   "telemetry": s.inputs.telemetry, "source": s.inputs.source or getattr(s.source, "spec", None)}
+        rec.log(E_CAMERA_DOC, rr.TextDocument("# Camera and inputs\n\n" + _json_block(cam_doc),
+                                              media_type=rr.MediaType.MARKDOWN), static=True)
+        import rerun
+        rec_doc = {"image": self.image_mode, "video_note": self.video_note, "jpeg_quality": self.jpeg_quality,
+                   "image_every": self.image_every, "arrow_seconds": self.arrow_seconds,
+                   "velocity_arrow_px": "(vx_mps, vy_mps) * f_px / altitude_m * arrow_seconds, from (cx, cy)",
+                   "f_px": cam.f_px, "rerun_sdk": getattr(rerun, "__version__", "?"),
+                   "world_axes": "X right, Y back (image-down at yaw 0), Z down (app/synth.py)"}
+        rec.log(E_RECORDING_DOC, rr.TextDocument("# Recording settings\n\n" + _json_block(rec_doc),
+                                                 media_type=rr.MediaType.MARKDOWN), static=True)
+        rec.log(E_OVERLAY, rr.AnnotationContext([rr.AnnotationInfo(id=i, label=l, color=c) for i, l, c in _CLASSES]),
+                static=True)
+        rec.log(E_WORLD, rr.ViewCoordinates.RBD, static=True)
+        if asset is not None:
+            rec.log(E_VIDEO, asset, static=True)
+
+    def _camera(self, w: int, h: int) -> CameraModel:
+        cam = self._cams.get((w, h))
+        if cam is None:
+            cam = self._cams[(w, h)] = self.session.camera.for_size(w, h)
+        return cam
+
+    # -- per frame -------------------------------------------------------------------------------
+    def log(self, frame, result) -> None:
+        """Record one frame and its result. Threaded (the default): hands them to the recorder's
+        thread through a bounded queue (at most ``queue_size`` frames wait; the caller must not
+        modify the frame or the result afterwards) so that JPEG encoding and logging overlap the
+        next ``pipeline.step``. An error in that thread is raised here or by ``close``."""
+        if self._closed:
+            raise RuntimeError("Recorder.log after close")
+        if self._error is not None:
+            raise self._error
+        if self._queue is None:
+            self._log_now(frame, result)
+            return
+        while True:
+            try:
+                self._queue.put((frame, result), timeout=0.5)
+                return
+            except queue.Full:
+                if self._error is not None:
+                    raise self._error from None
+                if not self._worker.is_alive():
+                    raise RuntimeError("the recorder thread has stopped") from None
+
+    def _work(self) -> None:
+        q = self._queue
+        while True:
+            item = q.get()
+            if item is None:
+                return
+            if self._error is not None:
+                continue                       # drain: the run will fail at the next log/close
+            try:
+                self._log_now(*item)
+            except BaseException as e:         # noqa: BLE001 - re-raised in the caller's thread
+                self._error = e
+
+    def _log_now(self, frame, result) -> None:
+        rr = _rr()
+        rec = self.rec
+        rec.set_time("frame", sequence=int(frame.index))
+        rec.set_time("time", duration=float(frame.t))
+        h, w = frame.image.shape[:2]
+        cam = self._camera(w, h)
+        tel = frame.telemetry
+        alt = tel.altitude_m if tel is not None and tel.altitude_m is not None else self.session.altitude
+        if alt is None:
+            alt = getattr(result, "altitude_m", None)
+
+        # image
+        if self.image_mode == "video":
+            ts = self._video_ts
+            if 0 <= frame.index < len(ts):
+                rec.log(E_IMAGE, rr.VideoFrameReference(nanoseconds=int(ts[frame.index]), video_reference=E_VIDEO))
+            else:
+                rec.log(E_IMAGE, rr.VideoFrameReference(seconds=float(frame.t), video_reference=E_VIDEO))
+        elif self.frames % self.image_every == 0:
+            ok, jpg = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+            if ok:
+                rec.log(E_IMAGE, rr.EncodedImage(contents=jpg, media_type="image/jpeg"))
+                self.images += 1
+                self.image_bytes += int(jpg.size)
+
+        # overlay + metrics of the family
+        ctx = FrameContext(rec, frame, cam, alt, self.arrow_seconds, self._seen)
+        self.family.log(ctx, result)
+
+        # camera pose
+        if self._pinhole_size != (w, h):
+            rec.log(E_CAMERA, rr.Pinhole(image_from_camera=cam.K, resolution=[w, h],
+                                         image_plane_distance=float(alt) if alt else None), static=True)
+            self._pinhole_size = (w, h)
+        m = ctx.motion
+        if tel is not None and tel.yaw_deg is not None:
+            yaw = float(tel.yaw_deg)
+        else:
+            if m.get("yaw_rate_dps") is not None and m.get("dt_s"):
+                self._yaw_int += float(m["yaw_rate_dps"]) * float(m["dt_s"])
+            yaw = self._yaw_int
+        Ryaw = yaw_matrix(yaw)
+        v_world = None
+        if m.get("v_level") is not None:
+            v_world = Ryaw @ np.asarray(m["v_level"], np.float64)
+            if m.get("dt_s"):
+                self._pos = self._pos + v_world[:2] * float(m["dt_s"])
+        roll = tel.roll_deg if tel is not None and tel.roll_deg is not None else 0.0
+        pitch = tel.pitch_deg if tel is not None and tel.pitch_deg is not None else 0.0
+        R = Ryaw @ level_from_camera(roll, pitch)
+        centre = [float(self._pos[0]), float(self._pos[1]), -float(alt) if alt else 0.0]
+        rec.log(E_CAMERA, rr.Transform3D(translation=centre, mat3x3=R))
+        if v_world is not None:
+            rec.log(E_WORLD_VELOCITY, rr.Arrows3D.from_fields(origins=[centre],
+                                                              vectors=[v_world * self.arrow_seconds],
+                                                              colors=[_ARROW_COLOR]))
+        else:
+            rec.log(E_WORLD_VELOCITY, rr.Arrows3D.from_fields(clear_unset=True, vectors=np.zeros((0, 3), np.float32)))
+        self.frames += 1
+
+    # -- end -------------------------------------------------------------------------------------
+    def _discard(self) -> None:
+        try:
+            self._tmp.unlink()
+        except FileNotFoundError:
+            pass
+
+    def close(self, ok: bool = True) -> Path | None:
+        """Finish the file: flush, write the footer, rename into place (``ok``) or delete it."""
+        if self._closed:
+            return self.path if ok else None
+        self._closed = True
+        if self._worker is not None:
+            self._queue.put(None)
+            self._worker.join()
+        if self._error is not None:
+            ok = False
+        try:
+            self.rec.flush()
+            self.rec.disconnect()      # drops the file sink: writes the footer and closes the file
+        finally:
+            if ok:
+                os.chmod(self._tmp, 0o666 & ~_UMASK)     # mkstemp made it 0600
+                os.replace(self._tmp, self.path)
+            else:
+                self._discard()
+        if self._error is not None:
+            raise self._error
+        return self.path if ok else None
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(exc_type is None)
+
+
+@dataclass
+class RecordSummary:
+    path: Path | None
+    frames: int
+    estimates: int
+    images: int
+    image_bytes: int
+    file_bytes: int
+    seconds: float
+    cancelled: bool = False
+    image_mode: str = "jpeg"
+
+
+def record_session(session, path: str | os.PathLike, params: dict[str, Any] | None = None,
+                   progress: Callable[[int, int], Any] | None = None, **options) -> RecordSummary:
+    """Run the whole source through a fresh pipeline (``params`` or the session's) and record it.
+
+    ``progress(done, total)`` is called after every frame (``total`` is ``len(source)``, which
+    may be an estimate for some containers); returning ``False`` cancels: the partial file is
+    removed and the summary says ``cancelled``. ``options`` go to :class:`Recorder`."""
+    t0 = time.perf_counter()
+    rec = Recorder(session, path, params=params, **options)
+    pipe = session.make_pipeline(rec.params)
+    total = len(session.source)
+    n = n_est = 0
+    ok = cancelled = False
+    try:
+        for frame in session.frames():
+            res = pipe.step(frame)
+            rec.log(frame, res)
+            n += 1
+            n_est += bool(getattr(res, "ok", False))
+            if progress is not None and progress(n, max(total, n)) is False:
+                cancelled = True
+                break
+        ok = not cancelled
+    finally:
+        out = rec.close(ok)
+    return RecordSummary(out, n, n_est, rec.images, rec.image_bytes, out.stat().st_size if out else 0,
+                         time.perf_counter() - t0, cancelled, rec.image_mode)
+
+
+# -- reading back --------------------------------------------------------------------------------
+def read_text_document(rrd: str | os.PathLike, entity: str) -> str:
+    from rerun.chunk import RrdReader
+    want = "/" + entity.strip("/")
+    for ch in RrdReader(str(rrd)).stream():
+        if ch.entity_path == want:
+            rb = ch.to_record_batch()
+            if "TextDocument:text" in rb.schema.names:
+                return rb.column("TextDocument:text").to_pylist()[-1][0]
+    raise KeyError(f"{rrd}: no TextDocument at {entity}")
+
+
+def read_preset(rrd: str | os.PathLike):
+    """The preset a recording was made with (an :class:`app.presets.Preset`)."""
+    from .presets import parse_preset
+    text = read_text_document(rrd, E_PRESET)
+    start = text.index("```json")
+    start = text.index("\n", start) + 1
+    return parse_preset(text[start:text.index("```", start)], where=f"{rrd}:{E_PRESET}")
+
+
+# -- viewing -------------------------------------------------------------------------------------
+def analytics_opt_in() -> bool:
+    return os.environ.get("UAVTUNE_RERUN_ANALYTICS", "").strip().lower() in ("1", "true", "yes", "on")
+
+
+def viewer_env() -> dict[str, str]:
+    """Environment for a ``rerun`` process we start: analytics off (``CI`` set) unless opted in."""
+    env = dict(os.environ)
+    if not analytics_opt_in():
+        env["CI"] = env.get("CI") or "1"
+        env.pop("FORCE_RERUN_ANALYTICS", None)
+    return env
+
+
+def rerun_executable() -> str | None:
+    """The ``rerun`` CLI: the one in the rerun-sdk wheel (rerun_cli), else on PATH."""
+    try:
+        import rerun_cli
+        exe = Path(rerun_cli.__file__).parent / ("rerun.exe" if os.name == "nt" else "rerun")
+        if exe.is_file() and os.access(exe, os.X_OK):
+            return str(exe)
+    except ImportError:
+        pass
+    return shutil.which("rerun")
+
+
+def _check_rrd(file: str | os.PathLike) -> Path:
+    p = Path(file)
+    if not p.exists():
+        raise UserError(f"{file}: no such file")
+    if p.is_dir():
+        raise UserError(f"{file}: is a folder, expected a .rrd recording")
+    if not os.access(p, os.R_OK):
+        raise UserError(f"{file}: no permission to read it")
+    try:
+        from rerun.chunk import RrdReader
+        if not RrdReader(str(p)).recordings():
+            raise UserError(f"{file}: holds no Rerun recording")
+    except UserError:
+        raise
+    except Exception as e:
+        raise UserError(f"{file}: not a Rerun recording ({str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
+    return p
+
+
+def _free_port(host: str = "127.0.0.1", start: int | None = None, tries: int = 20) -> int:
+    """``start`` if free, else the next free one (start None: any free port)."""
+    candidates = [0] if start is None else list(range(start, start + tries))
+    for port in candidates:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind((host, port))
+            except OSError:
+                continue
+            return s.getsockname()[1]
+    raise UserError(f"--port {start}: this port and the next {tries - 1} are in use")
+
+
+def _csp(grpc_port: int) -> str:
+    connect = ["'self'", f"http://127.0.0.1:{grpc_port}", f"http://localhost:{grpc_port}",
+               f"ws://127.0.0.1:{grpc_port}", "blob:", "data:"]
+    if analytics_opt_in():
+        connect.append("https://tel.rerun.io")
+    return ("default-src 'self'; "
+            "script-src 'self' 'unsafe-inline' 'unsafe-eval' 'wasm-unsafe-eval' blob:; "
+            "worker-src 'self' blob:; style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; "
+            "font-src 'self' data:; connect-src " + " ".join(connect))
+
+
+class WebViewer:
+    """Rerun's bundled web viewer for one file, on 127.0.0.1, analytics off (module docstring).
+
+    A ``rerun FILE --serve-web`` child (bound to 127.0.0.1, ``CI=1``) hosts the viewer and a gRPC
+    server with the recording; a small proxy on ``port`` serves the viewer's files with a
+    Content-Security-Policy that only lets the page connect to this machine."""
+
+    def __init__(self, file: str | os.PathLike, port: int = 9090, startup_timeout: float = 30.0):
+        from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+        import urllib.request
+
+        self.file = _check_rrd(file)
+        exe = rerun_executable()
+        if exe is None:
+            raise UserError("the `rerun` viewer is not installed (pip install rerun-sdk)")
+        self.port = _free_port(start=port)
+        self.grpc_port = _free_port()
+        inner = _free_port()
+        cmd = [exe, str(self.file), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(inner),
+               "--port", str(self.grpc_port)]
+        self._errlog = tempfile.TemporaryFile()
+        self.proc = subprocess.Popen(cmd, env=viewer_env(), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                     stderr=self._errlog)
+        base = f"http://127.0.0.1:{inner}"
+        deadline = time.monotonic() + startup_timeout
+        while True:
+            if self.proc.poll() is not None:
+                self._errlog.seek(0)
+                lines = [l for l in self._errlog.read().decode("utf-8", "replace").splitlines() if l.strip()]
+                raise UserError(f"rerun viewer exited ({self.proc.returncode}): {lines[-1] if lines else 'no message'}")
+            try:
+                with urllib.request.urlopen(base + "/", timeout=1.0) as r:
+                    if r.status == 200:
+                        break
+            except OSError:
+                pass
+            if time.monotonic() > deadline:
+                self.close()
+                raise UserError(f"rerun viewer did not start within {startup_timeout:.0f} s")
+            time.sleep(0.1)
+
+        csp = _csp(self.grpc_port)
+
+        class Handler(BaseHTTPRequestHandler):
+            def do_GET(self):  # noqa: N802 - http.server API
+                try:
+                    up = urllib.request.urlopen(base + self.path, timeout=30)
+                except urllib.error.HTTPError as e:
+                    up = e
+                except OSError:
+                    self.send_error(502, "viewer not reachable")
+                    return
+                with up:
+                    self.send_response(up.status)
+                    for k in ("Content-Type", "Content-Length", "Content-Encoding", "Cache-Control"):
+                        if up.headers.get(k):
+                            self.send_header(k, up.headers[k])
+                    self.send_header("Content-Security-Policy", csp)
+                    self.end_headers()
+                    shutil.copyfileobj(up, self.wfile, 1 << 20)
+
+            def log_message(self, *a):  # quiet
+                pass
+
+        self.httpd = ThreadingHTTPServer(("127.0.0.1", self.port), Handler)
+        self.httpd.daemon_threads = True
+        self._thread = threading.Thread(target=self.httpd.serve_forever, name="uavtune-view", daemon=True)
+        self._thread.start()
+        grpc = f"rerun+http://127.0.0.1:{self.grpc_port}/proxy"
+        self.url = f"http://127.0.0.1:{self.port}/?url={urllib.parse.quote(grpc, safe='')}"
+
+    def close(self) -> None:
+        httpd = getattr(self, "httpd", None)
+        if httpd is not None:
+            httpd.shutdown()
+            httpd.server_close()
+            self.httpd = None
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._errlog.close()
+
+    def __enter__(self) -> "WebViewer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _has_display() -> bool:
+    if sys.platform.startswith("linux"):
+        return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    return True
+
+
+def view(file: str | os.PathLike, spawn: bool = False, port: int = 9090) -> int:
+    """``uavtune view FILE``: serve the web viewer on 127.0.0.1, print its URL, block until
+    Ctrl-C. ``spawn``: the native viewer instead (one-line error when it cannot start)."""
+    if spawn:
+        p = _check_rrd(file)
+        exe = rerun_executable()
+        if exe is None:
+            raise UserError("--spawn: the native Rerun viewer is not installed (pip install rerun-sdk)")
+        if not _has_display():
+            raise UserError("--spawn: no display for the native viewer (DISPLAY / WAYLAND_DISPLAY unset); "
+                            "run `uavtune view FILE` for the web viewer")
+        proc = subprocess.Popen([exe, str(p)], env=viewer_env(), stdin=subprocess.DEVNULL)
+        try:
+            rc = proc.wait()
+        except KeyboardInterrupt:
+            proc.terminate()
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+            return 0
+        if rc != 0:
+            raise UserError(f"--spawn: the native viewer exited with code {rc}")
+        return 0
+    viewer = WebViewer(file, port=port)
+    try:
+        print(f"Rerun web viewer for {viewer.file}: {viewer.url}", flush=True)
+        print("(local only, analytics off; Ctrl-C to stop)", file=sys.stderr, flush=True)
+        while viewer.proc.poll() is None:
+            time.sleep(0.5)
+        raise UserError(f"rerun viewer exited unexpectedly ({viewer.proc.returncode})")
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        viewer.close()

@@ -1,0 +1,278 @@
+"""Track filters for neighbour UAVs: the seed's nearest-UAV filter (§4.2) and a Kalman tracker.
+
+Both take per frame the detections (x1, y1, x2, y2 in frame pixels, score) and the frame time, and
+keep at most ``max_uavs`` UAVs with stable integer ids (1, 2, ... in order of confirmation).
+
+``SeedFilter`` — seeds/002 §4.2, as written:
+
+* each box goes to the UAV *closest* to it among the UAVs known from previous frames (centre
+  distance to the UAV's last box), when that distance is within ``gate_px`` (the seed says
+  "closest" without a gate; an unbounded gate would glue every box to the first UAV, so the issue's
+  gate is used);
+* several boxes may go to the same UAV in one frame ("multiple detections of the same UAV are all
+  assigned to this UAV"); the UAV takes the best-scoring of them, the others are merged away;
+* a box near no UAV becomes a new UAV, unless ``max_uavs`` are known: then it is ignored until a
+  UAV is cleared;
+* a UAV not seen for more than ``lost_timeout_s`` is cleared (1 s in the paper, 4 s on the slow
+  onboard computer); until then its last known position is kept (``seen`` = False).
+
+``KalmanTracker`` — beyond the seed: a constant-velocity Kalman filter per UAV on the box
+(cx, cy, w, h and their rates; noise scaled with the box size as ByteTrack does), Hungarian
+assignment (scipy's ``linear_sum_assignment``) on a gated cost, and ByteTrack's two stages:
+boxes scoring at least ``high`` are matched first against every track; the remaining tracks are
+then matched against the low boxes (``low`` <= score < ``high``), which can continue a track but
+never start one. Cost = centre distance / gate_px + 0.5 |log(w_det / w_pred)|; pairs farther than
+``gate_px`` from the prediction or whose widths differ by more than 2x are not allowed. A new
+track is tentative until ``min_hits`` detections; a tentative track that misses a frame is dropped
+(as in ByteTrack), a confirmed one coasts on its prediction until ``lost_timeout_s``.
+``min_hits`` applies to the seed filter too (1 = the paper: a UAV counts from its first box).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Track:
+    """One UAV as a tracker knows it. ``box`` x1, y1, x2, y2 in frame pixels."""
+    track_id: int                  # 0 while tentative (no public id yet)
+    box: np.ndarray
+    score: float
+    first_t: float
+    last_t: float
+    hits: int = 1
+    seen: bool = True              # updated by a detection in the current frame
+    det_index: int = -1            # index of that detection in the frame's list, else -1
+    confirmed: bool = False
+    # Kalman state (KalmanTracker only)
+    x: np.ndarray | None = None
+    P: np.ndarray | None = None
+
+    @property
+    def centre(self) -> np.ndarray:
+        return np.array([(self.box[0] + self.box[2]) / 2, (self.box[1] + self.box[3]) / 2])
+
+
+def _centres(boxes: np.ndarray) -> np.ndarray:
+    b = np.asarray(boxes, np.float64).reshape(-1, 4)
+    return np.column_stack(((b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2))
+
+
+class _Base:
+    def __init__(self, *, max_uavs: int = 5, gate_px: float = 60.0, lost_timeout_s: float = 1.0,
+                 min_hits: int = 1):
+        self.max_uavs = int(max_uavs)
+        self.gate_px = float(gate_px)
+        self.lost_timeout_s = float(lost_timeout_s)
+        self.min_hits = max(1, int(min_hits))
+        self.reset()
+
+    def reset(self) -> None:
+        self.tracks: list[Track] = []
+        self._next_id = 1
+        self.ignored = 0          # boxes ignored because max_uavs UAVs were known (last frame)
+        self.merged = 0           # extra boxes merged into a UAV that already had one (last frame)
+
+    def _confirm(self, tr: Track) -> None:
+        if not tr.confirmed and tr.hits >= self.min_hits:
+            tr.confirmed = True
+            tr.track_id = self._next_id
+            self._next_id += 1
+
+    def _expire(self, t: float) -> None:
+        self.tracks = [tr for tr in self.tracks if t - tr.last_t <= self.lost_timeout_s + 1e-9]
+
+    def confirmed(self) -> list[Track]:
+        """The UAVs to report: confirmed tracks (seen this frame or held until the timeout)."""
+        return sorted((tr for tr in self.tracks if tr.confirmed), key=lambda tr: tr.track_id)
+
+
+class SeedFilter(_Base):
+    """seeds/002 §4.2: nearest known UAV within a gate, else a new UAV (module docstring)."""
+
+    def update(self, boxes: np.ndarray, scores: np.ndarray, t: float) -> list[Track]:
+        boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
+        scores = np.asarray(scores, np.float64).reshape(-1)
+        self._expire(t)
+        known = list(self.tracks)                       # UAVs from previous frames
+        ref = _centres(np.array([tr.box for tr in known])) if known else np.zeros((0, 2))
+        for tr in self.tracks:
+            tr.seen = False
+            tr.det_index = -1
+        self.ignored = self.merged = 0
+        order = np.lexsort((np.arange(len(scores)), -scores))      # best box first
+        cen = _centres(boxes)
+        for i in order:
+            if len(known):
+                d = np.hypot(*(ref - cen[i]).T)
+                j = int(np.argmin(d))
+                if d[j] <= self.gate_px:
+                    tr = known[j]
+                    if tr.seen:                     # a second box of the same UAV this frame
+                        self.merged += 1
+                        continue
+                    tr.box, tr.score, tr.last_t, tr.seen, tr.det_index = boxes[i].copy(), float(scores[i]), t, True, int(i)
+                    tr.hits += 1
+                    self._confirm(tr)
+                    continue
+            # near no known UAV: a new one, or ignored at the maximum. A box close to a UAV created
+            # earlier in this same frame is a duplicate of it.
+            new = [tr for tr in self.tracks if tr not in known]
+            if new:
+                d = [math.hypot(*(tr.centre - cen[i])) for tr in new]
+                if min(d) <= self.gate_px:
+                    self.merged += 1
+                    continue
+            if len(self.tracks) >= self.max_uavs:
+                self.ignored += 1
+                continue
+            tr = Track(0, boxes[i].copy(), float(scores[i]), t, t, det_index=int(i))
+            self.tracks.append(tr)
+            self._confirm(tr)
+        return self.confirmed()
+
+
+# -- Kalman --------------------------------------------------------------------------------------
+_W_POS = 1.0 / 20.0        # ByteTrack's std_weight_position
+_W_VEL = 1.0 / 160.0       # ByteTrack's std_weight_velocity
+_MIN_SIZE = 4.0            # px: noise floor for tiny boxes
+
+
+def _box_to_z(b: np.ndarray) -> np.ndarray:
+    return np.array([(b[0] + b[2]) / 2, (b[1] + b[3]) / 2, b[2] - b[0], b[3] - b[1]], np.float64)
+
+
+def _z_to_box(z: np.ndarray) -> np.ndarray:
+    cx, cy, w, h = z[:4]
+    return np.array([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2])
+
+
+class KalmanTracker(_Base):
+    """Constant-velocity Kalman + Hungarian + ByteTrack two-stage association (module docstring)."""
+
+    def __init__(self, *, high: float = 0.5, low: float = 0.1, **kw):
+        self.high = float(high)
+        self.low = float(low)
+        super().__init__(**kw)
+
+    def reset(self) -> None:
+        super().reset()
+        self._t: float | None = None
+
+    @staticmethod
+    def _size(x: np.ndarray) -> float:
+        return max(_MIN_SIZE, float(max(x[2], x[3])))
+
+    def _predict(self, tr: Track, dt: float) -> None:
+        F = np.eye(8)
+        F[:4, 4:] = np.eye(4) * dt
+        s = self._size(tr.x)
+        # noise per second of a 30 fps frame interval, scaled to dt
+        k = max(dt, 1e-3) * 30.0
+        q = np.r_[np.full(4, (_W_POS * s) ** 2), np.full(4, (_W_VEL * s * 30.0) ** 2)] * k
+        tr.x = F @ tr.x
+        tr.x[2:4] = np.maximum(tr.x[2:4], 1.0)
+        tr.P = F @ tr.P @ F.T + np.diag(q)
+        tr.box = _z_to_box(tr.x)
+
+    def _update(self, tr: Track, box: np.ndarray) -> None:
+        z = _box_to_z(box)
+        s = self._size(z)
+        R = np.diag(np.full(4, (_W_POS * s) ** 2))
+        H = np.zeros((4, 8))
+        H[:, :4] = np.eye(4)
+        S = H @ tr.P @ H.T + R
+        K = tr.P @ H.T @ np.linalg.inv(S)
+        tr.x = tr.x + K @ (z - H @ tr.x)
+        tr.P = (np.eye(8) - K @ H) @ tr.P
+        tr.box = _z_to_box(tr.x)
+
+    def _new(self, box: np.ndarray, score: float, t: float, i: int) -> Track:
+        z = _box_to_z(box)
+        s = self._size(z)
+        x = np.r_[z, np.zeros(4)]
+        P = np.diag(np.r_[np.full(4, (2 * _W_POS * s) ** 2), np.full(4, (10 * _W_VEL * s * 30.0) ** 2)])
+        return Track(0, box.copy(), float(score), t, t, x=x, P=P, det_index=i)
+
+    def _cost(self, tracks: list[Track], boxes: np.ndarray) -> np.ndarray:
+        if not tracks or not len(boxes):
+            return np.zeros((len(tracks), len(boxes)))
+        pc = np.array([tr.x[:2] for tr in tracks])
+        pw = np.array([max(tr.x[2], 1.0) for tr in tracks])
+        dc = _centres(boxes)
+        dw = np.maximum(boxes[:, 2] - boxes[:, 0], 1.0)
+        dist = np.hypot(pc[:, None, 0] - dc[None, :, 0], pc[:, None, 1] - dc[None, :, 1])
+        lw = np.abs(np.log(dw[None, :] / pw[:, None]))
+        cost = dist / self.gate_px + 0.5 * lw
+        cost[(dist > self.gate_px) | (lw > math.log(2.0))] = np.inf
+        return cost
+
+    def _assign(self, tracks: list[Track], boxes: np.ndarray) -> tuple[list[tuple[int, int]], list[int], list[int]]:
+        """Hungarian on the gated cost: (matches (track, box), unmatched tracks, unmatched boxes)."""
+        nt, nb = len(tracks), len(boxes)
+        if nt == 0 or nb == 0:
+            return [], list(range(nt)), list(range(nb))
+        from scipy.optimize import linear_sum_assignment
+        cost = self._cost(tracks, boxes)
+        big = 1e6
+        c = np.where(np.isfinite(cost), cost, big)
+        r, k = linear_sum_assignment(c)
+        matches = [(int(a), int(b)) for a, b in zip(r, k) if c[a, b] < big]
+        mt = {a for a, _ in matches}
+        mb = {b for _, b in matches}
+        return matches, [i for i in range(nt) if i not in mt], [j for j in range(nb) if j not in mb]
+
+    def update(self, boxes: np.ndarray, scores: np.ndarray, t: float) -> list[Track]:
+        boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
+        scores = np.asarray(scores, np.float64).reshape(-1)
+        dt = 0.0 if self._t is None else max(0.0, t - self._t)
+        self._t = t
+        self._expire(t)
+        self.ignored = self.merged = 0
+        for tr in self.tracks:
+            tr.seen = False
+            tr.det_index = -1
+            self._predict(tr, dt)
+        hi = np.flatnonzero(scores >= self.high)
+        lo = np.flatnonzero((scores >= self.low) & (scores < self.high))
+        # stage 1: every track against the high boxes
+        m1, un_t, un_b = self._assign(self.tracks, boxes[hi])
+        for a, b in m1:
+            self._hit(self.tracks[a], boxes[hi[b]], scores[hi[b]], t, int(hi[b]))
+        # stage 2: the remaining tracks against the low boxes
+        rest = [self.tracks[i] for i in un_t]
+        m2, un_t2, _ = self._assign(rest, boxes[lo])
+        for a, b in m2:
+            self._hit(rest[a], boxes[lo[b]], scores[lo[b]], t, int(lo[b]))
+        # tentative tracks that missed are dropped (ByteTrack); confirmed ones coast
+        missed = {id(rest[i]) for i in un_t2}
+        self.tracks = [tr for tr in self.tracks if not (id(tr) in missed and not tr.confirmed)]
+        # unmatched high boxes start tracks (best first), up to max_uavs
+        for b in sorted(un_b, key=lambda j: (-scores[hi[j]], j)):
+            i = int(hi[b])
+            if len(self.tracks) >= self.max_uavs:
+                self.ignored += 1
+                continue
+            tr = self._new(boxes[i], scores[i], t, i)
+            self.tracks.append(tr)
+            self._confirm(tr)
+        return self.confirmed()
+
+    def _hit(self, tr: Track, box: np.ndarray, score: float, t: float, i: int) -> None:
+        self._update(tr, box)
+        tr.score, tr.last_t, tr.seen, tr.det_index = float(score), t, True, i
+        tr.hits += 1
+        self._confirm(tr)
+
+
+def make_tracker(kind: str, **kw):
+    if kind == "seed":
+        kw.pop("high", None)
+        kw.pop("low", None)
+        return SeedFilter(**kw)
+    if kind == "kalman":
+        return KalmanTracker(**kw)
+    raise ValueError(f"tracker {kind!r}: expected seed or kalman")

@@ -1,0 +1,450 @@
+"""``runway``: alignment of a nose-camera frame to a runway reference (seeds/001), and the
+synthetic-vision overlay geometry.
+
+Per frame:
+
+1. pre-processing (§II): grey (Y = 0.299 R + 0.587 G + 0.114 B), median filter; Canny and the
+   probabilistic-Hough edge lines only when asked for (``hough``, the ``edges`` view);
+2. a *pre-warp* of the reference by the prediction H0 (tracking: the previous frame's H; at
+   the start or after a reset: identity, or a scaling when the sizes differ), so the patches
+   compared are nearly aligned even when the view has rotated, scaled or moved in perspective;
+3. Harris corners (§III.A) of the frame; the reference's corners (detected once on the
+   reference) are carried into the frame by H0;
+4. NCC (or SSD) matching of the two corner sets within ``search_radius`` (``acquire_radius``
+   when there is no prediction), one-to-one by mutual best, then sub-pixel re-centring
+   (matching.py); a match's reference pixel is H0^-1 of its pre-warped position, so the pairs
+   relate reference pixels to frame pixels directly (no chaining of H);
+5. RANSAC + normalized DLT (§III.D-E, homography.py), or OpenCV's RANSAC / USAC_MAGSAC;
+6. after an acquisition (no prediction) the frame is matched once more with the fresh H as
+   the pre-warp and the tracking radius, which turns a rough first estimate into an accurate one;
+7. the estimate is accepted when it has at least ``min_inliers`` inliers and is not degenerate;
+   otherwise the row says ``ok = 0`` (a clean "no estimate") and tracking resets, so the next
+   frame starts over from the acquisition;
+8. the MSE between the reference warped by H and the frame (§IV, grey levels^2, over the pixels
+   the warped reference covers);
+9. with a runway description: the outline, threshold, centreline extended toward the camera and
+   the touchdown point mapped by H; the flight-path marker (the principal point: DESIGN.md's
+   telemetry carries attitude, not the velocity vector, so the camera boresight stands in for
+   the flight path) and the aim point's lateral and vertical deviation from it in pixels and in
+   degrees (positive = aim point right of / below the marker);
+10. optionally (``epipolar``) the fundamental matrix between the previous and the current frame
+    from NCC matches of their corners (epipolar.py), its inliers and epipoles.
+
+Without a reference image the *first frame* becomes the reference (the paper's "reference
+frame" case): its own row has H = identity. A runway description needs a reference image (its
+pixels are reference pixels).
+
+Where seeds/001 is vague or wrong (decisions): the Harris threshold is relative to the strongest
+response (harris.py); NCC is computed for all pairs within a radius, not literally for all
+pairs, since the search radius is what makes NCC (which is not rotation or scale invariant)
+usable at all, and the pre-warp is what makes a small radius enough; "refined on all inliers"
+includes a geometric refinement (homography.py); the paper's "root mean square error (MSE)"
+is reported as the mean *squared* error, the quantity its figures call MSE.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..base import Frame, InputError, Pipeline, StageTimer, register
+from ..camera import CameraModel
+from ..params import Param
+from . import epipolar, harris, matching, preprocess
+from .geometry import RunwaySpec, map_runway
+from .homography import ransac_homography, transfer
+
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
+
+PARAMS = [
+    # inputs
+    Param("reference", None, "file", help="the reference image (a rendered view from the nominal pose, or a reference frame); "
+          "none: the first frame", stage="inputs", extensions=IMAGE_EXTENSIONS),
+    Param("runway", None, "file", help="the runway JSON of the reference: four corners, touchdown point (reference pixels)",
+          stage="inputs", extensions=(".json",)),
+    # pre-processing
+    Param("median_kernel", 3, "int", 1, 15, 2, "px", "median filter kernel (odd; 1 = off), seeds/001 §II.C", "preprocess"),
+    Param("canny_low", 50.0, "float", 0.0, 500.0, 5.0, "", "Canny lower hysteresis threshold (edges view, Hough)", "preprocess", resets=False),
+    Param("canny_high", 150.0, "float", 0.0, 1000.0, 5.0, "", "Canny upper hysteresis threshold", "preprocess", resets=False),
+    Param("hough", False, "bool", help="find the runway's edge lines by probabilistic Hough (overlay)", stage="preprocess", resets=False),
+    # corners
+    Param("corner_response", "min_eig", "enum", choices=("min_eig", "harris"), stage="corners",
+          help="smallest eigenvalue of G (§III.A(d)) or Harris det - k trace^2"),
+    Param("harris_window", 5, "int", 3, 15, 2, "px", "window W of the structure matrix G", "corners"),
+    Param("harris_k", 0.04, "float", 0.01, 0.25, 0.01, "", "Harris k (corner_response = harris)", "corners"),
+    Param("corner_threshold", 0.005, "float", 0.0, 1.0, 0.001, "", "threshold T relative to the strongest response", "corners"),
+    Param("nms_radius", 4, "int", 1, 30, 1, "px", "uniqueness: a corner is the largest response within this radius", "corners"),
+    Param("max_corners", 600, "int", 20, 5000, 10, "points", "keep at most this many corners (strongest)", "corners"),
+    # matching
+    Param("matcher", "ncc", "enum", choices=("ncc", "ssd", "orb", "sift"), stage="matching",
+          help="NCC of Harris patches (the paper), SSD (§IV.E), ORB or SIFT features (large rotation / scale)"),
+    Param("patch", 11, "int", 5, 31, 2, "px", "NCC / SSD patch side", "matching"),
+    Param("search_radius", 24.0, "float", 2.0, 400.0, 1.0, "px", "tracking: a match lies within this distance of its prediction", "matching"),
+    Param("acquire_radius", 250.0, "float", 5.0, 2000.0, 5.0, "px", "no prediction (start, reset): search radius", "matching"),
+    Param("min_ncc", 0.7, "float", -1.0, 1.0, 0.01, "", "NCC: accept a mutual-best pair from this score", "matching"),
+    Param("max_ssd", 400.0, "float", 1.0, 20000.0, 10.0, "grey^2", "SSD: accept a pair up to this mean squared difference", "matching"),
+    Param("subpixel", True, "bool", help="re-centre matches to sub-pixel accuracy by NCC + parabola", stage="matching"),
+    # estimation
+    Param("estimator", "own", "enum", choices=("own", "opencv-ransac", "magsac"), stage="estimate",
+          help="own RANSAC + normalized DLT, or cv2.findHomography with RANSAC / USAC_MAGSAC"),
+    Param("ransac_px", 2.0, "float", 0.1, 50.0, 0.1, "px", "RANSAC inlier tolerance (transfer error)", "estimate"),
+    Param("ransac_iters", 2000, "int", 10, 100000, 10, "", "RANSAC: at most this many hypotheses", "estimate"),
+    Param("confidence", 0.995, "float", 0.5, 0.99999, 0.001, "", "RANSAC: stop when this sure of an all-inlier sample", "estimate"),
+    Param("refine", True, "bool", help="refine H on all inliers by the geometric (transfer) error after the DLT", stage="estimate"),
+    Param("min_inliers", 15, "int", 4, 1000, 1, "points", "fewer inliers: no estimate, and tracking resets", "estimate"),
+    # tracking
+    Param("tracking", True, "bool", help="pre-warp the reference by the previous H (video)", stage="tracking"),
+    Param("passes", 1, "int", 1, 4, 1, "", "pre-warped matching passes per tracked frame", "tracking"),
+    # outputs
+    Param("mse", True, "bool", help="compute the MSE between the warped reference and the frame", stage="outputs", resets=False),
+    Param("epipolar", False, "bool", help="fundamental matrix between consecutive frames, epipolar lines, epipole", stage="outputs"),
+    Param("epipolar_estimator", "own", "enum", choices=("own", "magsac"), stage="outputs",
+          help="normalized 8-point in own RANSAC, or cv2 USAC_MAGSAC"),
+    Param("epipolar_px", 1.0, "float", 0.1, 20.0, 0.1, "px", "fundamental matrix inlier tolerance (Sampson)", "outputs"),
+]
+
+
+@dataclass
+class RunwayResult:
+    frame: int
+    t_s: float
+    H: np.ndarray | None = None                 # 3x3 reference px -> frame px, H[2,2] = 1
+    n_matches: int = 0                          # putative (mutual-best) matches
+    n_inliers: int = 0
+    mse: float | None = None                    # grey levels^2
+    ok: bool = False
+    mode: str = ""                              # "acquire", "track" or "reference"
+    frame_size: tuple[int, int] = (0, 0)        # (width, height)
+    reference_size: tuple[int, int] = (0, 0)
+    # matched pairs: reference px and frame px, and the RANSAC verdict
+    ref_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    inliers: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    scores: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    corners: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))   # frame corners detected
+    # the runway mapped into the frame (None without a runway description or an estimate)
+    outline: np.ndarray | None = None           # (4, 2)
+    threshold: np.ndarray | None = None         # (2, 2)
+    centreline: np.ndarray | None = None        # (2, 2) far-end centre, threshold centre
+    extended_centreline: np.ndarray | None = None   # (2, 2) threshold centre -> image border
+    touchdown: np.ndarray | None = None         # (2,)
+    fpm: np.ndarray | None = None               # flight-path marker (2,)
+    deviation_px: tuple[float, float] | None = None    # touchdown - marker: (right, down)
+    deviation_deg: tuple[float, float] | None = None   # (lateral, vertical), + = right / below
+    hough_lines: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
+    # epipolar geometry between the previous and this frame
+    F: np.ndarray | None = None
+    epipole: np.ndarray | None = None           # in this frame (px), None at infinity
+    epipole_prev: np.ndarray | None = None
+    epi_prev: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    epi_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    epi_inliers: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    f_degenerate: bool = False
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    intermediates: dict[str, np.ndarray] = field(default_factory=dict)
+    note: str = ""
+
+    @property
+    def corner_points(self) -> np.ndarray:
+        """The reference image's corners mapped into the frame (Oxford metric), or None."""
+        if self.H is None:
+            return None
+        w, h = self.reference_size
+        c = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float64)
+        return transfer(self.H, c)
+
+
+def _sane(H: np.ndarray | None) -> bool:
+    if H is None or not np.all(np.isfinite(H)):
+        return False
+    d = np.linalg.det(H[:2, :2] / H[2, 2]) if abs(H[2, 2]) > 1e-12 else 0.0
+    return 1e-3 < abs(d) < 1e3
+
+
+class _Reference:
+    """What the pipeline derives from the reference image once (per parameter set)."""
+
+    def __init__(self, image: np.ndarray, p: dict):
+        self.image = image
+        self.gray_raw = preprocess.to_gray(image)
+        self.gray = preprocess.median(self.gray_raw, int(p["median_kernel"]))
+        self.h, self.w = self.gray.shape[:2]
+        half = int(p["patch"]) // 2
+        self.pts, _ = harris.corners(self.gray, window=int(p["harris_window"]), k=float(p["harris_k"]),
+                                     kind=p["corner_response"], threshold=float(p["corner_threshold"]),
+                                     nms_radius=int(p["nms_radius"]), max_corners=int(p["max_corners"]) * 2,
+                                     border=half + 1)
+        self.features = None
+        if p["matcher"] in ("orb", "sift"):
+            fn = matching.orb_features if p["matcher"] == "orb" else matching.sift_features
+            self.features = fn(self.gray, int(p["max_corners"]) * 2)
+
+
+@register
+class RunwayAlignment(Pipeline):
+    name = "runway"
+    title = "Runway alignment: Harris + NCC + RANSAC/DLT homography, synthetic-vision overlay (seeds/001)"
+    PARAMS = PARAMS
+    INTERMEDIATES = ("edges", "harris_response", "warped_reference")
+    NEEDS = ()
+
+    def reset(self) -> None:
+        extra = self.context.extra
+        ref = extra.get("reference")
+        rw = extra.get("runway")
+        if rw is not None and not isinstance(rw, RunwaySpec):
+            raise InputError("runway: expected a loaded runway description")
+        if ref is not None:
+            if not isinstance(ref, np.ndarray) or ref.ndim not in (2, 3) or ref.dtype != np.uint8:
+                raise InputError("reference: expected a BGR uint8 image")
+        if rw is not None and ref is None:
+            raise InputError("--runway needs --reference: the runway's pixels are pixels of the reference image")
+        if rw is not None:
+            W, Hh = ref.shape[1], ref.shape[0]
+            if tuple(rw.reference_size) != (W, Hh):
+                where = f"{rw.source}: " if rw.source else "runway JSON: "
+                raise InputError(f"{where}reference_size is {rw.reference_size[0]}x{rw.reference_size[1]} px "
+                                 f"but the reference image is {W}x{Hh} px")
+        self._runway: RunwaySpec | None = rw
+        self._ref_image = ref
+        self._ref: _Reference | None = None
+        self._ref_key = None
+        self._H: np.ndarray | None = None
+        self._prev_gray: np.ndarray | None = None
+        self._prev_corners: np.ndarray | None = None
+        self._own_reference = False
+
+    # -- helpers -------------------------------------------------------------------------------
+    def _reference(self) -> _Reference | None:
+        if self._ref_image is None:
+            return None
+        p = self.params
+        key = tuple(p[k] for k in ("median_kernel", "patch", "harris_window", "harris_k", "corner_response",
+                                   "corner_threshold", "nms_radius", "max_corners", "matcher"))
+        if self._ref is None or key != self._ref_key:
+            self._ref = _Reference(self._ref_image, p)
+            self._ref_key = key
+        return self._ref
+
+    def _initial(self, ref: _Reference, w: int, h: int) -> np.ndarray:
+        """Identity for equal sizes, else the scaling that maps the reference onto the frame."""
+        if (ref.w, ref.h) == (w, h):
+            return np.eye(3)
+        sx, sy = w / ref.w, h / ref.h
+        return np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, 0.5 * sy - 0.5], [0, 0, 1.0]])
+
+    def _estimate(self, src: np.ndarray, dst: np.ndarray, seed: int):
+        p = self.params
+        if len(src) < 4:
+            return None, np.zeros(len(src), bool)
+        est = p["estimator"]
+        if est == "own":
+            return ransac_homography(src, dst, tol=float(p["ransac_px"]), max_iters=int(p["ransac_iters"]),
+                                     confidence=float(p["confidence"]), seed=seed, refine=bool(p["refine"]))
+        method = cv2.RANSAC if est == "opencv-ransac" else cv2.USAC_MAGSAC
+        H, m = cv2.findHomography(np.float32(src), np.float32(dst), method, float(p["ransac_px"]),
+                                  maxIters=int(p["ransac_iters"]), confidence=float(p["confidence"]))
+        if H is None or m is None:
+            return None, np.zeros(len(src), bool)
+        return H / H[2, 2], m.reshape(-1).astype(bool)
+
+    def _match_patches(self, ref: _Reference, gray: np.ndarray, fc: np.ndarray, H0: np.ndarray,
+                       radius: float, tm: StageTimer, want_warp: bool):
+        """One pre-warped NCC/SSD pass: (reference px, frame px, scores, warped reference)."""
+        p = self.params
+        h, w = gray.shape[:2]
+        half = int(p["patch"]) // 2
+        warped = cv2.warpPerspective(ref.gray, H0, (w, h), flags=cv2.INTER_LINEAR,
+                                     borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        tm.lap("warp")
+        q = transfer(H0, ref.pts)
+        margin = half + 3
+        ok = matching.inside(q, w, h, margin)
+        # the patch must come from inside the reference (no black fill from the warp)
+        Hi = np.linalg.inv(H0)
+        qi = np.rint(q[ok])
+        corners_ok = np.ones(len(qi), bool)
+        for dx, dy in ((-half, -half), (half, -half), (half, half), (-half, half)):
+            back = transfer(Hi, qi + [dx, dy])
+            corners_ok &= matching.inside(back, ref.w, ref.h, 0)
+        qi = qi[corners_ok]
+        if len(qi) == 0 or len(fc) == 0:
+            return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, np.float32), warped
+        Pa = matching.gather(warped, qi, half)
+        Pb = matching.gather(gray, fc, half)
+        ia, ib, sc = matching.match_patches(qi, Pa, fc, Pb, radius=radius, method=p["matcher"],
+                                            min_score=float(p["min_ncc"]), max_ssd=float(p["max_ssd"]))
+        a, b = qi[ia], fc[ib].astype(np.float64)
+        if p["subpixel"] and len(a):
+            b2, good = matching.refine_subpixel(warped, a, gray, b, half=half, search=2)
+            a, b, sc = a[good], b2[good], sc[good]
+        tm.lap("match")
+        return transfer(Hi, a), b, sc, warped
+
+    def _match_features(self, ref: _Reference, gray: np.ndarray, H0: np.ndarray | None, radius: float,
+                        tm: StageTimer):
+        p = self.params
+        fn = matching.orb_features if p["matcher"] == "orb" else matching.sift_features
+        pb, db = fn(gray, int(p["max_corners"]) * 2)
+        pa, da = ref.features
+        tm.lap("corners")
+        ia, ib = matching.match_descriptors(da, db, p["matcher"])
+        a, b = pa[ia].astype(np.float64), pb[ib].astype(np.float64)
+        if H0 is not None and len(a):
+            near = np.linalg.norm(transfer(H0, a) - b, axis=1) <= radius
+            a, b = a[near], b[near]
+        tm.lap("match")
+        return a, b, np.ones(len(a), np.float32), pb
+
+    # -- the step ------------------------------------------------------------------------------
+    def step(self, frame: Frame) -> RunwayResult:
+        p = self.params
+        tm = StageTimer()
+        img = frame.image
+        h, w = img.shape[:2]
+        res = RunwayResult(frame=frame.index, t_s=frame.t, frame_size=(w, h))
+        gray_raw = preprocess.to_gray(img)
+        gray = preprocess.median(gray_raw, int(p["median_kernel"]))
+        tm.lap("prepare")
+
+        if self._ref_image is None:                     # the first frame becomes the reference
+            self._ref_image = img.copy()
+            self._own_reference = True
+            ref = self._reference()
+            res.H, res.ok, res.mode = np.eye(3), True, "reference"
+            res.reference_size = (ref.w, ref.h)
+            res.note = "no reference image: this frame is the reference"
+            res.mse = 0.0 if p["mse"] else None
+            self._H = np.eye(3) if p["tracking"] else None
+            self._finish(res, gray, gray_raw, None, tm, frame)
+            return res
+        ref = self._reference()
+        res.reference_size = (ref.w, ref.h)
+
+        # corners of the frame (also kept for the epipolar step)
+        half = int(p["patch"]) // 2
+        fc = np.zeros((0, 2), np.float32)
+        resp = None
+        if p["matcher"] in ("ncc", "ssd"):
+            resp = harris.response(gray, window=int(p["harris_window"]), k=float(p["harris_k"]),
+                                   kind=p["corner_response"])
+            fc, _ = harris.corners(gray, threshold=float(p["corner_threshold"]), nms_radius=int(p["nms_radius"]),
+                                   max_corners=int(p["max_corners"]), border=half + 4, resp=resp)
+            tm.lap("corners")
+        tracking = bool(p["tracking"]) and self._H is not None
+        H0 = self._H if tracking else self._initial(ref, w, h)
+        res.mode = "track" if tracking else "acquire"
+        passes = int(p["passes"]) if tracking else 1 + 1   # acquisition: + one pre-warped pass
+        radius = float(p["search_radius"]) if tracking else float(p["acquire_radius"])
+        H, inl, a, b, sc, warped = None, np.zeros(0, bool), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), None
+        for k in range(passes):
+            if p["matcher"] in ("ncc", "ssd"):
+                a_k, b_k, sc_k, warped = self._match_patches(ref, gray, fc, H0, radius, tm, k == passes - 1)
+            else:
+                a_k, b_k, sc_k, fc = self._match_features(ref, gray, H0 if (tracking or k > 0) else None, radius, tm)
+            H_k, inl_k = self._estimate(a_k, b_k, seed=frame.index * 7 + k)
+            tm.lap("estimate")
+            if H_k is None or not _sane(H_k) or inl_k.sum() < int(p["min_inliers"]):
+                if k == 0 or H is None:
+                    H, inl, a, b, sc = (H_k if _sane(H_k) else None), inl_k, a_k, b_k, sc_k
+                break
+            H, inl, a, b, sc = H_k, inl_k, a_k, b_k, sc_k
+            H0 = H
+            radius = float(p["search_radius"])
+        res.corners = fc
+        res.ref_points, res.points, res.scores = a, b, np.asarray(sc, np.float32)
+        res.inliers = inl
+        res.n_matches = int(len(a))
+        res.n_inliers = int(inl.sum())
+        if H is not None and _sane(H) and res.n_inliers >= int(p["min_inliers"]):
+            res.H, res.ok = H / H[2, 2], True
+            self._H = res.H.copy() if p["tracking"] else None
+        else:
+            if res.n_matches < 4:
+                res.note = f"no estimate: only {res.n_matches} matches"
+            elif H is None or not _sane(H):
+                res.note = f"no estimate: no consistent homography among {res.n_matches} matches"
+            else:
+                res.note = f"no estimate: {res.n_inliers} inliers < min_inliers {int(p['min_inliers'])}"
+            if tracking:
+                res.note += " (tracking reset)"
+            self._H = None
+        if resp is not None and "harris_response" in self.want:
+            res.intermediates["harris_response"] = resp
+        self._finish(res, gray, gray_raw, fc, tm, frame)
+        return res
+
+    def _finish(self, res: RunwayResult, gray: np.ndarray, gray_raw: np.ndarray, fc, tm: StageTimer,
+                frame: Frame) -> None:
+        p = self.params
+        h, w = gray.shape[:2]
+        ref = self._reference()
+        if res.ok and res.H is not None:
+            if p["mse"] and res.mode != "reference":
+                res.mse = self._mse(ref.gray_raw, gray_raw, res.H)
+                tm.lap("mse")
+            if "warped_reference" in self.want:
+                res.intermediates["warped_reference"] = cv2.warpPerspective(
+                    self._ref_image, res.H, (w, h), flags=cv2.INTER_LINEAR)
+            if self._runway is not None:
+                m = map_runway(res.H, self._runway, w, h)
+                if m is None:
+                    res.note = (res.note + "; " if res.note else "") + "runway maps behind the camera"
+                else:
+                    res.outline, res.threshold, res.centreline = m.outline, m.threshold, m.centreline
+                    res.extended_centreline, res.touchdown = m.extended, m.touchdown
+        cam = (self.context.camera or CameraModel.default_for(w, h)).for_size(w, h)
+        res.fpm = np.array([cam.cx, cam.cy])
+        if res.touchdown is not None:
+            d = res.touchdown - res.fpm
+            res.deviation_px = (float(d[0]), float(d[1]))
+            res.deviation_deg = (math.degrees(math.atan2(res.touchdown[0] - cam.cx, cam.fx)),
+                                 math.degrees(math.atan2(res.touchdown[1] - cam.cy, cam.fy)))
+        if p["hough"] or "edges" in self.want:
+            e = preprocess.edges(gray, float(p["canny_low"]), float(p["canny_high"]))
+            if "edges" in self.want:
+                res.intermediates["edges"] = e
+            if p["hough"]:
+                res.hough_lines = preprocess.hough_lines(e)
+            tm.lap("edges")
+        if p["epipolar"]:
+            if fc is None or p["matcher"] not in ("ncc", "ssd"):
+                fc, _ = harris.corners(gray, window=int(p["harris_window"]), k=float(p["harris_k"]),
+                                       kind=p["corner_response"], threshold=float(p["corner_threshold"]),
+                                       nms_radius=int(p["nms_radius"]), max_corners=int(p["max_corners"]),
+                                       border=int(p["patch"]) // 2 + 4)
+            self._epipolar(res, gray, fc, frame)
+            tm.lap("epipolar")
+        res.timings_ms = tm.ms
+
+    def _mse(self, ref_gray: np.ndarray, gray: np.ndarray, H: np.ndarray) -> float | None:
+        h, w = gray.shape[:2]
+        warped = cv2.warpPerspective(ref_gray.astype(np.float32), H, (w, h), flags=cv2.INTER_LINEAR,
+                                     borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0)
+        valid = warped >= 0.0
+        n = int(np.count_nonzero(valid))
+        if n == 0:
+            return None
+        d = cv2.subtract(warped, gray.astype(np.float32))
+        return float(np.sum(np.square(d[valid])) / n)
+
+    def _epipolar(self, res: RunwayResult, gray: np.ndarray, fc: np.ndarray, frame: Frame) -> None:
+        p = self.params
+        prev, pc = self._prev_gray, self._prev_corners
+        self._prev_gray, self._prev_corners = gray, fc
+        if prev is None or prev.shape != gray.shape or pc is None or len(pc) < 8 or len(fc) < 8:
+            return
+        half = int(p["patch"]) // 2
+        ia, ib, _ = matching.match_patches(pc, matching.gather(prev, pc, half), fc, matching.gather(gray, fc, half),
+                                           radius=2.0 * float(p["search_radius"]), min_score=float(p["min_ncc"]))
+        a, b = pc[ia].astype(np.float64), fc[ib].astype(np.float64)
+        if p["subpixel"] and len(a):
+            b, good = matching.refine_subpixel(prev, a, gray, b, half=half, search=2)
+            a, b = a[good], b[good]
+        est = epipolar.estimate(a, b, method=p["epipolar_estimator"], tol=float(p["epipolar_px"]), seed=frame.index)
+        res.epi_prev, res.epi_points, res.epi_inliers = a, b, est["inliers"]
+        res.F = est["F"]
+        res.epipole_prev, res.epipole = est["e1"], est["e2"]
+        res.f_degenerate = bool(est["degenerate"])

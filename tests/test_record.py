@@ -1,0 +1,404 @@
+"""Recording to Rerun (issue 4): run the CLI with --csv and --rrd, read the .rrd back with
+rerun.chunk.RrdReader and compare it with the CSV and the inputs.
+
+Analytics: Rerun 0.41's viewer processes are silenced by the ``CI`` environment variable (any
+value); the autouse fixture sets it for every test (writing a file from the SDK starts none)."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+
+rr = pytest.importorskip("rerun")
+from rerun.chunk import RrdReader  # noqa: E402
+
+import pipelines  # noqa: E402
+from app import record  # noqa: E402
+from app.cli import main  # noqa: E402
+from app.errors import UserError  # noqa: E402
+from app.presets import parse_preset  # noqa: E402
+
+W, H, N = 320, 180, 15
+ALT = 40.0
+
+
+@pytest.fixture(autouse=True)
+def _no_analytics(monkeypatch):
+    monkeypatch.setenv("CI", "1")
+    monkeypatch.delenv("FORCE_RERUN_ANALYTICS", raising=False)
+    monkeypatch.delenv("UAVTUNE_RERUN_ANALYTICS", raising=False)
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    from app.synth import FlightSpec, write_flight
+    d = tmp_path_factory.mktemp("flight") / "fl"
+    write_flight(FlightSpec(width=W, height=H, n_frames=N, altitude_m=ALT, speed_mps=5.0, course_deg=30.0,
+                            yaw_deg=10.0), d)
+    return d
+
+
+def _run(flight: Path, out: Path, pipeline: str, *extra: str) -> tuple[Path, Path]:
+    csv_path, rrd_path = out / f"{pipeline}.csv", out / f"{pipeline}.rrd"
+    rc = main(["run", str(flight / "flight.mp4"), "--pipeline", pipeline, "--camera", str(flight / "camera.json"),
+               "--telemetry", str(flight / "telemetry.csv"), "--csv", str(csv_path), "--rrd", str(rrd_path),
+               "--quiet", *extra])
+    assert rc == 0
+    return csv_path, rrd_path
+
+
+@pytest.fixture(scope="module")
+def corners_run(flight, tmp_path_factory):
+    os.environ.setdefault("CI", "1")
+    return _run(flight, tmp_path_factory.mktemp("out"), "groundspeed.corners", "--set", "max_corners=150")
+
+
+@pytest.fixture(scope="module")
+def edges_run(flight, tmp_path_factory):
+    os.environ.setdefault("CI", "1")
+    return _run(flight, tmp_path_factory.mktemp("out"), "groundspeed.edges")
+
+
+# -- reading helpers ---------------------------------------------------------------------------------
+def _py(col: pa.Array) -> list:
+    if pa.types.is_duration(col.type) or pa.types.is_timestamp(col.type):
+        col = col.cast(pa.int64())
+    return col.to_pylist()
+
+
+def load(rrd: Path) -> dict[str, dict]:
+    """entity -> {"static": {component: value}, "rows": [(frame, time_ns, {component: value})]}"""
+    out: dict[str, dict] = {}
+    for ch in RrdReader(str(rrd)).stream():
+        rb = ch.to_record_batch()
+        e = out.setdefault(ch.entity_path.lstrip("/"), {"static": {}, "rows": []})
+        comps = [n for n in rb.schema.names if ":" in n]
+        cols = {n: _py(rb.column(n)) for n in comps}
+        if ch.is_static:
+            for n in comps:
+                e["static"][n] = cols[n][-1]
+            continue
+        frames, times = _py(rb.column("frame")), _py(rb.column("time"))
+        for i in range(rb.num_rows):
+            e["rows"].append((frames[i], times[i], {n: cols[n][i] for n in comps}))
+    for e in out.values():
+        e["rows"].sort(key=lambda r: r[0])
+    return out
+
+
+def by_frame(entity: dict) -> dict[int, dict]:
+    return {f: comps for f, _, comps in entity["rows"]}
+
+
+def read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+# -- the recording ---------------------------------------------------------------------------------
+def test_application_blueprint_and_entities(corners_run):
+    _, rrd = corners_run
+    reader = RrdReader(str(rrd))
+    recs = reader.recordings()
+    assert len(recs) == 1 and recs[0].application_id == "uavtune"
+    assert reader.blueprints() and reader.blueprints()[0].application_id == "uavtune"
+    data = load(rrd)
+    for e in ["camera/image", "camera/overlay", "camera/overlay/velocity", "camera/overlay/points",
+              "camera/overlay/tracks", "world", "world/camera", "world/velocity", "metrics/speed_mps",
+              "metrics/quality", "metrics/n_points", "metrics/heading_deg", "session/preset",
+              "session/camera", "session/recording"]:
+        assert e in data, f"missing entity {e}"
+    assert "EncodedImage:blob" in data["camera/image"]["rows"][0][2]
+    assert data["camera/image"]["rows"][0][2]["EncodedImage:media_type"] == ["image/jpeg"]
+    assert "Pinhole:image_from_camera" in data["world/camera"]["static"]
+
+
+def test_rows_per_timeline(corners_run):
+    csv_path, rrd = corners_run
+    rows = read_csv(csv_path)
+    frames = [int(r["frame"]) for r in rows]
+    t_ns = [round(float(r["t_s"]) * 1e9) for r in rows]
+    assert len(frames) == N
+    data = load(rrd)
+    for e in ["camera/image", "camera/overlay/velocity", "world/camera", "world/velocity",
+              "metrics/quality", "metrics/n_points"]:
+        got = data[e]["rows"]
+        assert [r[0] for r in got] == frames, e
+        assert np.allclose([r[1] for r in got], t_ns, atol=2e3), e     # CSV keeps 6 decimals
+    with_v = [int(r["frame"]) for r in rows if r["vx_mps"] != ""]
+    assert [r[0] for r in data["metrics/speed_mps"]["rows"]] == with_v
+    assert [r[0] for r in data["metrics/heading_deg"]["rows"]] == with_v
+    speeds = [c["Scalars:scalars"][0] for _, _, c in data["metrics/speed_mps"]["rows"]]
+    assert np.allclose(speeds, [float(r["speed_mps"]) for r in rows if r["vx_mps"] != ""], atol=1e-5)
+
+
+def test_velocity_arrows_equal_csv_velocity_in_pixels(corners_run, flight):
+    csv_path, rrd = corners_run
+    cam = json.loads((flight / "camera.json").read_text())
+    f_px = 0.5 * (cam["fx"] + cam["fy"])
+    settings = record.extract_json_block(record.read_text_document(rrd, record.E_RECORDING_DOC))
+    arrow_s = settings["arrow_seconds"]
+    vel = by_frame(load(rrd)["camera/overlay/velocity"])
+    n_checked = 0
+    for r in read_csv(csv_path):
+        comps = vel[int(r["frame"])]
+        if r["vx_mps"] == "":
+            assert comps["Arrows2D:vectors"] == []
+            continue
+        vx, vy = float(r["vx_mps"]), float(r["vy_mps"])
+        # the documented formula: vector_px = v_mps * f_px / altitude_m * arrow_seconds, from (cx, cy)
+        want = np.array([vx, vy]) * f_px / ALT * arrow_s
+        assert np.allclose(comps["Arrows2D:vectors"], [want], atol=1e-3)
+        assert np.allclose(comps["Arrows2D:origins"], [[cam["cx"], cam["cy"]]])
+        assert np.allclose(record.velocity_arrow_px(vx, vy, f_px, ALT, arrow_s), want)
+        n_checked += 1
+    assert n_checked >= N - 2
+
+
+def test_world_velocity_in_metres(corners_run):
+    csv_path, rrd = corners_run
+    data = load(rrd)
+    wv = by_frame(data["world/velocity"])
+    arrow_s = record.extract_json_block(record.read_text_document(rrd, record.E_RECORDING_DOC))["arrow_seconds"]
+    for r in read_csv(csv_path):
+        vec = wv[int(r["frame"])]["Arrows3D:vectors"]
+        if r["vx_mps"] == "":
+            assert vec == []
+        else:
+            assert math.isclose(np.linalg.norm(vec[0][:2]), float(r["speed_mps"]) * arrow_s, rel_tol=1e-4, abs_tol=1e-4)
+    # the camera sits at the altitude, looking down
+    for f, comps in by_frame(data["world/camera"]).items():
+        assert math.isclose(comps["Transform3D:translation"][0][2], -ALT, abs_tol=1e-4)
+
+
+def test_points_inliers_equal_csv_n_points(corners_run):
+    csv_path, rrd = corners_run
+    pts = by_frame(load(rrd)["camera/overlay/points"])
+    n = 0
+    for r in read_csv(csv_path):
+        if r["vx_mps"] == "":
+            continue
+        comps = pts[int(r["frame"])]
+        cls = np.array(comps["Points2D:class_ids"])
+        assert len(cls) == len(comps["Points2D:positions"])
+        assert int((cls == record.CLASS_INLIER).sum()) == int(r["n_points"])
+        n += 1
+    assert n >= N - 2
+
+
+def test_track_strips_carry_track_ids(corners_run):
+    _, rrd = corners_run
+    data = load(rrd)
+    tracks, pts = by_frame(data["camera/overlay/tracks"]), by_frame(data["camera/overlay/points"])
+    prev: dict[int, list] = {}
+    continued = 0
+    for f in sorted(tracks):
+        strips = tracks[f]["LineStrips2D:strips"]
+        ids = [int(s) for s in tracks[f]["LineStrips2D:labels"]]
+        assert len(ids) == len(strips) > 0
+        assert len(set(ids)) == len(ids), "one strip per track"
+        cur = np.array(pts[f]["Points2D:positions"])
+        now = {}
+        for i, s in zip(ids, strips):
+            s = np.array(s)
+            assert len(s) >= 2
+            assert np.abs(cur - s[-1]).max(axis=1).min() < 1e-3, "a strip ends at a current point"
+            if i in prev:   # the same id continues the same track: its previous end is our second-last vertex
+                assert np.allclose(s[-2], prev[i][-1], atol=1e-3)
+                continued += 1
+            now[i] = s
+        prev = now
+    assert continued > 100
+
+
+def test_text_documents_parse_back_to_the_preset(corners_run, flight):
+    _, rrd = corners_run
+    pr = record.read_preset(rrd)
+    cls = pipelines.get_pipeline("groundspeed.corners")
+    want = cls.param_set().resolve({"max_corners": 150})
+    assert pr.pipeline == "groundspeed.corners"
+    assert pr.params == want and pr.params["max_corners"] == 150
+    # independently: the markdown holds a ```json block that is a preset file
+    text = record.read_text_document(rrd, "session/preset")
+    doc = record.extract_json_block(text)
+    assert doc["schema"] == 1 and doc["pipeline"] == "groundspeed.corners"
+    assert parse_preset(json.dumps(doc)).params == want
+    cam = record.extract_json_block(record.read_text_document(rrd, "session/camera"))
+    want_cam = json.loads((flight / "camera.json").read_text())
+    for k in ("width", "height", "fx", "fy", "cx", "cy"):
+        assert math.isclose(cam["camera_model"][k], want_cam[k])
+
+
+def test_edges_regions_and_matches(edges_run):
+    csv_path, rrd = edges_run
+    data = load(rrd)
+    assert "camera/overlay/regions" in data and "camera/overlay/matches" in data
+    boxes = data["camera/overlay/regions"]["rows"]
+    assert len(boxes) == N and all(len(c["Boxes2D:half_sizes"]) > 0 for _, _, c in boxes)
+    rows = read_csv(csv_path)
+    pts = by_frame(data["camera/overlay/points"])
+    for r in rows:
+        if r["vx_mps"] != "":
+            cls = np.array(pts[int(r["frame"])]["Points2D:class_ids"])
+            assert int((cls == record.CLASS_INLIER).sum()) == int(r["n_points"])
+    assert "camera/overlay/tracks" not in data       # edges has no tracks: nothing logged
+
+
+# -- options ---------------------------------------------------------------------------------------
+def _session(flight: Path, source: str | None = None, pipeline: str = "groundspeed.corners"):
+    from app.session import Inputs, build_session
+    return build_session(Inputs(source=source or str(flight / "flight.mp4"), pipeline=pipeline,
+                                camera=str(flight / "camera.json"), telemetry=str(flight / "telemetry.csv")))
+
+
+def test_record_session_image_every_and_progress(flight, tmp_path):
+    calls = []
+    s = record.record_session(_session(flight), tmp_path / "e5.rrd", params=None,
+                              progress=lambda d, t: calls.append((d, t)), image_every=5, jpeg_quality=60)
+    assert s.frames == N and s.images == math.ceil(N / 5) and not s.cancelled
+    assert calls[-1][0] == N and len(calls) == N
+    data = load(tmp_path / "e5.rrd")
+    assert [r[0] for r in data["camera/image"]["rows"]] == [0, 5, 10]
+    assert len(data["camera/overlay/velocity"]["rows"]) == N
+    settings = record.extract_json_block(record.read_text_document(tmp_path / "e5.rrd", record.E_RECORDING_DOC))
+    assert settings["image_every"] == 5 and settings["jpeg_quality"] == 60
+
+
+def test_record_session_params_override_and_cancel(flight, tmp_path):
+    sess = _session(flight)
+    params = dict(sess.params, max_corners=80)
+    s = record.record_session(sess, tmp_path / "p.rrd", params=params)
+    assert record.read_preset(tmp_path / "p.rrd").params["max_corners"] == 80
+    s = record.record_session(sess, tmp_path / "c.rrd", progress=lambda d, t: d < 4)
+    assert s.cancelled and s.path is None and s.frames == 4
+    assert not (tmp_path / "c.rrd").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")], "no temporary file left"
+
+
+def test_mp4v_is_jpeg_and_vp9_mp4_is_referenced(flight, tmp_path):
+    from app.synth import FlightSpec, write_flight
+    r = record.Recorder(_session(flight), tmp_path / "a.rrd")
+    assert r.image_mode == "jpeg" and "not one Rerun decodes" in r.video_note    # mp4v (fourcc FMP4)
+    r.close(False)
+    vp9 = write_flight(FlightSpec(width=W, height=H, n_frames=6, altitude_m=ALT), tmp_path / "vp9", codec="vp09")
+    s = record.record_session(_session(vp9), tmp_path / "v.rrd")
+    assert s.image_mode == "video" and s.images == 0
+    data = load(tmp_path / "v.rrd")
+    assert "AssetVideo:blob" in data["assets/video"]["static"]
+    refs = data["camera/image"]["rows"]
+    assert len(refs) == 6
+    ts = [c["VideoFrameReference:timestamp"][0] if isinstance(c["VideoFrameReference:timestamp"], list)
+          else c["VideoFrameReference:timestamp"] for _, _, c in refs]
+    assert ts == sorted(ts) and len(set(ts)) == 6
+    with pytest.raises(UserError):
+        record.Recorder(_session(flight), tmp_path / "b.rrd", video="reference")
+
+
+def test_bad_options_are_user_errors(flight, tmp_path):
+    sess = _session(flight)
+    for kw in ({"jpeg_quality": 0}, {"jpeg_quality": 101}, {"image_every": 0}, {"video": "h264"},
+               {"arrow_seconds": 0.0}):
+        with pytest.raises(UserError):
+            record.Recorder(sess, tmp_path / "x.rrd", **kw)
+    assert not list(tmp_path.iterdir())
+
+
+# -- bad output paths ------------------------------------------------------------------------------
+def _count_steps(monkeypatch) -> list:
+    calls = []
+    for cls in pipelines.REGISTRY.values():
+        orig = cls.step
+        monkeypatch.setattr(cls, "step", lambda self, frame, _o=orig: (calls.append(1), _o(self, frame))[1])
+    return calls
+
+
+def test_missing_folder_is_exit_2_before_processing(flight, tmp_path, capsys, monkeypatch):
+    steps = _count_steps(monkeypatch)
+    bad = tmp_path / "nope" / "out.rrd"
+    rc = main(["run", str(flight / "flight.mp4"), "--pipeline", "groundspeed.corners", "--altitude", "40",
+               "--csv", str(tmp_path / "out.csv"), "--rrd", str(bad), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "does not exist" in err and "--rrd" in err
+    assert steps == [] and not (tmp_path / "out.csv").exists()
+    with pytest.raises(UserError, match="does not exist"):
+        record.Recorder(_session(flight), bad)
+    with pytest.raises(UserError, match="is a folder"):
+        record.Recorder(_session(flight), tmp_path)
+
+
+@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root can write into read-only folders")
+def test_read_only_folder_is_exit_2_before_processing(flight, tmp_path, capsys, monkeypatch):
+    steps = _count_steps(monkeypatch)
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        rc = main(["run", str(flight / "flight.mp4"), "--pipeline", "groundspeed.corners", "--altitude", "40",
+                   "--rrd", str(ro / "out.rrd"), "--quiet"])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and len(err.splitlines()) == 1 and "permission" in err
+        assert steps == []
+        with pytest.raises(UserError, match="permission"):
+            record.Recorder(_session(flight), ro / "out.rrd")
+    finally:
+        ro.chmod(0o700)
+
+
+def test_no_permission_message_even_as_root(flight, tmp_path, capsys, monkeypatch):
+    """The same path as the chmod test, with the permission check simulated (runs as root too)."""
+    steps = _count_steps(monkeypatch)
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    real = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode, **kw: False if Path(p) == ro else real(p, mode, **kw))
+    rc = main(["run", str(flight / "flight.mp4"), "--pipeline", "groundspeed.corners", "--altitude", "40",
+               "--rrd", str(ro / "out.rrd"), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "permission" in err and steps == []
+    with pytest.raises(UserError, match="no permission"):
+        record.Recorder(_session(flight), ro / "out.rrd")
+    assert not list(ro.iterdir())
+
+
+# -- viewing ---------------------------------------------------------------------------------------
+def test_viewer_env_turns_analytics_off(monkeypatch):
+    monkeypatch.delenv("CI", raising=False)
+    assert record.viewer_env()["CI"]
+    monkeypatch.setenv("UAVTUNE_RERUN_ANALYTICS", "1")
+    assert "CI" not in record.viewer_env()
+
+
+def test_view_rejects_bad_files(tmp_path):
+    (tmp_path / "x.rrd").write_text("not a recording")
+    for f in (tmp_path / "missing.rrd", tmp_path / "x.rrd", tmp_path):
+        with pytest.raises(UserError):
+            record.view(f)
+
+
+def test_spawn_without_display_is_one_line_error(corners_run, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(record.sys, "platform", "linux")
+    with pytest.raises(UserError) as e:
+        record.view(corners_run[1], spawn=True)
+    assert "\n" not in str(e.value)
+
+
+@pytest.mark.skipif(record.rerun_executable() is None, reason="the rerun CLI is not installed")
+def test_web_viewer_serves_locally_with_csp(corners_run):
+    with record.WebViewer(corners_run[1], port=19090) as v:
+        assert v.url.startswith("http://127.0.0.1:") and "rerun%2Bhttp%3A%2F%2F127.0.0.1" in v.url
+        with urllib.request.urlopen(v.url, timeout=10) as r:
+            body = r.read()
+            csp = r.headers["Content-Security-Policy"]
+        assert r.status == 200 and b"<html" in body.lower()
+        assert "connect-src 'self' http://127.0.0.1:" in csp and "tel.rerun.io" not in csp
+        assert v.proc.poll() is None
+    assert v.proc.poll() is not None
