@@ -27,9 +27,12 @@ def groundspeed_rows(res) -> list[list[str]]:
              _num(res.heading_deg, 4), str(int(res.quality)), str(int(res.n_points))]]
 
 
+from .neighbours_io import NEIGHBOURS_COLUMNS, neighbours_rows  # noqa: E402
+
 #: pipeline-name prefix -> (columns, rows-of-a-result)
 WRITERS: dict[str, tuple[list[str], Callable[[Any], list[list[str]]]]] = {
     "groundspeed.": (GROUNDSPEED_COLUMNS, groundspeed_rows),
+    "neighbours": (NEIGHBOURS_COLUMNS, neighbours_rows),
 }
 
 

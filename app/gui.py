@@ -37,8 +37,9 @@ Decisions (for the README):
 - **Presets.** Saved with every parameter of the set (exact reproduction), atomically
   (``app.presets.save_preset``) into ``presets/``; an existing file is replaced only when
   "Overwrite" is ticked. Loading a preset of another pipeline switches the pipeline.
-- **Readouts.** The table and the plot are refreshed on every computed frame while paused and
-  at most 5 times a second during playback (the picture is never throttled). The plot keeps one
+- **Readouts.** Re-rendering the readout table and the plot costs the browser more than the
+  picture, so they follow the picture 0.15 s after the last request (a dragged slider repaints
+  the picture only) and at most twice a second during playback (the picture is never throttled). The plot keeps one
   value per frame seen (a re-run overwrites it) and is cleared when the source or pipeline
   changes; the sample's ground truth is plotted beside it when the source has one.
 """
@@ -76,7 +77,8 @@ VIEWPORTS = ("2D frame", "3D scene")
 LAYOUTS = ("side by side", "wipe")
 OTHER_SOURCE = "(path or upload)"
 JPEG_QUALITY = 80
-READOUT_PERIOD_S = 0.2          # readouts/plot refresh period during playback
+READOUT_PERIOD_S = 0.5          # readouts/plot refresh period during playback
+READOUT_DELAY_S = 0.15          # readouts follow the picture after this long without a newer request
 PLOT_MAX_POINTS = 2000
 _DEBUG = bool(os.environ.get("UAVTUNE_DEBUG"))
 DEFAULT_PIPELINE = "groundspeed.corners"   # for a source given without --pipeline (not a sample)
@@ -880,12 +882,17 @@ class ClientApp:
                                    format="jpeg", jpeg_quality=70, position=(ox, oy, 0.02))
         vx, vy = getattr(res, "vx_mps", None), getattr(res, "vy_mps", None)
         if vx is not None and vy is not None:
-            pts = np.array([[[0.0, 0.0, 0.3], [vx, -vy, 0.3]]], np.float32)
+            sp = math.hypot(vx, vy)
+            # the arrow is the ground distance travelled in T seconds, T chosen so that the arrow
+            # is about a third of the footprint (1 s at 8 m/s is tiny beside a 60 m footprint)
+            T = next((t for t in (1, 2, 5, 10, 20, 50) if sp * t >= 0.25 * max(gw, gh)), 50) if sp > 0 else 1
+            z = 0.01 * h + 0.2
+            pts = np.array([[[0.0, 0.0, z], [vx * T, -vy * T, z]]], np.float32)
             self.s_arrow = sc.add_arrows("/uav/velocity", pts, (30, 90, 230), shaft_radius=0.01 * h + 0.05,
-                                         head_radius=0.025 * h + 0.1, head_length=0.05 * h + 0.2)
+                                         head_radius=0.025 * h + 0.1, head_length=0.04 * h + 0.2)
             self.s_label = sc.add_label("/uav/velocity_label",
-                                        f"{math.hypot(vx, vy):.2f} m/s over the ground (arrow: 1 s of travel)",
-                                        position=(float(vx), float(-vy), 1.0))
+                                        f"{sp:.2f} m/s (arrow: {T:g} s of travel = {sp * T:.0f} m)",
+                                        position=(float(vx * T), float(-vy * T), 2 * z), anchor="bottom-left")
         else:
             if self.s_arrow is not None:
                 self.s_arrow.remove()
@@ -902,9 +909,10 @@ class ClientApp:
                                       plane_opacity=0.25)
             self.s_axes.axes_length = 0.1 * h
             self.s_axes.axes_radius = 0.004 * h
+            # position first: viser moves the orbit target along with the position
             self.client.camera.up_direction = (0.0, 0.0, 1.0)
-            self.client.camera.look_at = (0.0, 0.0, 0.0)
-            self.client.camera.position = (-1.2 * h, -1.6 * h, 1.3 * h)
+            self.client.camera.position = (-1.0 * h, -2.2 * h, 1.6 * h)
+            self.client.camera.look_at = (0.0, 0.0, 0.35 * h)
 
     # -- the worker ----------------------------------------------------------------------------
     def _poll(self, d: Desired, now: float) -> tuple[bool, float | None]:
@@ -1019,6 +1027,13 @@ class ClientApp:
             t_a = (time.perf_counter() - t1) * 1e3
             res_b, t_b = None, 0.0
             if pb is not None:
+                if self.runner_a.last_how != "reset+2" and self.runner_b.will_reset(i, pb, want):
+                    # B starts over: so must A, or they would differ by history, not parameters
+                    self.runner_a.force_fresh(i)
+                    res_a = self.runner_a.run(i, pa, self.cache, want)
+                    t_a = (time.perf_counter() - t1) * 1e3
+                elif self.runner_a.last_how == "reset+2":
+                    self.runner_b.force_fresh(i)
                 t1 = time.perf_counter()
                 res_b = self.runner_b.run(i, pb, self.cache, want)
                 t_b = (time.perf_counter() - t1) * 1e3
@@ -1037,7 +1052,7 @@ class ClientApp:
             st_b = overlay.Style(**{**d.style, "label": "B"})
             img_a = overlay.render(name, frame.image, res_a, d.view, st_a)
             img_b = overlay.render(name, frame.image, res_b, d.view, st_b)
-            pic = side_by_side(img_a, img_b) if d.layout == "side by side" else wipe(img_a, img_b, d.wipe)
+            pic = side_by_side(img_a, img_b, aspect=d.aspect) if d.layout == "side by side" else wipe(img_a, img_b, d.wipe)
         else:
             pic = overlay.render(name, frame.image, res_a, d.view, st)
         pic = letterbox(pic, d.aspect)
@@ -1082,16 +1097,25 @@ class ClientApp:
                 self.g_frame.value = i
             self._show_play(d.playing)
         total = (time.perf_counter() - t0) * 1e3
-        if d.playing and now - self._last_readout < READOUT_PERIOD_S:
-            return
-        if os.environ.get("UAVTUNE_NOREADOUT"):
-            return
-        self._last_readout = now
         fps_txt = f"{len(self._fps_times) - 1:d} frames/s shown" if d.playing and len(self._fps_times) > 1 else "paused"
-        self.g_play_info.content = (f"frame **{i}** / {self.n_frames - 1}, t = {frame.t:.2f} s — {fps_txt}")
-        self.g_readout.content = self._readout_text(i, res_a, res_b, t_a, t_b,
-                                                    {"read": t_read, "draw": t_draw, "send": t_send, "total": total})
-        self._update_plot(d.compare)
+        play_txt = f"frame **{i}** / {self.n_frames - 1}, t = {frame.t:.2f} s — {fps_txt}"
+        text = self._readout_text(i, res_a, res_b, t_a, t_b,
+                                  {"read": t_read, "draw": t_draw, "send": t_send, "total": total})
+        compare = d.compare
+
+        def readouts() -> None:
+            self._last_readout = time.monotonic()
+            self.g_play_info.content = play_txt
+            self.g_readout.content = text
+            self._update_plot(compare)
+        # The readouts cost the browser more than the picture (markdown and plot re-render):
+        # while paused they follow the picture once nothing newer was asked for (a dragged slider
+        # repaints only the picture); during playback at most every READOUT_PERIOD_S.
+        if d.playing:
+            if now - self._last_readout >= READOUT_PERIOD_S:
+                readouts()
+        else:
+            self.worker.defer(readouts, READOUT_DELAY_S)
 
     # -- readouts ----------------------------------------------------------------------------
     def _readout_text(self, i, a, b, t_a, t_b, misc) -> str:

@@ -64,18 +64,32 @@ class LatestWorker:
         self._busy = False
         self._closed = False
         self.computed = 0            # computations run (for tests and the benchmark)
+        self._deferred: tuple[float, Callable[[], None]] | None = None
         self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
         self._thread.start()
 
     # -- callers -------------------------------------------------------------------------------
     def update(self, edit: Callable[[Any], Any] | None = None) -> int:
-        """Apply ``edit(state)`` under the lock and request a computation; returns its number."""
+        """Apply ``edit(state)`` under the lock and request a computation; returns its number.
+
+        A new request cancels a deferred task (see :meth:`defer`): it describes an older state."""
         with self._cond:
             if edit is not None:
                 edit(self.state)
             self._gen += 1
+            self._deferred = None
             self._cond.notify_all()
             return self._gen
+
+    def defer(self, fn: Callable[[], None], delay_s: float) -> None:
+        """Run ``fn`` on the worker thread after ``delay_s`` seconds without a new request.
+
+        For work that only matters once things settle (the GUI uses it for the readouts: while
+        a slider is dragged only the picture is refreshed). One deferred task at a time; a new
+        one replaces the old."""
+        with self._cond:
+            self._deferred = (time.monotonic() + delay_s, fn)
+            self._cond.notify_all()
 
     def read(self, fn: Callable[[Any], Any]) -> Any:
         """``fn(state)`` under the lock (for reading several fields consistently)."""
@@ -83,10 +97,11 @@ class LatestWorker:
             return fn(self.state)
 
     def wait_idle(self, timeout: float = 10.0) -> bool:
-        """Block until every request so far has been computed (tests, benchmarks)."""
+        """Block until every request so far has been computed and no deferred task is left
+        (tests, benchmarks). Not meant for use while something keeps requesting (playback)."""
         end = time.monotonic() + timeout
         with self._cond:
-            while self._done < self._gen or self._busy:
+            while self._done < self._gen or self._busy or self._deferred is not None:
                 left = end - time.monotonic()
                 if left <= 0:
                     return False
@@ -107,20 +122,41 @@ class LatestWorker:
     # -- the thread ----------------------------------------------------------------------------
     def _loop(self) -> None:
         while True:
+            task = None
             with self._cond:
                 while not self._closed and self._done >= self._gen:
                     wait = None
+                    now = time.monotonic()
                     if self._poll is not None:
-                        changed, wait = self._poll(self.state, time.monotonic())
+                        changed, wait = self._poll(self.state, now)
                         if changed:
                             self._gen += 1
+                            self._deferred = None
                             break
+                    if self._deferred is not None:
+                        due, fn = self._deferred
+                        if now >= due:
+                            task, self._deferred = fn, None
+                            break
+                        wait = due - now if wait is None else min(wait, due - now)
                     self._cond.wait(wait)
                 if self._closed:
                     return
-                gen = self._gen
-                snap = self._snapshot(self.state)
+                if task is None:
+                    gen = self._gen
+                    snap = self._snapshot(self.state)
                 self._busy = True
+            if task is not None:
+                try:
+                    task()
+                except BaseException as e:
+                    if self._on_error is not None:
+                        self._on_error(e)
+                finally:
+                    with self._cond:
+                        self._busy = False
+                        self._cond.notify_all()
+                continue
             try:
                 self._compute(snap)
                 self.computed += 1
@@ -337,11 +373,28 @@ class Runner:
         self.result = None
         self._want: frozenset = frozenset()
         self.last_how = ""
+        self.fresh = False           # the current result came from reset + (previous, this frame)
 
     def invalidate(self) -> None:
         self.pipe = None
         self.index = None
         self.result = None
+
+    def will_reset(self, index: int, params: dict[str, Any], want: Iterable[str] = ()) -> bool:
+        """Whether :meth:`run` with these arguments would start over (reset + two frames)."""
+        if self.pipe is None or freeze(params) != self._pkey or frozenset(want) != self._want:
+            return True
+        if self.index == index and self.result is not None:
+            return False
+        return not (self.index is not None and index == self.index + 1)
+
+    def force_fresh(self, index: int) -> None:
+        """Make the next :meth:`run` for ``index`` start over unless its result already did.
+
+        A/B compare: when one set starts over, the other must too, or the two results would
+        differ by their history (tracks grown over a playback) rather than by their parameters."""
+        if not (self.index == index and self.fresh):
+            self.index = None
 
     def run(self, index: int, params: dict[str, Any], read: Callable[[int], Any],
             want: Iterable[str] = ()) -> Any:
@@ -368,6 +421,7 @@ class Runner:
         if sequential:
             res = self.pipe.step(read(index))
             self.last_how = "step"
+            self.fresh = False
         else:
             self.pipe.reset()
             if index > 0:
@@ -377,6 +431,7 @@ class Runner:
                     self.pipe.reset()      # a corrupt previous frame: start from this one
             res = self.pipe.step(read(index))
             self.last_how = "reset+2"
+            self.fresh = True
         self.index = index
         self.result = res
         return res
@@ -409,7 +464,15 @@ def letterbox(img: np.ndarray, aspect: float | None, *, max_side: int = 2560) ->
     return cv2.copyMakeBorder(img, 0, 0, left, W - w - left, cv2.BORDER_CONSTANT, value=BG)
 
 
-def side_by_side(a: np.ndarray, b: np.ndarray, gap: int = 6) -> np.ndarray:
+def side_by_side(a: np.ndarray, b: np.ndarray, gap: int = 6, aspect: float | None = None) -> np.ndarray:
+    """A beside B, or A above B when that shows both larger in a viewport of ``aspect``
+    (width / height): the displayed scale of a composite (cw, ch) is min(aspect / cw, 1 / ch)."""
+    if aspect and a.shape == b.shape:
+        h, w = a.shape[:2]
+        s_beside = min(aspect / (2 * w + gap), 1.0 / h)
+        s_above = min(aspect / w, 1.0 / (2 * h + gap))
+        if s_above > s_beside:
+            return np.vstack([a, np.full((gap, w, 3), BG, np.uint8), b])
     h = max(a.shape[0], b.shape[0])
     pad = lambda x: x if x.shape[0] == h else cv2.copyMakeBorder(x, 0, h - x.shape[0], 0, 0,
                                                                 cv2.BORDER_CONSTANT, value=BG)

@@ -65,8 +65,13 @@ per frame (at the container's own presentation time of that frame) instead of re
 Anything else (the bundled mp4v samples, image folders, WebM) is logged as JPEG. The check is
 the fourcc OpenCV reports, confirmed by letting Rerun parse the container.
 
-Memory. Nothing is kept per frame: each frame's data goes to the RecordingStream, whose batcher
-writes to the file sink. The only large allocation is a referenced video's bytes (once).
+Cost and memory. ``Recorder.log`` hands the frame to a recorder thread (bounded queue of
+``queue_size`` frames) so that JPEG encoding (OpenCV releases the GIL) and logging overlap the
+next ``pipeline.step``. Small per-frame entities (overlay, pose, metrics) are buffered for
+``flush_every`` frames and sent with ``send_columns`` (one call per entity instead of one
+``rr.log`` per entity and frame); images are logged frame by frame. Nothing else is kept:
+RecordingStream's batcher writes to the file sink as it goes. The only large allocation is a
+referenced video's bytes (once).
 
 Output. The recording is written to a temporary file beside the target and renamed into place
 by ``close(ok=True)``; ``close(ok=False)`` removes it, so an interrupted run leaves no half file.
@@ -107,9 +112,6 @@ import numpy as np
 from pipelines.camera import CameraModel, level_from_camera, yaw_matrix
 
 from .errors import UserError
-
-_UMASK = os.umask(0o022)
-os.umask(_UMASK)
 
 APP_ID = "uavtune"
 DEFAULT_JPEG_QUALITY = 75
@@ -163,6 +165,19 @@ def _rr():
 
 
 # -- small pure helpers --------------------------------------------------------------------------
+def _umask() -> int:
+    """The process umask, without changing it where /proc tells (os.umask sets it, racily)."""
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except OSError:
+        pass
+    m = os.umask(0o022)
+    os.umask(m)
+    return m
+
+
 def velocity_arrow_px(vx_mps: float, vy_mps: float, f_px: float, altitude_m: float,
                       arrow_seconds: float = DEFAULT_ARROW_SECONDS) -> tuple[float, float]:
     """The velocity arrow in pixels: ``v * f_px / altitude_m * arrow_seconds`` (module docstring)."""
@@ -225,19 +240,29 @@ def tail_track_ids(res) -> np.ndarray | None:
     return None
 
 
-def strips_array(strips: list[np.ndarray]):
-    """LineStrip2D components as one Arrow array, built in numpy (Rerun's own conversion goes
-    strip by strip, which costs ~5 ms per frame for a few hundred tracks)."""
+_STRIP_TYPE = None
+
+
+def strips_array(strips, lens: np.ndarray | None = None):
+    """LineStrip2D components (a sequence of (k, 2) arrays, or an (N, k, 2) array) as one Arrow
+    array built in numpy: Rerun's own conversion goes strip by strip, ~5 ms per frame for a few
+    hundred tracks."""
     import pyarrow as pa
-    rr = _rr()
-    dtype = rr.components.LineStrip2DBatch._ARROW_DATATYPE
-    lens = np.fromiter((len(s) for s in strips), np.int32, len(strips))
-    offsets = np.zeros(len(strips) + 1, np.int32)
+    global _STRIP_TYPE
+    if _STRIP_TYPE is None:
+        _STRIP_TYPE = _rr().components.LineStrip2DBatch._ARROW_DATATYPE
+    if isinstance(strips, np.ndarray) and strips.ndim == 3:
+        lens = np.full(len(strips), strips.shape[1], np.int32)
+        flat = strips.astype(np.float32, copy=False).reshape(-1)
+    else:
+        if lens is None:
+            lens = np.fromiter(map(len, strips), np.int32, len(strips))
+        flat = (np.concatenate(strips).astype(np.float32, copy=False).reshape(-1) if len(strips)
+                else np.zeros(0, np.float32))
+    offsets = np.zeros(len(lens) + 1, np.int32)
     np.cumsum(lens, out=offsets[1:])
-    flat = (np.concatenate([np.asarray(s, np.float32).reshape(-1, 2) for s in strips]) if strips
-            else np.zeros((0, 2), np.float32)).reshape(-1)
     inner = pa.FixedSizeListArray.from_arrays(pa.array(flat, pa.float32()), 2)
-    return pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), inner).cast(dtype)
+    return pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), inner).cast(_STRIP_TYPE)
 
 
 def video_fourcc(path: str) -> str | None:
@@ -287,86 +312,153 @@ def extract_json_block(markdown: str) -> Any:
 
 
 # -- recording -----------------------------------------------------------------------------------
+class ColumnBuffer:
+    """Per-frame rows of small entities, sent with ``send_columns`` every ``every`` frames.
+
+    One ``rr.log`` costs ~0.1 ms of Python per entity and frame; the columnar API sends many
+    frames of an entity in one call, which keeps the recording's overhead well below the
+    pipeline's time. A row is ``{field: values}`` (the archetype's ``columns()`` fields, each a
+    batch: an (N, k) array, a list, or an Arrow array). A field a row leaves out is sent as an
+    empty batch for that row, which clears it, so nothing of an earlier frame (labels, classes)
+    carries over to another frame's geometry. Memory: at most ``every`` frames of overlay
+    geometry (no images)."""
+
+    def __init__(self, rec, every: int = 32):
+        self.rec = rec
+        self.every = max(1, int(every))
+        self._rows: dict[str, tuple[Any, list]] = {}
+        self._frames: list[int] = []
+        self._times: list[float] = []
+
+    def start_frame(self, index: int, t: float) -> None:
+        self._frames.append(int(index))
+        self._times.append(float(t))
+
+    def add(self, entity: str, archetype: type, **fields) -> None:
+        slot = self._rows.get(entity)
+        if slot is None:
+            slot = self._rows[entity] = (archetype, [])
+        slot[1].append((len(self._frames) - 1, fields))
+
+    def end_frame(self) -> None:
+        if len(self._frames) >= self.every:
+            self.flush()
+
+    def flush(self) -> None:
+        rr = _rr()
+        import pyarrow as pa
+        frames = np.asarray(self._frames, np.int64)
+        times = np.asarray(self._times, np.float64)
+        for entity, (arch, rows) in self._rows.items():
+            if not rows:
+                continue
+            idx = [i for i, _ in rows]
+            names = []
+            for _, f in rows:
+                names.extend(k for k in f if k not in names)
+            columns = []
+            for name in names:
+                vals = [f.get(name) for _, f in rows]
+                lengths = [0 if v is None else len(v) for v in vals]
+                present = [v for v in vals if v is not None and len(v)]
+                if not present:
+                    data: Any = []
+                elif isinstance(present[0], pa.Array):
+                    data = pa.concat_arrays(present)
+                elif isinstance(present[0], np.ndarray):
+                    data = np.concatenate(present)
+                else:
+                    data = [x for v in present for x in v]
+                columns.extend(arch.columns(**{name: data}).partition(lengths))
+            self.rec.send_columns(entity, indexes=[rr.TimeColumn("frame", sequence=frames[idx]),
+                                                   rr.TimeColumn("time", duration=times[idx])],
+                                  columns=columns)
+            rows.clear()
+        self._frames.clear()
+        self._times.clear()
+
+
 @dataclass
 class FrameContext:
     """What a family logger gets for one frame."""
-    rec: Any
+    rec: Any                          # the RecordingStream (for anything not columnar)
+    cols: ColumnBuffer
     frame: Any
-    camera: CameraModel              # for the frame's size
+    camera: CameraModel               # for the frame's size
     altitude_m: float | None          # telemetry / fixed altitude of this frame
     arrow_seconds: float
     seen: set                         # overlay entities that had content at least once
     motion: dict = field(default_factory=dict)   # filled by the logger: v_level (3,), dt_s, yaw_rate_dps
 
-    def log_overlay(self, entity: str, archetype_or_none, empty_factory: Callable[[], Any]) -> None:
-        """Log content, or an empty batch to clear an entity that had content before."""
-        if archetype_or_none is not None:
-            self.rec.log(entity, archetype_or_none)
+    def add(self, entity: str, archetype: type, **fields) -> None:
+        self.cols.add(entity, archetype, **fields)
+
+    def overlay(self, entity: str, archetype: type, main: str, **fields) -> None:
+        """Log an overlay batch whose main field is ``main``; an empty one only clears an entity
+        that had content before (entities a pipeline never fills stay out of the recording)."""
+        if len(fields[main]):
+            self.cols.add(entity, archetype, **fields)
             self.seen.add(entity)
         elif entity in self.seen:
-            self.rec.log(entity, empty_factory())
+            self.cols.add(entity, archetype, **{main: fields[main]})
+
+
+_EMPTY2 = np.zeros((0, 2), np.float32)
 
 
 def _log_groundspeed(ctx: FrameContext, res) -> None:
-    """Overlay and metrics of a GroundSpeedResult. A non-empty batch of an entity always sets the
-    same components, and an empty one is logged with ``clear_unset=True``, so that no component
-    of an earlier frame (labels, classes) carries over to another frame's geometry."""
+    """Overlay and metrics of a GroundSpeedResult (entity layout: module docstring)."""
     rr = _rr()
-    rec, cam = ctx.rec, ctx.camera
-    empty2 = np.zeros((0, 2), np.float32)
+    cam = ctx.camera
     # velocity arrow: every frame (empty without an estimate)
     alt = res.altitude_m if getattr(res, "altitude_m", None) else ctx.altitude_m
     if res.ok and alt:
         vec = velocity_arrow_px(res.vx_mps, res.vy_mps, cam.f_px, alt, ctx.arrow_seconds)
-        rec.log(E_VELOCITY, rr.Arrows2D.from_fields(
-            origins=[[cam.cx, cam.cy]], vectors=[vec], colors=[_ARROW_COLOR],
-            radii=[max(1.5, cam.width / 400)], labels=[f"{res.speed_mps:.2f} m/s, {res.heading_deg:.0f}°"]))
+        ctx.add(E_VELOCITY, rr.Arrows2D, vectors=np.array([vec], np.float32),
+                origins=np.array([[cam.cx, cam.cy]], np.float32), colors=np.array([_ARROW_COLOR], np.uint8),
+                radii=np.array([max(1.5, cam.width / 400)], np.float32),
+                labels=[f"{res.speed_mps:.2f} m/s, {res.heading_deg:.0f}°"])
     else:
-        rec.log(E_VELOCITY, rr.Arrows2D.from_fields(clear_unset=True, vectors=empty2))
+        ctx.add(E_VELOCITY, rr.Arrows2D, vectors=_EMPTY2)
 
     pts = np.asarray(res.points, np.float32).reshape(-1, 2)
     inl = np.asarray(res.inliers, bool).reshape(-1)
     cls = np.where(inl, CLASS_INLIER, CLASS_OUTLIER) if len(inl) == len(pts) else np.full(len(pts), CLASS_OUTLIER)
-    r_pt = [max(1.0, cam.width / 480)]
-    ctx.log_overlay(E_POINTS, rr.Points2D.from_fields(positions=pts, class_ids=cls.astype(np.uint16),
-                                                      radii=r_pt) if len(pts) else None,
-                    lambda: rr.Points2D.from_fields(clear_unset=True, positions=empty2))
+    r_pt = np.array([max(1.0, cam.width / 480)], np.float32)
+    ctx.overlay(E_POINTS, rr.Points2D, "positions", positions=pts, class_ids=cls.astype(np.uint16), radii=r_pt)
     lost = np.asarray(res.lost, np.float32).reshape(-1, 2)
-    ctx.log_overlay(E_LOST, rr.Points2D.from_fields(positions=lost, class_ids=[CLASS_LOST],
-                                                    radii=r_pt) if len(lost) else None,
-                    lambda: rr.Points2D.from_fields(clear_unset=True, positions=empty2))
+    ctx.overlay(E_LOST, rr.Points2D, "positions", positions=lost,
+                class_ids=np.array([CLASS_LOST], np.uint16), radii=r_pt)
 
-    tails = [np.asarray(t, np.float32).reshape(-1, 2) for t in (res.tails or [])]
-    strips = None
-    keep = [i for i, t in enumerate(tails) if len(t) >= 2]
-    if keep:
+    tails = res.tails or []
+    lens = np.fromiter(map(len, tails), np.int32, len(tails))
+    keep = np.flatnonzero(lens >= 2)
+    strips = strips_array(tails if len(keep) == len(tails) else [tails[i] for i in keep], lens[keep])
+    kw: dict[str, Any] = {}
+    if len(keep):
         ids = tail_track_ids(res)
-        kw: dict[str, Any] = {"radii": [max(0.75, cam.width / 960)], "show_labels": False,
-                              "labels": [], "colors": []}
+        kw = {"radii": np.array([max(0.75, cam.width / 960)], np.float32), "show_labels": np.array([False])}
         if ids is not None:
             kid = ids[keep]
             kw.update(labels=[str(int(i)) for i in kid], colors=track_colors(kid))
-        strips = rr.LineStrips2D.from_fields(strips=strips_array([tails[i] for i in keep]), **kw)
-    ctx.log_overlay(E_TRACKS, strips, lambda: rr.LineStrips2D.from_fields(clear_unset=True, strips=[]))
+    ctx.overlay(E_TRACKS, rr.LineStrips2D, "strips", strips=strips, **kw)
 
     regions = np.asarray(res.regions, np.float32).reshape(-1, 4)
     half = regions[:, 2:] / 2
-    ctx.log_overlay(E_REGIONS, rr.Boxes2D.from_fields(centers=regions[:, :2] + half, half_sizes=half,
-                                                      class_ids=[CLASS_REGION]) if len(regions) else None,
-                    lambda: rr.Boxes2D.from_fields(clear_unset=True, half_sizes=empty2))
-    matches = np.asarray(res.matches, np.float32).reshape(-1, 4)
-    ctx.log_overlay(E_MATCHES, rr.LineStrips2D.from_fields(strips=matches.reshape(-1, 2, 2),
-                                                           class_ids=[CLASS_MATCH]) if len(matches) else None,
-                    lambda: rr.LineStrips2D.from_fields(clear_unset=True, strips=[]))
+    ctx.overlay(E_REGIONS, rr.Boxes2D, "half_sizes", half_sizes=half, centers=regions[:, :2] + half,
+                class_ids=np.array([CLASS_REGION], np.uint16))
+    matches = np.asarray(res.matches, np.float32).reshape(-1, 2, 2)
+    ctx.overlay(E_MATCHES, rr.LineStrips2D, "strips", strips=strips_array(matches),
+                class_ids=np.array([CLASS_MATCH], np.uint16))
 
     # metrics
     if res.ok:
-        rec.log("metrics/speed_mps", rr.Scalars(res.speed_mps))
-        rec.log("metrics/heading_deg", rr.Scalars(res.heading_deg))
+        ctx.add("metrics/speed_mps", rr.Scalars, scalars=np.array([res.speed_mps]))
+        ctx.add("metrics/heading_deg", rr.Scalars, scalars=np.array([res.heading_deg]))
         climb = res.climb_mps or 0.0
         ctx.motion.update(v_level=np.array([res.vx_mps, res.vy_mps, -climb]), dt_s=res.dt_s)
-    rec.log("metrics/quality", rr.Scalars(float(res.quality)))
-    rec.log("metrics/n_points", rr.Scalars(float(res.n_points)))
+    ctx.add("metrics/quality", rr.Scalars, scalars=np.array([float(res.quality)]))
+    ctx.add("metrics/n_points", rr.Scalars, scalars=np.array([float(res.n_points)]))
     if res.yaw_rate_dps is not None and res.dt_s:
         ctx.motion.update(yaw_rate_dps=res.yaw_rate_dps, dt_s=res.dt_s)
 
@@ -436,7 +528,7 @@ class Recorder:
 
     def __init__(self, session, path: str | os.PathLike, *, params: dict[str, Any] | None = None,
                  jpeg_quality: int = DEFAULT_JPEG_QUALITY, image_every: int = 1, video: str = "auto",
-                 arrow_seconds: float = DEFAULT_ARROW_SECONDS, threaded: bool = True, queue_size: int = 4):
+                 arrow_seconds: float = DEFAULT_ARROW_SECONDS, threaded: bool = True, queue_size: int = 4, flush_every: int = 32):
         self.path = check_output_path(path)
         if isinstance(jpeg_quality, bool) or not isinstance(jpeg_quality, (int, np.integer)) or not 1 <= jpeg_quality <= 100:
             raise UserError(f"jpeg_quality = {jpeg_quality!r}: expected an integer 1..100")
@@ -462,6 +554,7 @@ class Recorder:
         self._pos = np.zeros(2)
         self._yaw_int = 0.0
         self._pinhole_size: tuple[int, int] | None = None
+        self._cols: ColumnBuffer | None = None
         self._error: BaseException | None = None
         self._queue: queue.Queue | None = None
         self._worker: threading.Thread | None = None
@@ -489,6 +582,7 @@ class Recorder:
             self.rec.set_log_time_enabled(False)
             self.rec.set_log_tick_enabled(False)
             self.rec.save(self._tmp, default_blueprint=_blueprint(self.family))
+            self._cols = ColumnBuffer(self.rec, every=flush_every)
             self._log_static(asset)
         except BaseException:
             self._discard()
@@ -601,7 +695,9 @@ class Recorder:
                 self.image_bytes += int(jpg.size)
 
         # overlay + metrics of the family
-        ctx = FrameContext(rec, frame, cam, alt, self.arrow_seconds, self._seen)
+        cols = self._cols
+        cols.start_frame(frame.index, frame.t)
+        ctx = FrameContext(rec, cols, frame, cam, alt, self.arrow_seconds, self._seen)
         self.family.log(ctx, result)
 
         # camera pose
@@ -625,14 +721,14 @@ class Recorder:
         roll = tel.roll_deg if tel is not None and tel.roll_deg is not None else 0.0
         pitch = tel.pitch_deg if tel is not None and tel.pitch_deg is not None else 0.0
         R = Ryaw @ level_from_camera(roll, pitch)
-        centre = [float(self._pos[0]), float(self._pos[1]), -float(alt) if alt else 0.0]
-        rec.log(E_CAMERA, rr.Transform3D(translation=centre, mat3x3=R))
+        centre = np.array([[self._pos[0], self._pos[1], -float(alt) if alt else 0.0]], np.float32)
+        cols.add(E_CAMERA, rr.Transform3D, translation=centre, mat3x3=R.reshape(1, 3, 3).astype(np.float32))
         if v_world is not None:
-            rec.log(E_WORLD_VELOCITY, rr.Arrows3D.from_fields(origins=[centre],
-                                                              vectors=[v_world * self.arrow_seconds],
-                                                              colors=[_ARROW_COLOR]))
+            cols.add(E_WORLD_VELOCITY, rr.Arrows3D, vectors=(v_world * self.arrow_seconds).reshape(1, 3).astype(np.float32),
+                     origins=centre, colors=np.array([_ARROW_COLOR], np.uint8))
         else:
-            rec.log(E_WORLD_VELOCITY, rr.Arrows3D.from_fields(clear_unset=True, vectors=np.zeros((0, 3), np.float32)))
+            cols.add(E_WORLD_VELOCITY, rr.Arrows3D, vectors=np.zeros((0, 3), np.float32))
+        cols.end_frame()
         self.frames += 1
 
     # -- end -------------------------------------------------------------------------------------
@@ -650,6 +746,11 @@ class Recorder:
         if self._worker is not None:
             self._queue.put(None)
             self._worker.join()
+        if self._error is None:
+            try:
+                self._cols.flush()
+            except BaseException as e:  # noqa: BLE001
+                self._error = e
         if self._error is not None:
             ok = False
         try:
@@ -657,7 +758,7 @@ class Recorder:
             self.rec.disconnect()      # drops the file sink: writes the footer and closes the file
         finally:
             if ok:
-                os.chmod(self._tmp, 0o666 & ~_UMASK)     # mkstemp made it 0600
+                os.chmod(self._tmp, 0o666 & ~_umask())     # mkstemp made it 0600
                 os.replace(self._tmp, self.path)
             else:
                 self._discard()

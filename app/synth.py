@@ -208,19 +208,9 @@ def truth_for(spec: FlightSpec, index: int) -> dict:
 
 
 # -- per-camera precomputation -----------------------------------------------------------------
-_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-10)
-
-
 def normalize_px(camera: CameraModel, pts_px: np.ndarray) -> np.ndarray:
-    """``camera.normalize`` (distorted pixels -> undistorted normalized coordinates), with a
-    fallback for OpenCV 5, whose ``undistortPoints`` takes ``criteria`` as its 7th argument (and
-    has no ``undistortPointsIter``), which CameraModel.normalize does not handle yet."""
-    try:
-        return camera.normalize(pts_px)
-    except cv2.error:
-        pts = np.asarray(pts_px, dtype=np.float64).reshape(-1, 1, 2)
-        out = cv2.undistortPoints(pts, camera.K, camera.D, None, None, None, _UNDISTORT_CRITERIA)
-        return out.reshape(-1, 2)
+    """Distorted pixels -> undistorted normalized coordinates (``CameraModel.normalize``)."""
+    return camera.normalize(pts_px)
 
 
 @functools.lru_cache(maxsize=8)

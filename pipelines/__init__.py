@@ -17,3 +17,4 @@ __all__ = ["REGISTRY", "Context", "Frame", "InputError", "Pipeline", "Telemetry"
            "get_pipeline", "register", "CameraModel", "Param", "ParamError", "ParamSet"]
 
 from . import runway as _runway  # noqa: F401,E402  (registers runway)
+from . import neighbours as _neighbours  # noqa: F401,E402  (registers neighbours)

@@ -251,6 +251,32 @@ def test_edges_regions_and_matches(edges_run):
     assert "camera/overlay/tracks" not in data       # edges has no tracks: nothing logged
 
 
+SAMPLE = Path(__file__).resolve().parent.parent / "samples" / "nadir"
+
+
+@pytest.mark.skipif(not (SAMPLE / "sample.json").is_file(), reason="sample:nadir not generated (uavtune samples --regenerate)")
+def test_sample_nadir_arrows_use_the_frame_altitude(tmp_path):
+    """The bundled sample climbs (telemetry altitude per frame) and is mp4v: JPEG frames."""
+    csv_path, rrd = tmp_path / "n.csv", tmp_path / "n.rrd"
+    assert main(["run", "sample:nadir", "--csv", str(csv_path), "--rrd", str(rrd), "--quiet"]) == 0
+    cam = json.loads((SAMPLE / "camera.json").read_text())
+    f_px = 0.5 * (cam["fx"] + cam["fy"])
+    tel = read_csv(SAMPLE / "telemetry.csv")
+    tt = np.array([float(r["t_s"]) for r in tel])
+    alt = np.array([float(r["altitude_m"]) for r in tel])
+    data = load(rrd)
+    vel = by_frame(data["camera/overlay/velocity"])
+    rows = read_csv(csv_path)
+    assert len(data["camera/image"]["rows"]) == len(rows)
+    assert data["camera/image"]["rows"][0][2]["EncodedImage:media_type"] == ["image/jpeg"]
+    for r in rows:
+        if r["vx_mps"] == "":
+            continue
+        h = float(np.interp(float(r["t_s"]), tt, alt))
+        want = np.array([float(r["vx_mps"]), float(r["vy_mps"])]) * f_px / h * 1.0
+        assert np.allclose(vel[int(r["frame"])]["Arrows2D:vectors"], [want], atol=2e-3)
+
+
 # -- options ---------------------------------------------------------------------------------------
 def _session(flight: Path, source: str | None = None, pipeline: str = "groundspeed.corners"):
     from app.session import Inputs, build_session

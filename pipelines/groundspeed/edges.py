@@ -41,15 +41,15 @@ Per frame:
 5. **motion** a coarse robust similarity fit on the matched box centres (tolerance
    max(3 px, 2 x ``fit_tol_px``): box centres jitter by a pixel or so when an edge chain grows or
    shrinks), then **sub-pixel refinement** of every coarse inlier (``subpixel``): the previous
-   frame's patch around the region's centre, sized to the region's box (15, 23 or 31 px), is
-   aligned in the current frame by iterative gradient-based template matching (Lucas-Kanade,
-   translation only, ``cv2.calcOpticalFlowPyrLK`` at a single level) started at the coarse
-   model's prediction, which is well within a pixel of the answer. (Integer NCC template
-   matching with a parabolic peak fit was tried first: it is biased towards whole pixels by up
-   to 0.06 px, 1.7 % at 3.4 px/frame, and costs ~20 µs a region; per-patch phase correlation
-   costs more still.) Patches whose alignment moves more than 1.5 px from the prediction are
-   dropped. Without refinement the fit uses the regions' centroids (mean of the contour pixels):
-   sub-pixel but noisy.
+   frame's 21 x 21 px patch at the region's centre is aligned in the current frame by iterative
+   gradient-based template matching (translation-only Lucas-Kanade at a single level,
+   ``cv2.calcOpticalFlowPyrLK``: one C call for all patches) started at the coarse model's
+   prediction, which is well within a pixel of the answer. Integer NCC template matching with a
+   parabolic peak fit was tried first and dropped: it is biased towards whole pixels by up to
+   0.06 px (1.7 % at 3.4 px/frame) and costs ~20 µs a region (per-patch phase correlation costs
+   more still). Patches that move more than 1.5 px from the prediction, or lack texture, are
+   dropped. Without refinement the fit uses the regions' centroids (mean of the contour
+   pixels): sub-pixel, but noisy (1-6 % speed error on the synthetic flights).
 
    The final fit is a RANSAC similarity (``cv2.estimateAffinePartial2D``, tolerance
    ``fit_tol_px``, then least squares on the inliers) in *undistorted, levelled* pixels about
@@ -57,7 +57,11 @@ Per frame:
    ``level_from_camera`` and re-projected, times f_px). Between two frames of a nadir camera
    the ground moves as a similarity about the principal point (see common.py), so the fitted
    translation *is* the one at the principal point: yaw goes into ``rotation_deg``, altitude
-   change into ``scale``, and neither leaks into the velocity.
+   change into ``scale``, and neither leaks into the velocity. One correction follows: a
+   translation-only patch alignment under rotation/zoom measures the motion of the patch's
+   gradient-weighted centre, not of its centre (0.1 px for 2 % zoom); that term is linear in
+   the fitted rotation/zoom, so it is subtracted per patch and the similarity refitted
+   (see ``_refine``).
 
 Metres from the altitude (telemetry, else the context's fixed altitude) and the focal length;
 velocity = displacement / Δt with Δt from the frame times (seeds/000 §2.2 writes V = Δ·t_h,
@@ -67,8 +71,9 @@ matched (the smaller of the two frames' region counts).
 
 Pixel parameters (areas, gate, tolerance) are in input-image pixels and scaled to the working
 image internally; the blur kernel acts on the working image. ``matches`` are previous region
-centre -> where refinement found it in the current frame (the matched centroids when
-``subpixel`` is off), in input pixels; ``points``/``prev_points`` carry the same ends.
+centre -> where refinement found it in the current frame (the matched regions' centroids when
+``subpixel`` is off, or for pairs that refinement dropped), in input pixels; ``inliers`` marks
+the pairs of the final fit; ``points``/``prev_points`` carry the same ends.
 """
 from __future__ import annotations
 
@@ -95,7 +100,6 @@ _COARSE_TOL_PX = 3.0         # least tolerance of the coarse fit on box centres 
 _PC_WIDTH = 240              # width of the images for the phase-correlation prediction
 _PC_MIN_RESPONSE = 0.02
 _LK_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.003)
-_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-10)
 
 
 def _similarity(d, method: str):
@@ -227,11 +231,13 @@ class EdgesGroundSpeed(Pipeline):
                           contours=contours, hists=hists,
                           level=level_from_camera(roll, pitch) if (roll or pitch) else None,
                           altitude=self.context.altitude_for(frame))
+        res.altitude_m = None if cur.altitude is None else float(cur.altitude)
         prev, self._prev = self._prev, cur
         last, self._last = self._last, None
         last_dt = self._last_dt
         if prev is None or prev.size != cur.size:
-            res.note = "first frame: nothing to compare with yet"
+            res.note = "first frame: nothing to compare with yet" if prev is None else \
+                "frame size changed: starting over"
             timer.lap("histogram")
             res.timings_ms = timer.ms
             return res
@@ -287,7 +293,6 @@ class EdgesGroundSpeed(Pipeline):
         res.scale = sc
         h = cur.altitude
         dt = cur.t - prev.t
-        res.altitude_m = None if h is None else float(h)
         if not dt > 0:
             res.note = f"frame time does not increase (dt = {dt:g} s): no velocity"
         elif h is None or not h > 0:
@@ -394,12 +399,15 @@ class EdgesGroundSpeed(Pipeline):
             pts0 = prev.centres[pairs[:, 0]].copy()
             pts1 = cur.centres[pairs[:, 1]].copy()
             keep = np.flatnonzero(inl_c)
-            pred = _from_ideal(u_prev[pairs[keep, 0]] @ Mc[:, :2].T + Mc[:, 2], camw, cur.level)
-            q0, q1, ok = _refine(prev.blur, cur.blur, pts0[keep], pred)
+            c0 = np.round(pts0[keep])                      # patch centres on the pixel grid
+            pred = _from_ideal(_ideal(c0, camw, prev.level) @ Mc[:, :2].T + Mc[:, 2], camw, cur.level)
+            q0, q1, ok, moments = _refine(prev.blur, cur.blur, c0, pred)
             pts0[keep[ok]] = q0[ok]
             pts1[keep[ok]] = q1[ok]
             valid = np.zeros(n, bool)
             valid[keep[ok]] = True
+            mom = np.zeros((n, 2, 4))
+            mom[keep[ok]] = moments[ok]
         else:
             pts0 = np.array([prev.contours[i].reshape(-1, 2).mean(0) for i in pairs[:, 0]]).reshape(-1, 2)
             pts1 = np.array([cur.contours[j].reshape(-1, 2).mean(0) for j in pairs[:, 1]]).reshape(-1, 2)
@@ -409,46 +417,60 @@ class EdgesGroundSpeed(Pipeline):
         if len(vi) < need:
             out["note"] = f"too few refined matches ({len(vi)} of {n}, need {need})"
             return out
-        M, inl = _fit(_ideal(pts0[vi], camw, prev.level), _ideal(pts1[vi], camw, cur.level), tol)
+        u0 = _ideal(pts0[vi], camw, prev.level)
+        M, inl = _fit(u0, _ideal(pts1[vi], camw, cur.level), tol)
         if M is None or inl.sum() < need:
             out["note"] = f"only {0 if M is None else int(inl.sum())} inliers among {len(vi)} matches (need {need})"
             return out
+        if p["subpixel"]:
+            # a translation-only patch alignment under rotation/zoom J = M - I measures
+            # d + G^-1 sum(g g^T J (x - c)) (see _refine): remove that, fit again
+            J = (M[:, :2] - np.eye(2)).reshape(-1)          # J00, J01, J10, J11
+            pts1[vi] -= mom[vi] @ J
+            M2, inl2 = _refit(u0, _ideal(pts1[vi], camw, cur.level), inl, tol)
+            if M2 is not None and inl2.sum() >= need:
+                M, inl = M2, inl2
         out["inliers"][vi[inl]] = True
         out["M"] = M
         return out
 
 
 def _refine(A: np.ndarray, B: np.ndarray, c0: np.ndarray, pred: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Sub-pixel motion of the _WIN x _WIN patch of A around each integer point c0 (working px).
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Sub-pixel motion of the _WIN x _WIN patch of A around each point c0 (working px).
 
     Single-level Lucas-Kanade (iterative gradient-based template alignment; one C call for all
-    patches) started at ``pred``. A translation-only alignment of a patch that also rotates or
-    scales measures the motion of the patch's *gradient-weighted centre*
-    c0 + G^-1 sum(g g^T (x - c0)) (G = sum g g^T, the structure tensor), not of its geometric
-    centre: with 2 % zoom and texture on one side of a patch that is 0.1 px. So the measured
-    displacement is attached to that point. Returns (points in A, points in B, trustworthy):
-    tracked, enough texture, moved at most _MAX_MOVE_PX from the prediction."""
+    patches) started at ``pred``. Returns (points in A = c0 rounded, their positions in B,
+    trustworthy: tracked, enough texture, moved at most _MAX_MOVE_PX from the prediction,
+    moments (N, 2, 4)).
+
+    A translation-only alignment of a patch that also rotates or zooms by J (the local Jacobian
+    minus the identity) measures d(c0) + G^-1 sum_x g g^T J (x - c0), with g the patch gradients
+    and G = sum g g^T: the motion of the patch's gradient-weighted centre, not of its centre.
+    With 2 % zoom and the texture on one side of a 21 px patch that is 0.1 px. ``moments`` is
+    the linear map from J (flattened J00, J01, J10, J11) to that error, so the caller can remove
+    it once it knows J from a first fit."""
     n = len(c0)
     ok = np.zeros(n, bool)
-    q0 = np.asarray(c0, np.float64).reshape(-1, 2).copy()
+    mom = np.zeros((n, 2, 4))
+    q0 = np.round(np.asarray(c0, np.float64).reshape(-1, 2))
     q1 = np.asarray(pred, np.float64).reshape(-1, 2).copy()
     if n == 0:
-        return q0, q1, ok
+        return q0, q1, ok, mom
     h = _WIN // 2
     hgt, wid = A.shape
-    ic = np.round(q0).astype(np.intp)
+    ic = q0.astype(np.intp)
     inside = (ic[:, 0] > h) & (ic[:, 1] > h) & (ic[:, 0] < wid - h - 1) & (ic[:, 1] < hgt - h - 1)
     sel = np.flatnonzero(inside)
     if len(sel) == 0:
-        return q0, q1, ok
+        return q0, q1, ok, mom
     ic = ic[sel]
     p0 = ic.astype(np.float32).reshape(-1, 1, 2)
     p1 = q1[sel].astype(np.float32).reshape(-1, 1, 2)
     nxt, st, _ = cv2.calcOpticalFlowPyrLK(A, B, p0, p1, winSize=(_WIN, _WIN), maxLevel=0,
                                           criteria=_LK_CRITERIA, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
     nxt = nxt.reshape(-1, 2).astype(np.float64)
-    # gradient-weighted centre of each patch (Scharr derivatives, as the LK tracker uses)
+    # structure-tensor moments of each patch (Scharr derivatives, as the LK tracker uses)
     k = np.arange(-h, h + 1)
     off = (k[:, None] * wid + k[None, :]).ravel()
     X = np.tile(k, 2 * h + 1).astype(np.float32)
@@ -457,30 +479,25 @@ def _refine(A: np.ndarray, B: np.ndarray, c0: np.ndarray, pred: np.ndarray
     gx = cv2.Scharr(A, cv2.CV_16S, 1, 0).reshape(-1).take(idx).astype(np.float32)
     gy = cv2.Scharr(A, cv2.CV_16S, 0, 1).reshape(-1).take(idx).astype(np.float32)
     gxx, gxy, gyy = gx * gx, gx * gy, gy * gy
-    sxx, sxy, syy = gxx.sum(1), gxy.sum(1), gyy.sum(1)
-    vx = gxx @ X + gxy @ Y
-    vy = gxy @ X + gyy @ Y
+    sxx, sxy, syy = gxx.sum(1).astype(np.float64), gxy.sum(1).astype(np.float64), gyy.sum(1).astype(np.float64)
+    XY = np.column_stack((X, Y))
+    # sum g g^T J (x - c0) = [[Sxx.X, Sxx.Y, Sxy.X, Sxy.Y], [Sxy.X, Sxy.Y, Syy.X, Syy.Y]] @ J
+    mxx, mxy, myy = gxx @ XY, gxy @ XY, gyy @ XY                   # (m, 2) each
+    T = np.stack((np.hstack((mxx, mxy)), np.hstack((mxy, myy))), axis=1).astype(np.float64)   # (m, 2, 4)
     det = sxx * syy - sxy * sxy
     good = det > 1e-6 * (sxx + syy) ** 2 + 1e-12
     with np.errstate(divide="ignore", invalid="ignore"):
-        shift = np.column_stack(((syy * vx - sxy * vy) / det, (sxx * vy - sxy * vx) / det))
-    shift[~good] = 0.0
-    np.clip(shift, -h, h, out=shift)
-    q0[sel] = ic + shift
-    q1[sel] = nxt + shift
+        Ginv = np.stack((np.column_stack((syy, -sxy)), np.column_stack((-sxy, sxx))), axis=1) / det[:, None, None]
+    Ginv[~good] = 0.0
+    mom[sel] = Ginv @ T
+    q1[sel] = nxt
     ok[sel] = good & (st.reshape(-1) == 1) & (np.abs(nxt - p1.reshape(-1, 2)).max(1) <= _MAX_MOVE_PX) \
         & np.isfinite(nxt).all(1)
-    return q0, q1, ok
+    return q0, q1, ok, mom
 
 
 def _normalize(cam: CameraModel, pts: np.ndarray) -> np.ndarray:
-    """``cam.normalize``, with a fallback for OpenCV 5, whose ``undistortPoints`` takes the
-    criteria as its 7th argument (CameraModel.normalize passes it 6th there)."""
-    try:
-        return cam.normalize(pts)
-    except cv2.error:
-        q = np.asarray(pts, np.float64).reshape(-1, 1, 2)
-        return cv2.undistortPoints(q, cam.K, cam.D, None, None, None, _UNDISTORT_CRITERIA).reshape(-1, 2)
+    return cam.normalize(pts)
 
 
 def _ideal(pts: np.ndarray, cam: CameraModel, level: np.ndarray | None) -> np.ndarray:
@@ -524,6 +541,17 @@ def _fit(u0: np.ndarray, u1: np.ndarray, tol: float) -> tuple[np.ndarray | None,
     if inl.sum() < 2:
         return None, inl
     return M, inl
+
+
+def _refit(u0: np.ndarray, u1: np.ndarray, inl: np.ndarray, tol: float) -> tuple[np.ndarray | None, np.ndarray]:
+    """Least squares from a known inlier set, re-selecting the inliers once."""
+    if inl.sum() < 2:
+        return None, inl
+    M = _lsq_similarity(u0[inl], u1[inl])
+    inl = np.linalg.norm(u0 @ M[:, :2].T + M[:, 2] - u1, axis=1) <= tol
+    if inl.sum() < 2:
+        return None, inl
+    return _lsq_similarity(u0[inl], u1[inl]), inl
 
 
 def _lsq_similarity(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -247,18 +247,22 @@ def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def nms(boxes: np.ndarray, scores: np.ndarray, iou: float) -> np.ndarray:
-    """Greedy NMS; indices kept, best score first (ties: the lower index first)."""
-    order = np.lexsort((np.arange(len(scores)), -np.asarray(scores)))
+    """Greedy NMS: indices kept, best score first (ties: the lower index first). A box goes when
+    its IoU with a kept, better box exceeds ``iou``."""
+    scores = np.asarray(scores)
+    order = np.lexsort((np.arange(len(scores)), -scores))
+    if len(order) <= 1:
+        return order.astype(np.int64)
+    b = np.asarray(boxes, np.float64)[order]
+    m = iou_matrix(b, b) > iou
+    gone = np.zeros(len(order), bool)
     keep = []
-    b = np.asarray(boxes, np.float64)
-    while len(order):
-        i = order[0]
-        keep.append(int(i))
-        if len(order) == 1:
-            break
-        ious = iou_matrix(b[i:i + 1], b[order[1:]])[0]
-        order = order[1:][ious <= iou]
-    return np.asarray(keep, np.int64)
+    for i in range(len(order)):
+        if gone[i]:
+            continue
+        keep.append(i)
+        gone |= m[i]
+    return order[np.asarray(keep, np.int64)].astype(np.int64)
 
 
 # -- sidecar / metadata ------------------------------------------------------------------------------

@@ -123,9 +123,10 @@ def transfer(H: np.ndarray, pts: np.ndarray) -> np.ndarray:
         q = pts @ H[:, :2].T + H[:, 2]
         w = q[:, 2:3]
         return q[:, :2] / np.where(np.abs(w) < _EPS, _EPS, w)
-    q = np.einsum("bij,nj->bni", H[:, :, :2], pts) + H[:, None, :, 2]
-    w = q[..., 2:3]
-    return q[..., :2] / np.where(np.abs(w) < _EPS, _EPS, w)
+    ph = np.vstack((pts.T, np.ones((1, len(pts)))))            # (3, N)
+    q = np.matmul(H, ph)                                         # (B, 3, N)
+    w = q[:, 2:3, :]
+    return np.swapaxes(q[:, :2, :] / np.where(np.abs(w) < _EPS, _EPS, w), 1, 2)
 
 
 def transfer_errors(H: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:

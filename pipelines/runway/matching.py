@@ -8,7 +8,9 @@ normalized cross-correlation of the ``patch`` x ``patch`` windows around them,
 is computed for *all* pairs at once as one matrix product of zero-mean, unit-norm patch
 vectors (N1 x P times P x N2), pairs farther apart than ``radius`` pixels are excluded, and a pair
 is kept when each is the other's best (mutual best: the one-to-one correspondence of §III.B(b))
-and the NCC is at least ``min_score``. SSD (§IV.E) is the same with the sum of squared grey
+and the NCC is at least ``min_score``. Optionally (``ratio`` < 1, beyond the paper) the best must
+also be distinct from the second best in its row: with the patch distance d = sqrt(2 - 2 NCC)
+between unit vectors, d_best < ratio * d_second (Lowe's ratio test). SSD (§IV.E) is the same with the sum of squared grey
 differences per pixel as the (lower = better) score and ``max_ssd`` as the acceptance bound;
 it is *not* invariant to brightness and contrast changes, which is why NCC is the default.
 
@@ -74,15 +76,16 @@ def mutual_best(S: np.ndarray, higher_better: bool = True) -> tuple[np.ndarray, 
 
 
 def match_patches(pa: np.ndarray, Pa: np.ndarray, pb: np.ndarray, Pb: np.ndarray, *, radius: float,
-                  method: str = "ncc", min_score: float = 0.7, max_ssd: float = 400.0
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  method: str = "ncc", min_score: float = 0.7, max_ssd: float = 400.0,
+                  ratio: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mutual-best matches between patch sets (raw patches Pa at points pa, Pb at pb).
 
     Returns (ia, ib, score): NCC in [-1, 1] or SSD in grey levels^2 per pixel."""
     empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.float32))
     if len(pa) == 0 or len(pb) == 0:
         return empty
-    d2 = ((pa[:, None, :].astype(np.float32) - pb[None, :, :].astype(np.float32)) ** 2).sum(-1)
+    a64, b64 = np.asarray(pa, np.float64), np.asarray(pb, np.float64)
+    d2 = (a64 * a64).sum(1)[:, None] + (b64 * b64).sum(1)[None, :] - 2.0 * (a64 @ b64.T)
     far = d2 > float(radius) ** 2
     if method == "ssd":
         na = (Pa * Pa).sum(1)
@@ -102,7 +105,35 @@ def match_patches(pa: np.ndarray, Pa: np.ndarray, pb: np.ndarray, Pb: np.ndarray
         ia, ib = mutual_best(S, higher_better=True)
         sc = S[ia, ib]
         keep = sc >= min_score
+        if ratio < 1.0 and len(ia) and S.shape[1] > 1:
+            # distinctiveness: the patch distance sqrt(2 - 2 NCC) of the best candidate must be
+            # below ``ratio`` times that of the second best (Lowe's test on unit vectors)
+            row = S[ia]
+            row[np.arange(len(ia)), ib] = -2.0
+            second = row.max(1)
+            d1 = np.sqrt(np.maximum(0.0, 2.0 - 2.0 * sc))
+            d2 = np.sqrt(np.maximum(0.0, 2.0 - 2.0 * second))
+            keep &= d1 < ratio * d2
     return ia[keep], ib[keep], sc[keep].astype(np.float32)
+
+
+def _ncc3x3(A3: np.ndarray, img_b: np.ndarray, centres: np.ndarray, half: int) -> np.ndarray:
+    """NCC of unit-norm zero-mean templates A3 (N, k, k) at the 3 x 3 integer offsets around
+    integer ``centres`` (N, 2) of ``img_b``: (N, 3, 3) indexed [dy + 1, dx + 1]."""
+    k = 2 * half + 1
+    Wn = gather(img_b, centres, half + 1).reshape(-1, k + 2, k + 2)
+    W2 = Wn * Wn
+    n = len(Wn)
+    out = np.empty((n, 3, 3), np.float32)
+    P = float(k * k)
+    for dy in range(3):
+        for dx in range(3):
+            win = Wn[:, dy:dy + k, dx:dx + k]
+            num = np.einsum("nkl,nkl->n", win, A3)
+            s1 = win.sum((1, 2))
+            s2 = W2[:, dy:dy + k, dx:dx + k].sum((1, 2))
+            out[:, dy, dx] = num / np.sqrt(np.maximum(s2 - s1 * s1 / P, 1e-6))
+    return out
 
 
 def refine_subpixel(img_a: np.ndarray, pa: np.ndarray, img_b: np.ndarray, pb: np.ndarray, *,
@@ -110,42 +141,49 @@ def refine_subpixel(img_a: np.ndarray, pa: np.ndarray, img_b: np.ndarray, pb: np
     """Sub-pixel positions in ``img_b`` of the patches of ``img_a`` at integer points ``pa``,
     searched around integer points ``pb`` (see the module docstring).
 
-    Returns (refined pb (N, 2) float64, valid mask). Points too close to img_b's border for
-    the search are invalid."""
+    The NCC maximum is found by hill climbing on 3 x 3 neighbourhoods (at most ``search`` moves
+    away from ``pb``), then a parabola through it and its neighbours in x and in y gives the
+    sub-pixel offset. Returns (refined pb (N, 2) float64, valid mask); a maximum that is still
+    moving after ``search`` steps, or too close to the border, is invalid."""
     n = len(pa)
     if n == 0:
         return np.zeros((0, 2)), np.zeros(0, bool)
     h, w = img_b.shape[:2]
     s = int(search)
-    ok = inside(pb, w, h, half + s + 1)
+    k = 2 * half + 1
+    ok = inside(pb, w, h, half + s + 2)
     A, oka = normalize(gather(img_a, pa, half))
     ok &= oka
-    pbi = np.rint(np.asarray(pb)).astype(np.int64)
-    pbi[~ok] = [half + s + 1, half + s + 1]           # any in-range point; masked below
-    oy, ox = np.mgrid[-s:s + 1, -s:s + 1]
-    off = (oy * w + ox).reshape(-1)                     # K offsets
-    base = (pbi[:, 1] * w + pbi[:, 0])[:, None, None] + off[None, :, None] + patch_offsets(half, w)[None, None, :]
-    B = img_b.reshape(-1)[base].astype(np.float32)      # (N, K, P)
-    B, _ = normalize(B, 0.0)
-    sc = np.einsum("nkp,np->nk", B, A)                  # (N, K)
-    k = int(2 * s + 1)
-    sc = sc.reshape(n, k, k)                            # [dy, dx]
-    best = np.argmax(sc.reshape(n, -1), 1)
-    by, bx = np.divmod(best, k)
-    ok &= (by > 0) & (by < k - 1) & (bx > 0) & (bx < k - 1)
-    byc = np.clip(by, 1, k - 2)
-    bxc = np.clip(bx, 1, k - 2)
-    r = np.arange(n)
-    c0 = sc[r, byc, bxc]
+    A3 = A.reshape(-1, k, k)
+    cur = np.rint(np.asarray(pb, np.float64)).astype(np.int64)
+    cur[~ok] = [half + s + 2, half + s + 2]          # any in-range point; masked below
+    sc = np.zeros((n, 3, 3), np.float32)
+    active = np.flatnonzero(ok)
+    settled = np.zeros(n, bool)
+    for _ in range(s + 1):
+        if len(active) == 0:
+            break
+        sa = _ncc3x3(A3[active], img_b, cur[active], half)
+        sc[active] = sa
+        best = np.argmax(sa.reshape(len(active), -1), 1)
+        by, bx = np.divmod(best, 3)
+        centre = (by == 1) & (bx == 1)
+        settled[active[centre]] = True
+        move = active[~centre]
+        cur[move, 0] += bx[~centre] - 1
+        cur[move, 1] += by[~centre] - 1
+        active = move
+    ok &= settled
+    c0 = sc[:, 1, 1]
 
     def vertex(m1, p1):
         den = m1 - 2.0 * c0 + p1
-        return np.where(den < -1e-9, 0.5 * (m1 - p1) / np.where(den < -1e-9, den, -1.0), 0.0)
+        safe = np.where(den < -1e-9, den, -1.0)
+        return np.where(den < -1e-9, 0.5 * (m1 - p1) / safe, 0.0)
 
-    dx = vertex(sc[r, byc, bxc - 1], sc[r, byc, bxc + 1])
-    dy = vertex(sc[r, byc - 1, bxc], sc[r, byc + 1, bxc])
-    out = np.column_stack((pbi[:, 0] + (bxc - s) + np.clip(dx, -0.5, 0.5),
-                           pbi[:, 1] + (byc - s) + np.clip(dy, -0.5, 0.5))).astype(np.float64)
+    dx = vertex(sc[:, 1, 0], sc[:, 1, 2])
+    dy = vertex(sc[:, 0, 1], sc[:, 2, 1])
+    out = np.column_stack((cur[:, 0] + np.clip(dx, -0.5, 0.5), cur[:, 1] + np.clip(dy, -0.5, 0.5))).astype(np.float64)
     return out, ok
 
 

@@ -84,6 +84,7 @@ PARAMS = [
     Param("search_radius", 24.0, "float", 2.0, 400.0, 1.0, "px", "tracking: a match lies within this distance of its prediction", "matching"),
     Param("acquire_radius", 250.0, "float", 5.0, 2000.0, 5.0, "px", "no prediction (start, reset): search radius", "matching"),
     Param("min_ncc", 0.7, "float", -1.0, 1.0, 0.01, "", "NCC: accept a mutual-best pair from this score", "matching"),
+    Param("ncc_ratio", 0.9, "float", 0.3, 1.0, 0.01, "", "NCC: best patch distance below this times the second best (1 = off)", "matching"),
     Param("max_ssd", 400.0, "float", 1.0, 20000.0, 10.0, "grey^2", "SSD: accept a pair up to this mean squared difference", "matching"),
     Param("subpixel", True, "bool", help="re-centre matches to sub-pixel accuracy by NCC + parabola", stage="matching"),
     # estimation
@@ -275,7 +276,8 @@ class RunwayAlignment(Pipeline):
         Pa = matching.gather(warped, qi, half)
         Pb = matching.gather(gray, fc, half)
         ia, ib, sc = matching.match_patches(qi, Pa, fc, Pb, radius=radius, method=p["matcher"],
-                                            min_score=float(p["min_ncc"]), max_ssd=float(p["max_ssd"]))
+                                            min_score=float(p["min_ncc"]), max_ssd=float(p["max_ssd"]),
+                                            ratio=float(p["ncc_ratio"]))
         a, b = qi[ia], fc[ib].astype(np.float64)
         if p["subpixel"] and len(a):
             b2, good = matching.refine_subpixel(warped, a, gray, b, half=half, search=2)

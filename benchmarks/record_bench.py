@@ -1,0 +1,230 @@
+"""Recording benchmark (issue 4): overhead of ``--rrd``, size per frame, memory of a long run.
+
+    .venv/bin/python benchmarks/record_bench.py            # full: ~10 min on 2 cores
+    .venv/bin/python benchmarks/record_bench.py --quick    # ~1 min, shorter runs
+
+1. Overhead at 960x540: ``uavtune run SOURCE --csv`` with and without ``--rrd`` (in-process, via
+   app.cli.main), interleaved, ``--repeats`` runs each (default 3); median wall time, their ratio,
+   and the ratio of process CPU time (all threads), which is less sensitive to other load on the
+   machine. SOURCE is the bundled ``sample:nadir`` when present, else a synthetic 960x540 flight.
+2. Size: KB per frame of the recording (file size / frames) and of its JPEG frames, at JPEG
+   quality 75, with every frame and with ``image_every=5``. For reference, the JPEG size at
+   quality 75 of real aerial photos (../shared/data/aerial/brighton_beach, resized to 960x540)
+   when that folder is present.
+3. Memory: a long synthetic 1080p flight (``--long-seconds``, default 150 s at 30 fps) is rendered
+   to a video in the work folder (kept and reused), then recorded by ``record_session`` in a fresh
+   Python process that samples its resident memory (VmRSS) at 25 / 50 / 100 % of the run and its
+   peak (VmHWM); the same run without recording gives the baseline.
+
+Rerun analytics: ``CI=1`` is set for everything this script starts (see app/record.py).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("CI", "1")          # Rerun analytics off (app/record.py docstring)
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from app.cli import main as cli_main  # noqa: E402
+
+
+def _source_960(work: Path, quick: bool) -> tuple[list[str], str]:
+    """CLI arguments for a 960x540 source, and its description."""
+    if (ROOT / "samples" / "nadir" / "sample.json").is_file():
+        return ["sample:nadir"], "sample:nadir (960x540, 150 frames, groundspeed.corners)"
+    from app.synth import FlightSpec, write_flight
+    d = work / "flight960"
+    n = 90 if quick else 150
+    if not (d / "flight.mp4").is_file():
+        write_flight(FlightSpec(width=960, height=540, n_frames=n, speed_mps=8.0, course_deg=30.0,
+                                noise_sigma=2.0, seed=7), d)
+    return ([str(d / "flight.mp4"), "--pipeline", "groundspeed.corners", "--camera", str(d / "camera.json"),
+             "--telemetry", str(d / "telemetry.csv")], f"synthetic 960x540 flight, {n} frames")
+
+
+def _timed(argv: list[str]) -> tuple[float, float]:
+    w, c = time.perf_counter(), time.process_time()
+    rc = cli_main(argv)
+    if rc != 0:
+        raise SystemExit(f"uavtune {' '.join(argv)} failed ({rc})")
+    return time.perf_counter() - w, time.process_time() - c
+
+
+def bench_overhead(work: Path, repeats: int, quick: bool) -> dict:
+    src, desc = _source_960(work, quick)
+    base = ["run", *src, "--csv", str(work / "o.csv"), "--quiet"]
+    rrd = work / "o.rrd"
+    _timed(base)                                         # warm-up (imports, caches)
+    _timed(base + ["--rrd", str(rrd)])
+    plain, rec = [], []
+    for _ in range(repeats):
+        plain.append(_timed(base))
+        rec.append(_timed(base + ["--rrd", str(rrd)]))
+    n = sum(1 for _ in open(work / "o.csv")) - 1
+    pw, rw = statistics.median(p[0] for p in plain), statistics.median(r[0] for r in rec)
+    pc, rc = statistics.median(p[1] for p in plain), statistics.median(r[1] for r in rec)
+    return {"source": desc, "frames": n, "repeats": repeats,
+            "plain_s": pw, "rrd_s": rw, "ratio_wall": rw / pw, "ratio_cpu": rc / pc,
+            "plain_ms_per_frame": pw / n * 1e3, "rrd_ms_per_frame": rw / n * 1e3,
+            "all_plain_s": [round(p[0], 3) for p in plain], "all_rrd_s": [round(r[0], 3) for r in rec],
+            "rrd_kb_per_frame": rrd.stat().st_size / n / 1024}
+
+
+def bench_size(work: Path, quick: bool) -> dict:
+    from app.record import record_session
+    from app.session import Inputs, build_session
+    src, _ = _source_960(work, quick)
+    if src[0].startswith("sample:"):
+        inp = Inputs(source=src[0])
+    else:
+        d = Path(src[0]).parent
+        inp = Inputs(source=src[0], pipeline="groundspeed.corners", camera=str(d / "camera.json"),
+                     telemetry=str(d / "telemetry.csv"))
+    out = {}
+    for every in (1, 5):
+        s = record_session(build_session(inp), work / f"size{every}.rrd", jpeg_quality=75, image_every=every)
+        out[f"every{every}"] = {"frames": s.frames, "images": s.images,
+                                "file_kb_per_frame": s.file_bytes / s.frames / 1024,
+                                "jpeg_kb_per_image": s.image_bytes / max(1, s.images) / 1024,
+                                "non_image_kb_per_frame": (s.file_bytes - s.image_bytes) / s.frames / 1024}
+    real = ROOT.parent / "shared" / "data" / "aerial" / "brighton_beach" / "images"
+    if real.is_dir():
+        sizes = []
+        for p in sorted(real.iterdir()):
+            img = cv2.imread(str(p))
+            if img is None:
+                continue
+            img = cv2.resize(img, (960, 540), interpolation=cv2.INTER_AREA)
+            sizes.append(len(cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 75])[1]) / 1024)
+        if sizes:
+            out["real_aerial_jpeg_kb_q75"] = {"images": len(sizes), "mean": float(np.mean(sizes)),
+                                              "min": float(np.min(sizes)), "max": float(np.max(sizes))}
+    else:
+        out["real_aerial_jpeg_kb_q75"] = "skipped: ../shared/data/aerial/brighton_beach absent"
+    return out
+
+
+_CHILD = r"""
+import json, os, sys, time
+sys.path.insert(0, {root!r})
+from app.session import Inputs, build_session
+from app.record import record_session
+
+def rss_mb(key="VmRSS"):
+    for line in open("/proc/self/status"):
+        if line.startswith(key + ":"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+d = {d!r}
+sess = build_session(Inputs(source=d + "/flight.mp4", pipeline="groundspeed.corners",
+                            camera=d + "/camera.json", telemetry=d + "/telemetry.csv"))
+total = len(sess.source)
+marks = {{}}
+start = rss_mb()
+t0 = time.perf_counter()
+if {record}:
+    def progress(done, tot):
+        for q in (25, 50, 100):
+            if q not in marks and done >= tot * q / 100:
+                marks[q] = rss_mb()
+    s = record_session(sess, {out!r}, progress=progress)
+    frames, size = s.frames, s.file_bytes
+else:
+    pipe = sess.make_pipeline()
+    frames = 0
+    for f in sess.frames():
+        pipe.step(f)
+        frames += 1
+        for q in (25, 50, 100):
+            if q not in marks and frames >= total * q / 100:
+                marks[q] = rss_mb()
+    size = 0
+print(json.dumps({{"frames": frames, "seconds": time.perf_counter() - t0, "rss_start_mb": start,
+                   "rss_mb": marks, "peak_mb": rss_mb("VmHWM"), "file_mb": size / 2**20}}))
+"""
+
+
+def bench_memory(work: Path, seconds: float) -> dict:
+    from app.synth import FlightSpec, write_flight
+    fps = 30.0
+    n = int(round(seconds * fps))
+    d = work / f"long1080_{n}"
+    t0 = time.perf_counter()
+    if not (d / "flight.mp4").is_file():
+        # slow and high enough that the ground texture of a long straight flight fits (synth limit)
+        write_flight(FlightSpec(width=1920, height=1080, fps=fps, n_frames=n, altitude_m=80.0, speed_mps=2.0,
+                                course_deg=30.0, texture_mpp=0.06, noise_sigma=2.0, seed=3), d, bitrate=8_000_000)
+    gen_s = time.perf_counter() - t0
+    res = {"video": f"{d / 'flight.mp4'} (1920x1080, {n} frames = {seconds:g} s at {fps:g} fps, "
+                    f"{(d / 'flight.mp4').stat().st_size / 2**20:.0f} MB)", "generate_s": gen_s}
+    for label, record in (("plain", False), ("record", True)):
+        code = _CHILD.format(root=str(ROOT), d=str(d), record=record, out=str(work / "long.rrd"))
+        p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=dict(os.environ, CI="1"))
+        if p.returncode != 0:
+            raise SystemExit(f"long {label} run failed:\n{p.stderr[-2000:]}")
+        res[label] = json.loads(p.stdout.strip().splitlines()[-1])
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="1 repeat, a 20 s long run")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--long-seconds", type=float, default=150.0, help="length of the 1080p run (default 150 s)")
+    ap.add_argument("--work", default=os.path.join(tempfile.gettempdir(), "uavtune_record_bench"),
+                    help="work folder (generated videos are kept and reused)")
+    ap.add_argument("--skip", action="append", default=[], choices=["overhead", "size", "memory"])
+    ap.add_argument("--json", metavar="OUT", help="also write the figures as JSON")
+    a = ap.parse_args(argv)
+    work = Path(a.work)
+    work.mkdir(parents=True, exist_ok=True)
+    figures: dict = {"cpus": os.cpu_count(), "loadavg_start": os.getloadavg()}
+    if "overhead" not in a.skip:
+        o = figures["overhead"] = bench_overhead(work, 1 if a.quick else a.repeats, a.quick)
+        print(f"[overhead] {o['source']}: without --rrd {o['plain_s']:.2f} s ({o['plain_ms_per_frame']:.1f} ms/frame), "
+              f"with --rrd {o['rrd_s']:.2f} s ({o['rrd_ms_per_frame']:.1f} ms/frame): wall x{o['ratio_wall']:.3f}, "
+              f"CPU x{o['ratio_cpu']:.3f} (median of {o['repeats']}; runs {o['all_plain_s']} / {o['all_rrd_s']})",
+              flush=True)
+    if "size" not in a.skip:
+        s = figures["size"] = bench_size(work, a.quick)
+        for k in ("every1", "every5"):
+            v = s[k]
+            print(f"[size] q75 {k.replace('every', 'image_every=')}: {v['file_kb_per_frame']:.1f} KB/frame "
+                  f"(JPEG {v['jpeg_kb_per_image']:.1f} KB x {v['images']} images, everything else "
+                  f"{v['non_image_kb_per_frame']:.1f} KB/frame)", flush=True)
+        r = s["real_aerial_jpeg_kb_q75"]
+        print(f"[size] real aerial photos at 960x540 q75: " +
+              (f"{r['mean']:.0f} KB (min {r['min']:.0f}, max {r['max']:.0f}, {r['images']} photos)"
+               if isinstance(r, dict) else r), flush=True)
+    if "memory" not in a.skip:
+        m = figures["memory"] = bench_memory(work, 20.0 if a.quick else a.long_seconds)
+        print(f"[memory] {m['video']}", flush=True)
+        for label in ("plain", "record"):
+            v = m[label]
+            q = v["rss_mb"]
+            print(f"[memory] {label:6s}: {v['frames']} frames in {v['seconds']:.0f} s; RSS start {v['rss_start_mb']:.0f} MB, "
+                  f"25% {q.get('25', float('nan')):.0f} MB, 50% {q.get('50', float('nan')):.0f} MB, "
+                  f"100% {q.get('100', float('nan')):.0f} MB, peak {v['peak_mb']:.0f} MB"
+                  + (f"; file {v['file_mb']:.0f} MB" if label == "record" else ""), flush=True)
+    figures["loadavg_end"] = os.getloadavg()
+    print(f"(load average {figures['loadavg_start'][0]:.1f} -> {figures['loadavg_end'][0]:.1f} on {figures['cpus']} CPUs)")
+    if a.json:
+        Path(a.json).write_text(json.dumps(figures, indent=2, default=str) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

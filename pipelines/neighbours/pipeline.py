@@ -1,0 +1,304 @@
+"""``neighbours``: neighbour UAVs from an onboard camera (seeds/002 §4 and §5).
+
+Per frame: the ONNX detector (``detector.py``: any YOLO-family export, layout recognised from its
+shapes), the track filter (``tracking.py``: the seed's nearest-UAV filter or a Kalman tracker with
+ByteTrack's two-stage association), each UAV's position in the observer's body frame
+(``geometry.py``, §4.3: X forward, Y left, Z up, metres) and the leader-follower command
+(``follower.py``, §5.2).
+
+The model: parameter ``model`` (``--model F.onnx`` or a preset). Without one the pipeline refuses
+to start ("no model: pass --model F.onnx"): the project's own UAV model is a later issue. For tests
+and benchmarks, ``Context.extra["detector"]`` may hold any callable ``image_bgr -> Detections``
+(e.g. truth boxes of a generated scene); it is used only when no model is given.
+
+Thresholds: boxes scoring below ``confidence`` are dropped, except that the Kalman tracker also
+receives boxes down to ``low_confidence`` for its second association stage (they continue tracks
+but never start one). Reported rows are the confirmed tracks seen in this frame; tracks held until
+``lost_timeout_s`` are in the result with ``seen = False`` (drawn dimmed, not written to CSV).
+"""
+from __future__ import annotations
+
+import math
+import os
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from ..base import Frame, InputError, Pipeline, StageTimer, register
+from ..camera import CameraModel
+from ..params import Param, ParamError
+from .detector import Detections, Detector
+from .follower import Follower, FollowerCommand, image_offset
+from .geometry import relative_position
+from .tracking import make_tracker
+
+NO_MODEL = "no model: pass --model F.onnx (a YOLO-family ONNX detector; e.g. YOLOX-nano with --set classes=4)"
+
+
+@dataclass
+class NeighbourTrack:
+    """One UAV in one frame. Box in frame pixels (pixel-centre convention); position in the
+    observer's body frame (X forward, Y left, Z up, m)."""
+    track_id: int
+    box: tuple[float, float, float, float]      # x1, y1, x2, y2
+    confidence: float
+    seen: bool                                  # a detection updated it in this frame
+    hits: int
+    age_s: float                                # since the track started
+    xyz_m: tuple[float, float, float]
+    range_m: float
+    bearing_deg: float                          # atan2(Y, X): positive to the left
+    elevation_deg: float                        # positive up
+
+    @property
+    def u_px(self) -> float:
+        return 0.5 * (self.box[0] + self.box[2])
+
+    @property
+    def v_px(self) -> float:
+        return 0.5 * (self.box[1] + self.box[3])
+
+    @property
+    def w_px(self) -> float:
+        return self.box[2] - self.box[0]
+
+    @property
+    def h_px(self) -> float:
+        return self.box[3] - self.box[1]
+
+
+@dataclass
+class NeighboursResult:
+    frame: int
+    t_s: float
+    width: int = 0
+    height: int = 0
+    detections: Detections = field(default_factory=Detections)
+    det_track_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # per detection, 0 = none
+    tracks: list[NeighbourTrack] = field(default_factory=list)
+    follower: FollowerCommand | None = None
+    object_width_m: float = 0.0
+    tracker: str = ""
+    model: str = ""
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    note: str = ""
+    intermediates: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return any(t.seen for t in self.tracks)
+
+    @property
+    def seen_tracks(self) -> list[NeighbourTrack]:
+        return [t for t in self.tracks if t.seen]
+
+
+def parse_classes(text: str | None, where: str = "classes") -> list[int] | None:
+    """"" -> None (every class); "4" -> [4]; "0, 4" -> [0, 4]."""
+    s = (text or "").strip()
+    if not s:
+        return None
+    out = []
+    for part in s.replace(";", ",").split(","):
+        part = part.strip()
+        if not part:
+            continue
+        if not part.isdigit():
+            raise ParamError(f"{where} = {text!r} is not valid: expected comma-separated class ids, e.g. 4 or 0,4")
+        out.append(int(part))
+    return sorted(set(out)) or None
+
+
+# a few loaded models, so that re-creating the pipeline (GUI, parameter changes) does not reload
+_CACHE: "OrderedDict[tuple, Detector]" = OrderedDict()
+_CACHE_SIZE = 4
+
+
+def load_detector(path: str, threads: int, input_size: int) -> Detector:
+    try:
+        st = os.stat(path)
+        key = (os.path.abspath(path), st.st_mtime_ns, st.st_size, int(threads), int(input_size))
+    except OSError:
+        raise InputError(f"{path}: model file not found") from None
+    det = _CACHE.get(key)
+    if det is None:
+        det = Detector(path, threads=threads, input_size=input_size)
+        _CACHE[key] = det
+        while len(_CACHE) > _CACHE_SIZE:
+            _CACHE.popitem(last=False)
+    else:
+        _CACHE.move_to_end(key)
+    return det
+
+
+PARAMS = [
+    # detect
+    Param("model", None, "file", help="the YOLO-family ONNX detector (--model F.onnx)", stage="detect",
+          extensions=(".onnx",)),
+    Param("classes", "", "str", help="class ids counted as UAV, comma-separated; empty = all "
+          "(COCO models: 4 = aeroplane)", stage="detect"),
+    Param("confidence", 0.3, "float", 0.01, 1.0, 0.01, "", "detection score threshold (Kalman: the high stage)",
+          "detect", resets=False),
+    Param("nms_iou", 0.45, "float", 0.05, 1.0, 0.05, "", "non-maximum suppression: IoU above which the weaker box goes",
+          "detect", resets=False),
+    Param("input_size", 0, "int", 0, 2048, 32, "px", "network input side; 0 = the model's own (a fixed model takes only its own)",
+          "detect"),
+    Param("threads", 2, "int", 1, 16, 1, "", "onnxruntime intra-op threads", "detect", resets=False),
+    # track
+    Param("tracker", "kalman", "enum", choices=("kalman", "seed"), stage="track",
+          help="seed = §4.2 nearest UAV within the gate; kalman = constant-velocity Kalman, Hungarian, ByteTrack two-stage"),
+    Param("max_uavs", 5, "int", 1, 50, 1, "UAVs", "at most this many UAVs; further new boxes are ignored (§4.2)", "track"),
+    Param("gate_px", 60.0, "float", 1.0, 2000.0, 1.0, "px", "a box farther than this from a UAV (its last box / prediction) cannot be it",
+          "track"),
+    Param("lost_timeout_s", 1.0, "float", 0.0, 30.0, 0.1, "s", "a UAV unseen this long is dropped (paper: 1 s, 4 s onboard)",
+          "track"),
+    Param("low_confidence", 0.1, "float", 0.01, 1.0, 0.01, "", "Kalman: boxes from this score up continue tracks (second stage)",
+          "track"),
+    Param("min_hits", 1, "int", 1, 30, 1, "frames", "detections before a track is reported (1 = at once, as the paper)", "track"),
+    # locate
+    Param("object_width_m", 0.5, "float", 0.01, 50.0, 0.01, "m", "the UAV's real width L (d = f L / l)", "locate", resets=False),
+    Param("ranging", "angular", "enum", choices=("angular", "seed"), stage="locate", resets=False,
+          help="seed = d = f L / l (§4.3); angular = angle between the undistorted box edges (exact off axis)"),
+    Param("camera_yaw_deg", 0.0, "float", -180.0, 180.0, 1.0, "deg", "camera yaw on the UAV (§4.3.3), positive = to the left",
+          "locate", resets=False),
+    # follow
+    Param("follow", True, "bool", stage="follow", help="compute the §5.2 leader-follower command", resets=False),
+    Param("leader", 0, "int", 0, 1_000_000, 1, "", "leader track id; 0 = the lowest id in view", "follow", resets=False),
+    Param("follow_sigma_x", 0.5, "float", 0.01, 10.0, 0.01, "", "Sigma_m: std of x~ (half image widths)", "follow", resets=False),
+    Param("follow_sigma_y", 0.5, "float", 0.01, 10.0, 0.01, "", "Sigma_m: std of y~ (half image heights)", "follow", resets=False),
+    Param("follow_speed_mps", 1.0, "float", 0.0, 20.0, 0.1, "m/s", "speed at thrust gain m = 1", "follow", resets=False),
+    Param("follow_period_s", 0.5, "float", 0.01, 10.0, 0.01, "s", "sampling period dk of the setpoint update (eq. 5.3)",
+          "follow", resets=False),
+]
+
+
+@register
+class Neighbours(Pipeline):
+    name = "neighbours"
+    title = "Neighbour UAVs: YOLO ONNX detector, track filter, relative 3D position, leader-follower (seeds/002)"
+    PARAMS = PARAMS
+
+    def __init__(self, params: dict[str, Any] | None = None, context=None):
+        super().__init__(params, context)
+        self._classes = parse_classes(self.params["classes"])
+        self.detector: Detector | None = None
+        self._injected: Callable | None = None
+        self._load()
+
+    # -- setup -----------------------------------------------------------------------------------------
+    def _load(self) -> None:
+        p = self.params
+        path = p.get("model")
+        if path:
+            self.detector = load_detector(path, int(p["threads"]), int(p["input_size"]))
+            self.detector.check_classes(self._classes)
+            self._injected = None
+        else:
+            inj = (self.context.extra or {}).get("detector")
+            if inj is None:
+                raise InputError(NO_MODEL)
+            self.detector = None
+            self._injected = inj
+
+    def set_params(self, values: dict[str, Any]) -> bool:
+        values = self.paramset.validate(values)
+        if "classes" in values:
+            parse_classes(values["classes"])
+        old = dict(self.params)
+        was_reset = super().set_params(values)
+        self._classes = parse_classes(self.params["classes"])
+        if any(old.get(k) != self.params.get(k) for k in ("model", "threads", "input_size")):
+            try:
+                self._load()
+            except InputError:
+                self.params.update({k: old[k] for k in ("model", "threads", "input_size")})
+                self._load()
+                raise
+        elif self.detector is not None:
+            self.detector.check_classes(self._classes)
+        self._configure_follower()
+        return was_reset
+
+    def _configure_follower(self) -> None:
+        p = self.params
+        f = self.follower
+        f.sigma_x, f.sigma_y = float(p["follow_sigma_x"]), float(p["follow_sigma_y"])
+        f.speed_mps, f.period_s = float(p["follow_speed_mps"]), float(p["follow_period_s"])
+        f.camera_yaw_deg = float(p["camera_yaw_deg"])
+
+    def reset(self) -> None:
+        p = self.params
+        self.tracker = make_tracker(p["tracker"], max_uavs=int(p["max_uavs"]), gate_px=float(p["gate_px"]),
+                                    lost_timeout_s=float(p["lost_timeout_s"]), min_hits=int(p["min_hits"]),
+                                    high=float(p["confidence"]), low=float(p["low_confidence"]))
+        self.follower = Follower()
+        self._configure_follower()
+
+    def _camera(self, w: int, h: int) -> CameraModel:
+        cam = self.context.camera or CameraModel.default_for(w, h)
+        return cam.for_size(w, h)
+
+    # -- the step ----------------------------------------------------------------------------------------
+    def step(self, frame: Frame) -> NeighboursResult:
+        p = self.params
+        tm = StageTimer()
+        img = frame.image
+        H, W = img.shape[:2]
+        res = NeighboursResult(frame=frame.index, t_s=frame.t, width=W, height=H,
+                               object_width_m=float(p["object_width_m"]), tracker=p["tracker"])
+        kalman = p["tracker"] == "kalman"
+        if kalman:       # the thresholds may have changed without a reset
+            self.tracker.high, self.tracker.low = float(p["confidence"]), float(p["low_confidence"])
+        thr = min(float(p["confidence"]), float(p["low_confidence"])) if kalman else float(p["confidence"])
+        if self.detector is not None:
+            res.model = self.detector.describe()
+            det = self.detector.detect(img, confidence=thr, classes=self._classes, nms_iou=float(p["nms_iou"]),
+                                       timer=tm)
+        else:
+            res.model = "injected detector (no model)"
+            det = self._injected(img)
+            if self._classes is not None and len(det):
+                det = det.subset(np.isin(det.classes, self._classes))
+            if len(det):
+                det = det.subset(det.scores >= thr)
+            tm.lap("inference")
+        res.detections = det
+
+        tracks = self.tracker.update(det.boxes, det.scores, frame.t)
+        ids = np.zeros(len(det), np.int64)
+        for tr in tracks:
+            if tr.seen and tr.det_index >= 0:
+                ids[tr.det_index] = tr.track_id
+        res.det_track_ids = ids
+        tm.lap("tracking")
+
+        cam = self._camera(W, H)
+        L = float(p["object_width_m"])
+        for tr in tracks:
+            b = tuple(float(x) for x in tr.box)
+            u, v, w = 0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3]), b[2] - b[0]
+            rp = relative_position(cam, u, v, max(w, 1e-3), L, camera_yaw_deg=float(p["camera_yaw_deg"]),
+                                   ranging=p["ranging"])
+            res.tracks.append(NeighbourTrack(tr.track_id, b, float(tr.score), bool(tr.seen), int(tr.hits),
+                                             float(frame.t - tr.first_t), tuple(float(x) for x in rp.xyz_m),
+                                             rp.range_m, rp.bearing_deg, rp.elevation_deg))
+        tm.lap("localisation")
+
+        if p["follow"]:
+            seen = [t for t in res.tracks if t.seen]
+            want = int(p["leader"])
+            lead = next((t for t in seen if t.track_id == want), None) if want else (seen[0] if seen else None)
+            if lead is not None:
+                xt, yt = image_offset(lead.u_px, lead.v_px, cam.cx, cam.cy, W, H)
+                res.follower = self.follower.update(frame.t, lead.track_id, xt, yt)
+        tm.lap("follow")
+
+        n_seen = len(res.seen_tracks)
+        notes = [f"{len(det)} detections, {n_seen} UAV(s) in view"]
+        if self.tracker.ignored:
+            notes.append(f"{self.tracker.ignored} box(es) ignored: max_uavs reached")
+        res.note = "; ".join(notes)
+        res.timings_ms = tm.ms
+        return res
