@@ -496,9 +496,9 @@ class ApproachRenderer:
         W, H = spec.width, spec.height
         # pixel corners (W+1, H+1) and centres, homogeneous pixel coordinates
         xs, ys = np.meshgrid(np.arange(W + 1) - 0.5, np.arange(H + 1) - 0.5)
-        self._corner_px = np.stack((xs, ys, np.ones_like(xs)), -1).reshape(-1, 3)
+        self._corner_px = np.stack((xs, ys), -1).reshape(-1, 1, 2).astype(np.float64)
         xs, ys = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-        self._centre_px = np.stack((xs, ys, np.ones_like(xs)), -1).reshape(-1, 3)
+        self._centre_px = np.stack((xs, ys), -1).reshape(-1, 1, 2).astype(np.float64)
         L = spec.runway_length_m
         cam_x = [p.C[0] for p in self.poses] + [self.ref_pose.C[0]]
         x0 = min(cam_x) - 300.0
@@ -515,14 +515,15 @@ class ApproachRenderer:
         return truth_h(self.K, self.ref_pose, self.poses[index])
 
     def _ground(self, pose: Pose, px: np.ndarray):
-        """Ground points (X, Y) of homogeneous pixels, and which pixels see the ground: with
-        G (X, Y, 1) = s p and s > 0 the depth, G^-1 p = (X, Y, 1) / s."""
+        """Ground points (X, Y) of pixels (N, 1, 2 float32), and which pixels see the ground:
+        with G (X, Y, 1) = s p and s > 0 the depth, G^-1 p = (X, Y, 1) / s."""
         Gi = np.linalg.inv(ground_homography(self.K, pose))
-        q = px @ Gi.T
-        hit = q[:, 2] > 1e-12
-        w = np.where(hit, q[:, 2], 1.0)
-        gx = np.where(hit, q[:, 0] / w, np.nan)
-        gy = np.where(hit, q[:, 1] / w, np.nan)
+        w = (Gi[2, 0] * px[:, 0, 0] + Gi[2, 1] * px[:, 0, 1] + Gi[2, 2])
+        hit = w > 1e-12
+        g = cv2.perspectiveTransform(px, Gi).reshape(-1, 2)
+        gx, gy = g[:, 0].astype(np.float64), g[:, 1].astype(np.float64)
+        gx[~hit] = np.nan
+        gy[~hit] = np.nan
         return gx, gy, hit
 
     ANISO_TAPS = 4
@@ -557,7 +558,7 @@ class ApproachRenderer:
         fp = np.maximum(minor, major / T)
         # the sky: haze at the horizon to blue at the zenith (the ray's elevation)
         R = pose.R_wc
-        d = self._centre_px @ np.linalg.inv(self.K).T @ R.T
+        d = np.column_stack((self._centre_px.reshape(-1, 2), np.ones(W * H))) @ (R @ np.linalg.inv(self.K)).T
         up = np.clip(d[:, 2] / np.linalg.norm(d, axis=1), 0.0, 1.0).astype(np.float32)
         k = np.sqrt(up)[:, None]
         out = self.SKY_HORIZON * (1 - k) + self.SKY_ZENITH * k
@@ -655,6 +656,7 @@ def write_approach(spec: ApproachSpec, out_dir, *, bitrate: int = DEFAULT_BITRAT
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     r = ApproachRenderer(spec)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=out_dir.parent))
+    os.chmod(tmp, 0o755)                      # mkdtemp makes it private
     try:
         cam = r.camera
         (tmp / "camera.json").write_text(json.dumps({"width": cam.width, "height": cam.height, "fx": cam.fx,
@@ -719,11 +721,16 @@ def sample_json(spec: ApproachSpec = SAMPLE_SPEC, description: str = SAMPLE_DESC
             "reference": "reference.png", "runway": "runway.json", "spec": spec.to_dict()}
 
 
+def write_sample(folder) -> Path:
+    """Write the bundled sample into ``folder`` (app/samples.py's OTHER_SAMPLES writer)."""
+    meta = json.dumps(sample_json(), indent=2) + "\n"
+    return write_approach(SAMPLE_SPEC, Path(folder), extra={"sample.json": meta})
+
+
 def regenerate_sample(samples_dir=None) -> Path:
     """Write samples/approach (the bundled sample)."""
     root = Path(samples_dir) if samples_dir is not None else Path(__file__).resolve().parent.parent / "samples"
-    meta = json.dumps(sample_json(), indent=2) + "\n"
-    return write_approach(SAMPLE_SPEC, root / SAMPLE_NAME, extra={"sample.json": meta})
+    return write_sample(root / SAMPLE_NAME)
 
 
 if __name__ == "__main__":   # python -m app.approach: rebuild samples/approach

@@ -99,7 +99,10 @@ def accuracy(quick: bool = False) -> dict:
 
 
 def timing(quick: bool = False) -> dict:
-    """Median ms per frame, one thread, at 960x540 and from 1920x1080 input."""
+    """Median ms per frame, one thread, at 960x540 and from 1920x1080 input.
+
+    Both wall time and this thread's CPU time (``time.thread_time``) are kept: on a shared,
+    loaded machine the wall time includes waiting for a core, the CPU time does not."""
     from .synth import FlightSpec, camera_for, render_flight
     out = {}
     n = 30 if quick else 60
@@ -110,12 +113,14 @@ def timing(quick: bool = False) -> dict:
         cam = camera_for(spec)
         for mname, cls in _methods().items():
             pipe = cls({}, Context(camera=cam))
-            ms = []
+            ms, cpu = [], []
             for fr in frames:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.thread_time()
                 pipe.step(fr)
                 ms.append((time.perf_counter() - t0) * 1e3)
+                cpu.append((time.thread_time() - c0) * 1e3)
             out[(mname, size)] = statistics.median(ms[1:])
+            out[(mname, size, "cpu")] = statistics.median(cpu[1:])
     return out
 
 
@@ -188,11 +193,13 @@ def bench_groundspeed(quick: bool = False) -> int:
     for row in acc["per_flight"]:
         print(f"{row['flight']:14s} " + " ".join(f"{row[n]:17.3f}" for n in names))
 
-    print("\n## time per frame (median ms, one thread)")
+    print("\n## time per frame (median ms, one thread; wall and CPU time of the thread)")
     tm = timing(quick)
-    print(f"{'method':18s} {'960x540':>9s} {'1920x1080':>10s}")
+    print(f"{'method':18s} {'960x540 wall':>13s} {'cpu':>6s} {'1920x1080 wall':>15s} {'cpu':>6s}")
     for m in names:
-        print(f"{m:18s} {tm[(m, (960, 540))]:9.2f} {tm[(m, (1920, 1080))]:10.2f}")
+        print(f"{m:18s} {tm[(m, (960, 540))]:13.2f} {tm[(m, (960, 540), 'cpu')]:6.2f} "
+              f"{tm[(m, (1920, 1080))]:15.2f} {tm[(m, (1920, 1080), 'cpu')]:6.2f}")
+    print(f"load average during the run: {os.getloadavg()[0]:.1f} (2 cores)")
     base = tm[("naive (lk_track)", (960, 540))]
     print(f"ratio to naive at 960x540: " + ", ".join(f"{m} {tm[(m, (960, 540))] / base:.2f}x" for m in names))
 

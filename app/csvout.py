@@ -28,11 +28,13 @@ def groundspeed_rows(res) -> list[list[str]]:
 
 
 from .neighbours_io import NEIGHBOURS_COLUMNS, neighbours_rows  # noqa: E402
+from .runway_io import RUNWAY_COLUMNS, runway_rows  # noqa: E402
 
 #: pipeline-name prefix -> (columns, rows-of-a-result)
 WRITERS: dict[str, tuple[list[str], Callable[[Any], list[list[str]]]]] = {
     "groundspeed.": (GROUNDSPEED_COLUMNS, groundspeed_rows),
     "neighbours": (NEIGHBOURS_COLUMNS, neighbours_rows),
+    "runway": (RUNWAY_COLUMNS, runway_rows),
 }
 
 

@@ -421,7 +421,7 @@ def render_background(scene: FormationScene, t: float) -> np.ndarray:
     rw = cv2.transform(_ray_grid(cam).reshape(-1, 1, 3), R_cw.T.astype(np.float32)).reshape(-1, 3)
     rz = rw[:, 2]
     el = np.arcsin(np.clip(rz, -1.0, 1.0))
-    img = np.empty((H * W, 3), np.float32)
+    img = np.zeros((H * W, 3), np.float32)
     if spec.background == "sky":
         a_g = np.zeros(len(rz), np.float32)
     else:
@@ -768,6 +768,7 @@ def write_formation(spec: FormationSpec, out_dir, *, bitrate: int = 2_000_000,
                 shutil.rmtree(old)
             out_dir.rename(old)
         tmp.rename(out_dir)
+        os.chmod(out_dir, 0o755)                # mkdtemp makes it private
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
     except BaseException:

@@ -14,6 +14,11 @@ Decisions (for the README):
   background to the canvas, so the picture is letterboxed server-side to the canvas aspect ratio
   (reported by the client's camera) to keep pixels square. The 3D view ("Viewport: 3D scene")
   clears the background and shows the scene instead.
+- **Layout.** The control panel is docked on the right (viser's "fixed" layout, wide) so it
+  never covers the picture; folders in the order of use: Source, Pipeline, Playback, Readouts,
+  Parameters, then (collapsed) Display, Compare A/B, Presets. The scene's shadows and
+  environment map are switched off: a browser without a GPU renders WebGL in software, where
+  they cost most of every frame and add nothing to a flat picture or a few lines.
 - **Newest value wins.** GUI callbacks never compute; they edit a per-tab "desired state" and
   wake that tab's single worker thread (:class:`app.gui_core.LatestWorker`). The worker
   computes only the newest state; intermediate states are dropped; never two computations per
@@ -30,7 +35,19 @@ Decisions (for the README):
   booleans; text for files. The hint is the help, the unit and the range.
 - **A/B compare.** Set B starts as a copy of A. "Edit parameters of: B" points the same
   controls at set B (no second set of controls); presets load into, save and download the set
-  being edited. B runs in its own pipeline instance on the same frames; side by side or a wipe.
+  being edited. B runs in its own pipeline instance on the same frames; side by side (or one
+  above the other when that shows them larger) or a wipe. When one set has to start over
+  (reset + two frames) the other does too, so A and B differ by their parameters, not by how
+  long their tracks have grown during a playback.
+- **Playback** runs on a fixed clock (source frame period / speed), stepping the pipeline
+  sequentially; when a frame takes longer than the period the next one follows at once.
+- **3D view.** Camera frustum (with the frame on it) at the altitude over a ground grid, the
+  frame's footprint on the ground (principal point below the camera, nadir assumption), and the
+  velocity as an arrow in metres: the ground distance travelled in T s, T picked from 1, 2, 5,
+  10 ... so the arrow is visible beside the footprint; the label says T. Set A only.
+- **Sources without --pipeline.** ``uavtune serve video.mp4`` opens it with
+  ``groundspeed.corners`` (switchable); a sample brings its own pipeline, camera, telemetry and
+  ground truth (shown in the readouts and the plot).
 - **Paths.** The path fields open files only under ``--allow`` folders, the samples and the
   current directory (:class:`app.gui_core.PathPolicy`). Uploads go to a private temporary
   folder that is removed when the server stops.
@@ -39,9 +56,9 @@ Decisions (for the README):
   "Overwrite" is ticked. Loading a preset of another pipeline switches the pipeline.
 - **Readouts.** Re-rendering the readout table and the plot costs the browser more than the
   picture, so they follow the picture 0.15 s after the last request (a dragged slider repaints
-  the picture only) and at most twice a second during playback (the picture is never throttled). The plot keeps one
-  value per frame seen (a re-run overwrites it) and is cleared when the source or pipeline
-  changes; the sample's ground truth is plotted beside it when the source has one.
+  the picture only) and at most twice a second during playback (the picture is never
+  throttled). The plot keeps one value per frame seen (a re-run overwrites it) and is cleared
+  when the source or pipeline changes; the sample's ground truth is plotted beside it.
 """
 from __future__ import annotations
 
@@ -51,6 +68,7 @@ import csv
 import math
 import os
 import shutil
+import signal
 import sys
 import tempfile
 import threading
@@ -174,7 +192,7 @@ class Workbench:
         self.apps: dict[int, ClientApp] = {}
         self._lock = threading.Lock()
         self.initial = self._initial_state(first)
-        server.gui.configure_theme(control_layout="fixed", control_width="medium", show_share_button=False,
+        server.gui.configure_theme(control_layout="fixed", control_width="large", show_share_button=False,
                                    show_logo=False, brand_color=(40, 110, 200))
         server.gui.set_panel_label("uavtune")
         server.scene.set_up_direction("+z")
@@ -222,7 +240,7 @@ class Workbench:
             self.apps.clear()
             first, self._first = self._first, None
         for a in apps:
-            a.close()
+            a.close(wait=True)
         if first is not None:
             first.source.close()
 
@@ -254,6 +272,7 @@ class ClientApp:
         self.n_frames = 1
         self.fps = 30.0
         self._last_paint = 0.0
+        self._next_due: float | None = None
         self._last_readout = 0.0
         self._plot_series: tuple = ()
         self._fps_times: list[float] = []
@@ -269,24 +288,35 @@ class ClientApp:
         self._build_gui(self._d0)
         self._build_scene()
         self.worker = LatestWorker(self._d0, self._compute, snapshot=_snapshot, poll=self._poll,
-                                   on_error=self._on_error, name=f"uavtune-client-{self.client.client_id}")
-        self.worker.update()
+                                   on_error=self._on_error, on_exit=self._release,
+                                   name=f"uavtune-client-{self.client.client_id}")
 
         @self.client.camera.on_update
         def _(cam) -> None:
-            try:
-                a = float(cam.aspect)
-            except Exception:
-                return
-            if self.worker is None:
+            # a resized canvas: repaint with the new letterbox (orbiting in 3D changes nothing here)
+            a = self._aspect()
+            if a is None or self.worker is None:
                 return
             cur = self.worker.read(lambda d: d.aspect)
             if cur is None or abs(a - cur) > 0.01 * cur:
                 self.worker.update(lambda d: setattr(d, "aspect", a))
+        self.worker.update()
 
-    def close(self) -> None:
+    def _aspect(self) -> float | None:
+        try:
+            a = float(self.client.camera.aspect)
+        except Exception:
+            return None
+        return a if math.isfinite(a) and a > 0 else None
+
+    def close(self, wait: bool = False) -> None:
+        """The tab went away: stop its worker; the worker closes the source (it may be reading)."""
         if self.worker is not None:
-            self.worker.close()
+            self.worker.close(wait=wait)
+        else:
+            self._release()
+
+    def _release(self) -> None:
         if self.sess is not None:
             try:
                 self.sess.source.close()
@@ -371,9 +401,10 @@ class ClientApp:
                                ("arrow", "Velocity arrow"), ("regions", "Regions (edges)"),
                                ("matches", "Matched pairs (edges)"), ("hud", "Text on image")):
                 self.g_style[key] = gui.add_checkbox(label, bool(st[key]))
-            self.g_arrow = gui.add_slider("Arrow scale (px per m/s)", 1.0, 100.0, 1.0,
-                                          float(st["arrow_px_per_mps"] or 0.0) or 20.0,
-                                          hint="length of the velocity arrow per m/s of speed")
+            self.g_arrow = gui.add_slider("Arrow scale (px per m/s)", 0.0, 100.0, 1.0,
+                                          float(st["arrow_px_per_mps"] or 0.0),
+                                          hint="length of the velocity arrow per m/s of speed; "
+                                               "0 = 2.5 % of the image height per m/s")
         with gui.add_folder("Compare A/B", order=70, expand_by_default=False):
             self.g_compare = gui.add_checkbox("Compare A/B", d.compare,
                                               hint="run a second parameter set (B) on the same frame")
@@ -482,7 +513,10 @@ class ClientApp:
                 if p.kind == "file" and v:
                     v = str(policy.check(v, what="file"))
             except (ParamError, UserError) as e:
-                self.notify(f"{p.name}: not applied", str(e), error=True)
+                if p.kind == "file":   # typed a character at a time: say it quietly until it resolves
+                    self.g_param_info.content = f"`{p.name}` not applied yet: {e}"
+                else:
+                    self.notify(f"{p.name}: not applied", str(e), error=True)
                 return
 
             def edit(d: Desired) -> None:
@@ -648,7 +682,7 @@ class ClientApp:
         @g.g_arrow.on_update
         @user
         def _(e):
-            v = float(e.target.value)
+            v = float(e.target.value) or None
             self.request(lambda d: d.style.__setitem__("arrow_px_per_mps", v))
 
         # compare
@@ -916,18 +950,27 @@ class ClientApp:
 
     # -- the worker ----------------------------------------------------------------------------
     def _poll(self, d: Desired, now: float) -> tuple[bool, float | None]:
-        """Playback: advance one frame when the next one is due (called under the lock)."""
+        """Playback: advance one frame when the next one is due (called under the lock).
+
+        Frames are due on a fixed clock (one source frame period / speed), not a period after
+        the last paint, so the computation time does not add to the period; when computing is
+        slower than the clock, frames follow each other at once and the clock catches up."""
         if not d.playing:
+            self._next_due = None
             return False, None
         if d.frame >= self.n_frames - 1:
             d.playing = False
+            self._next_due = None
             return True, None
         f = _speed_factor(d.speed)
-        due = self._last_paint + (0.0 if f is None else 1.0 / (max(1e-3, self.fps) * f))
-        if now >= due:
+        period = 0.0 if f is None else 1.0 / (max(1e-3, self.fps) * f)
+        if self._next_due is None:
+            self._next_due = now + period
+        if now >= self._next_due:
             d.frame += 1
+            self._next_due = max(self._next_due + period, now - period)
             return True, None
-        return False, due - now
+        return False, self._next_due - now
 
     def _ensure_session(self, d: Desired) -> bool:
         key = d.inputs_key()
@@ -961,7 +1004,7 @@ class ClientApp:
         # GUI facts about the session
         src = sess.source
         with self._gui_lock:
-            self.g_frame.max = self.n_frames - 1
+            self.g_frame.max = max(1, self.n_frames - 1)     # a 0..0 slider does not render
             self.g_frame.disabled = self.n_frames <= 1
             desc = f"`{Path(src.path).name}`: {src.kind}, {src.width}×{src.height}, {len(src)} frame(s)"
             if src.fps:
@@ -1005,6 +1048,9 @@ class ClientApp:
 
     def _compute(self, d: Desired) -> None:
         t0 = time.perf_counter()
+        live = self._aspect()             # the canvas may have been resized since the request
+        if live is not None:
+            d.aspect = live
         if not self._ensure_session(d):
             return
         sess = self.sess
@@ -1042,6 +1088,14 @@ class ClientApp:
             self.g_readout.content = f"**frame {i}:** {e}"
             self.runner_a.invalidate()
             self.runner_b.invalidate()
+            try:                         # show the frame with the reason rather than a stale picture
+                img = overlay.to_bgr(self.cache(i).image)
+                overlay.hud(img, [f"{name}: {e}"[:160]])
+                if d.viewport == VIEWPORTS[0]:
+                    self.scene.set_background_image(cv2.cvtColor(letterbox(img, d.aspect), cv2.COLOR_BGR2RGB),
+                                                    format="jpeg", jpeg_quality=JPEG_QUALITY)
+            except Exception:
+                pass
             return
 
         # the picture
@@ -1049,7 +1103,8 @@ class ClientApp:
         st = overlay.Style(**d.style)
         if res_b is not None:
             st_a = overlay.Style(**{**d.style, "label": "A"})
-            st_b = overlay.Style(**{**d.style, "label": "B"})
+            st_b = overlay.Style(**{**d.style, "label": "B",
+                                     "side": "right" if d.layout == "wipe" else "left"})
             img_a = overlay.render(name, frame.image, res_a, d.view, st_a)
             img_b = overlay.render(name, frame.image, res_b, d.view, st_b)
             pic = side_by_side(img_a, img_b, aspect=d.aspect) if d.layout == "side by side" else wipe(img_a, img_b, d.wipe)
@@ -1074,7 +1129,7 @@ class ClientApp:
         self._viewport_shown = d.viewport
         t_send = (time.perf_counter() - t1) * 1e3
         if _DEBUG:
-            print(f"[uavtune] frame {i} read {t_read:.1f} A {t_a:.1f} ({self.runner_a.last_how}) B {t_b:.1f} "
+            print(f"[uavtune] frame {i} aspect {d.aspect} read {t_read:.1f} A {t_a:.1f} ({self.runner_a.last_how}) B {t_b:.1f} "
                   f"draw {t_draw:.1f} send {t_send:.1f} total {(time.perf_counter() - t0) * 1e3:.1f} ms "
                   f"since request {(time.perf_counter() - self._t_req) * 1e3:.1f} ms", file=sys.stderr, flush=True)
         now = time.monotonic()
@@ -1119,7 +1174,7 @@ class ClientApp:
 
     # -- readouts ----------------------------------------------------------------------------
     def _readout_text(self, i, a, b, t_a, t_b, misc) -> str:
-        tr = self.truth.get(i)
+        tr = self.truth.get(i) if hasattr(a, "speed_mps") else None     # the truth is ground speed
         cols = ["A"] + (["B"] if b is not None else []) + (["truth"] if tr else [])
 
         def fmt(v, spec=".2f"):
@@ -1141,6 +1196,9 @@ class ClientApp:
                       row("points", g("n_points", "d")),
                       row("yaw rate (deg/s)", g("yaw_rate_dps", ".1f"), "yaw_rate_dps", ".1f"),
                       row("altitude (m)", g("altitude_m", ".1f"), "altitude_m", ".1f")]
+        else:                            # any other result family: its scalar fields
+            for name in _scalar_fields(a):
+                lines.append(row(name, lambda r, n=name: _fmt_scalar(getattr(r, n, None))))
         notes = [f"{k}: {getattr(r, 'note', '')}" for k, r in (("A", a), ("B", b)) if r is not None and getattr(r, "note", "")]
         stages: list[str] = []
         for r in (a, b):
@@ -1198,7 +1256,52 @@ class ClientApp:
                 self.g_plot.data = tuple(data)
 
 
+def _scalar_fields(res: Any) -> list[str]:
+    """The numeric / boolean fields of a result dataclass (readouts of a family without its own)."""
+    if not dataclasses.is_dataclass(res):
+        return []
+    out = []
+    for f in dataclasses.fields(res):
+        v = getattr(res, f.name, None)
+        if f.name in ("frame", "t_s", "note") or isinstance(v, (np.ndarray, list, dict, tuple)):
+            continue
+        t = str(f.type)
+        if v is None and ("ndarray" in t or not any(k in t for k in ("float", "int", "bool"))):
+            continue                     # absent geometry, not a missing number
+        if v is None or isinstance(v, (bool, int, float, np.integer, np.floating)):
+            out.append(f.name)
+    return out[:16]
+
+
+def _fmt_scalar(v: Any) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, (bool, np.bool_)):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    return f"{float(v):.4g}"
+
+
 # -- entry point ---------------------------------------------------------------------------------
+def _warm_up(sess: Session) -> None:
+    """Run the start-up pipeline once on frames 0-1 while the browser loads viser's client, so the
+    first tab does not pay OpenCV's lazy initialisation (thread pools, JPEG codec). Uses its own
+    source: a Source is not shared between threads."""
+    try:
+        s = build_session(dataclasses.replace(sess.inputs))
+        try:
+            pipe = s.make_pipeline()
+            for i in range(min(2, len(s.source))):
+                res = pipe.step(s.read(i))
+                img = overlay.render(s.pipeline_name, s.read(i).image, res, "overlay")
+            cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        finally:
+            s.source.close()
+    except Exception:
+        pass
+
+
 def serve(inputs: Inputs, host: str = "127.0.0.1", port: int = 8080, allow: list[str] | tuple = ()) -> int:
     """Start the workbench and block until Ctrl-C. Returns the exit code (0)."""
     for a in allow:
@@ -1211,6 +1314,7 @@ def serve(inputs: Inputs, host: str = "127.0.0.1", port: int = 8080, allow: list
         inputs = dataclasses.replace(inputs, pipeline=DEFAULT_PIPELINE if DEFAULT_PIPELINE in pipelines.REGISTRY
                                      else sorted(pipelines.REGISTRY)[0])
     first = build_session(inputs)            # bad inputs fail here, before a server starts
+    threading.Thread(target=_warm_up, args=(first,), daemon=True).start()
     import viser
     from .samples import SAMPLES_DIR
 
@@ -1222,6 +1326,12 @@ def serve(inputs: Inputs, host: str = "127.0.0.1", port: int = 8080, allow: list
     url = f"http://{shown_host}:{server.get_port()}"
     print(f"uavtune: {first.pipeline_name} on {inputs.source or 'sample:' + DEFAULT_SAMPLE} — open {url}"
           + ("" if host != "0.0.0.0" else " (listening on all interfaces)"), flush=True)
+    def _stop(signum, frame):              # SIGTERM: clean up as for Ctrl-C
+        raise KeyboardInterrupt
+    try:
+        signal.signal(signal.SIGTERM, _stop)
+    except ValueError:                     # not the main thread (embedded use)
+        pass
     try:
         while True:
             time.sleep(3600)

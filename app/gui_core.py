@@ -14,7 +14,7 @@ import re
 import threading
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
@@ -52,12 +52,14 @@ class LatestWorker:
                  snapshot: Callable[[Any], Any] | None = None,
                  poll: Callable[[Any, float], tuple[bool, float | None]] | None = None,
                  on_error: Callable[[BaseException], None] | None = None,
+                 on_exit: Callable[[], None] | None = None,
                  name: str = "uavtune-worker"):
         self.state = state
         self._compute = compute
         self._snapshot = snapshot or (lambda s: s)
         self._poll = poll
         self._on_error = on_error
+        self._on_exit = on_exit
         self._cond = threading.Condition()
         self._gen = 0
         self._done = 0
@@ -108,11 +110,14 @@ class LatestWorker:
                 self._cond.wait(left)
             return True
 
-    def close(self) -> None:
+    def close(self, wait: bool = True) -> None:
+        """Stop the thread after the computation in flight; ``on_exit`` runs on the thread.
+
+        ``wait=False`` returns at once (viser's disconnect callback must not block)."""
         with self._cond:
             self._closed = True
             self._cond.notify_all()
-        if threading.current_thread() is not self._thread:
+        if wait and threading.current_thread() is not self._thread:
             self._thread.join(timeout=5.0)
 
     @property
@@ -121,6 +126,16 @@ class LatestWorker:
 
     # -- the thread ----------------------------------------------------------------------------
     def _loop(self) -> None:
+        try:
+            self._run()
+        finally:
+            if self._on_exit is not None:
+                try:
+                    self._on_exit()
+                except Exception:
+                    pass
+
+    def _run(self) -> None:
         while True:
             task = None
             with self._cond:

@@ -52,6 +52,7 @@ class Style:
     hud: bool = True
     arrow_px_per_mps: float | None = None   # None: 2.5 % of the image height per m/s
     label: str = ""                         # e.g. "A" / "B" in a comparison
+    side: str = "left"                      # where the arrow and the text go ("right": B of a wipe)
 
 
 def _thick(img: np.ndarray) -> int:
@@ -76,6 +77,22 @@ def text_box(img: np.ndarray, text: str, org: tuple[int, int], *, color=WHITE, b
         roi = img[y0:y1, x0:x1]
         roi[:] = (roi.astype(np.float32) * (1 - alpha) + np.array(bg, np.float32) * alpha).astype(np.uint8)
     cv2.putText(img, text, (x + pad, y + pad + h), cv2.FONT_HERSHEY_SIMPLEX, s, color, th, cv2.LINE_AA)
+
+
+def hud(img: np.ndarray, lines: list[str], side: str = "left") -> None:
+    """Text lines in a bottom corner (the browser's notifications use the top-left)."""
+    H, W = img.shape[:2]
+    s = _font_scale(img)
+    th = max(1, int(round(s * 2)))
+    step = int(cv2.getTextSize("Ag", cv2.FONT_HERSHEY_SIMPLEX, s, 1)[0][1] * 2.2)
+    y = H - int(H * 0.015) - step * len(lines)
+    for ln in lines:
+        x = int(W * 0.01)
+        if side == "right":
+            (tw, th_), _ = cv2.getTextSize(ln, cv2.FONT_HERSHEY_SIMPLEX, s, th)
+            x = W - int(W * 0.01) - tw - 2 * max(3, int(th_ * 0.35))
+        text_box(img, ln, (x, y))
+        y += step
 
 
 def to_bgr(img: np.ndarray) -> np.ndarray:
@@ -173,10 +190,7 @@ def draw_groundspeed(img: np.ndarray, res: Any, style: Style | None = None) -> n
         note = getattr(res, "note", "")
         if note:
             lines.append(note)
-        y = int(H * 0.015)
-        for ln in lines:
-            text_box(out, ln, (int(W * 0.01), y))
-            y += int(cv2.getTextSize(ln, cv2.FONT_HERSHEY_SIMPLEX, _font_scale(out), 1)[0][1] * 2.0)
+        hud(out, lines, st.side)
     return out
 
 
@@ -197,7 +211,7 @@ def draw_velocity_arrow(img: np.ndarray, res: Any, style: Style) -> None:
     (the vehicle's motion, not the scene flow), ``speed * arrow_px_per_mps`` pixels long."""
     H, W = img.shape[:2]
     t = _thick(img)
-    anchor = (int(W * 0.16), int(H * 0.55))
+    anchor = (int(W * (0.84 if style.side == "right" else 0.16)), int(H * 0.55))
     k = arrow_scale(img, style)
     cv2.circle(img, anchor, 3 * t + 2, BLUE, -1, cv2.LINE_AA)
     vx, vy = getattr(res, "vx_mps", None), getattr(res, "vy_mps", None)
@@ -234,7 +248,7 @@ def draw_note_only(img: np.ndarray, res: Any, style: Style | None = None) -> np.
     st = style or Style()
     note = getattr(res, "note", "") or type(res).__name__
     if st.hud:
-        text_box(img, (f"{st.label}: " if st.label else "") + note, (8, 8))
+        hud(img, [(f"{st.label}: " if st.label else "") + note], st.side)
     return img
 
 
@@ -258,5 +272,5 @@ def render(pipeline_name: str, frame_bgr: np.ndarray, result: Any, view: str = "
     if draw_on and result is not None:
         img = drawer_for(pipeline_name)(img, result, style)
     elif style is not None and style.label and style.hud:
-        text_box(img, style.label, (8, 8))
+        hud(img, [style.label], style.side)
     return img

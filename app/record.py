@@ -27,6 +27,13 @@ depends only on its input.
                               ``arrow_seconds`` (world axes; z = -climb)
 ``metrics/*``                 ``Scalars``: ``speed_mps``, ``heading_deg`` (frames with an
                               estimate), ``quality``, ``n_points`` (every frame)
+``camera/overlay/runway``     (runway) ``LineStrips2D``: outline (closed), threshold, centre
+                              lines, labelled; ``camera/overlay/markers``: flight-path marker and
+                              touchdown; ``metrics/n_matches``, ``n_inliers``, ``mse``, ``ok``
+``camera/overlay/detections`` (neighbours) ``Boxes2D``, label ``#track score``;
+``world/neighbours``          (neighbours) ``Points3D`` in the body frame of seeds/002 (X forward,
+                              Y left, Z up; a static ``Transform3D`` turns it into the world
+                              axes), labels = track ids; ``metrics/range_m``, ``n_tracks``, ...
 ``session/preset``            static ``TextDocument`` (markdown): the preset file (schema,
                               pipeline, params incl. ``--set`` overrides) in a ```json block;
                               :func:`read_preset` parses it back
@@ -34,7 +41,9 @@ depends only on its input.
 ``session/recording``         the recorder's settings, including the arrow formula
 ============================  ====================================================================
 
-A default blueprint (2D camera + overlay, 3D world, time series, the session documents) is
+The per-family part is a :class:`Family` chosen by pipeline-name prefix (:data:`FAMILIES`, like
+app/csvout.py); a pipeline without one still gets image, pose and session documents. A default
+blueprint (2D camera + overlay, 3D world, the family's time series, the session documents) is
 sent with the recording; the application id is ``"uavtune"``.
 
 Overlay entities other than the velocity arrow are logged only once a pipeline has produced
@@ -65,9 +74,10 @@ per frame (at the container's own presentation time of that frame) instead of re
 Anything else (the bundled mp4v samples, image folders, WebM) is logged as JPEG. The check is
 the fourcc OpenCV reports, confirmed by letting Rerun parse the container.
 
-Cost and memory. ``Recorder.log`` hands the frame to a recorder thread (bounded queue of
-``queue_size`` frames) so that JPEG encoding (OpenCV releases the GIL) and logging overlap the
-next ``pipeline.step``. Small per-frame entities (overlay, pose, metrics) are buffered for
+Cost and memory. JPEG encoding (OpenCV releases the GIL) runs on an encoder thread, at most
+``queue_size`` frames ahead of their logging, so that it overlaps the next ``pipeline.step``;
+all Rerun calls stay on the caller's thread (a second Python thread doing them competes for the
+GIL with the pipeline and costs more than it saves). Small per-frame entities (overlay, pose, metrics) are buffered for
 ``flush_every`` frames and sent with ``send_columns`` (one call per entity instead of one
 ``rr.log`` per entity and frame); images are logged frame by frame. Nothing else is kept:
 RecordingStream's batcher writes to the file sink as it goes. The only large allocation is a
@@ -92,7 +102,8 @@ from __future__ import annotations
 import json
 import math
 import os
-import queue
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 import shutil
 import socket
 import subprocess
@@ -471,12 +482,111 @@ def _groundspeed_views():
                                name="quality / points")]
 
 
+# -- runway and neighbours ------------------------------------------------------------------------
+E_RUNWAY = "camera/overlay/runway"
+E_MARKERS = "camera/overlay/markers"
+E_DETECTIONS = "camera/overlay/detections"
+E_NEIGHBOURS = "world/neighbours"
+CLASS_RUNWAY, CLASS_DETECTION, CLASS_TRACK = 5, 6, 7
+
+#: world (X right, Y back, Z down) from the body frame of seeds/002 (X forward, Y left, Z up)
+WORLD_FROM_BODY = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+#: body (X forward, Y left, Z up) from a forward camera (x right, y down, z out of the lens)
+BODY_FROM_FORWARD_CAM = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+def _opt(x) -> np.ndarray | None:
+    return None if x is None else np.asarray(x, np.float32)
+
+
+def _log_runway(ctx: FrameContext, res) -> None:
+    """``runway``: the runway mapped into the frame (outline closed, threshold, centre lines) as
+    LineStrips2D, flight-path marker and touchdown point, matched points (inlier classes), and
+    metrics n_matches / n_inliers / mse / ok."""
+    rr = _rr()
+    strips, labels = [], []
+    for name, closed in (("outline", True), ("threshold", False), ("centreline", False),
+                         ("extended_centreline", False)):
+        pts = _opt(getattr(res, name, None))
+        if pts is not None and len(pts) >= 2:
+            strips.append(np.vstack([pts, pts[:1]]) if closed else pts)
+            labels.append(name)
+    kw = {"labels": labels, "class_ids": np.array([CLASS_RUNWAY], np.uint16)} if strips else {}
+    ctx.overlay(E_RUNWAY, rr.LineStrips2D, "strips", strips=strips_array(strips), **kw)
+    marks, mlabels = [], []
+    for name in ("fpm", "touchdown"):
+        pt = _opt(getattr(res, name, None))
+        if pt is not None and pt.size == 2:
+            marks.append(pt.reshape(2))
+            mlabels.append("flight-path marker" if name == "fpm" else "touchdown")
+    ctx.overlay(E_MARKERS, rr.Points2D, "positions",
+                positions=np.array(marks, np.float32).reshape(-1, 2), labels=mlabels)
+    pts = np.asarray(getattr(res, "points", np.zeros((0, 2))), np.float32).reshape(-1, 2)
+    inl = np.asarray(getattr(res, "inliers", []), bool).reshape(-1)
+    cls = np.where(inl, CLASS_INLIER, CLASS_OUTLIER) if len(inl) == len(pts) else np.full(len(pts), CLASS_OUTLIER)
+    ctx.overlay(E_POINTS, rr.Points2D, "positions", positions=pts, class_ids=cls.astype(np.uint16),
+                radii=np.array([max(1.0, ctx.camera.width / 480)], np.float32))
+    ctx.add("metrics/n_matches", rr.Scalars, scalars=np.array([float(getattr(res, "n_matches", 0))]))
+    ctx.add("metrics/n_inliers", rr.Scalars, scalars=np.array([float(getattr(res, "n_inliers", 0))]))
+    ctx.add("metrics/ok", rr.Scalars, scalars=np.array([1.0 if getattr(res, "ok", False) else 0.0]))
+    mse = getattr(res, "mse", None)
+    if mse is not None and math.isfinite(mse):
+        ctx.add("metrics/mse", rr.Scalars, scalars=np.array([float(mse)]))
+
+
+def _log_neighbours(ctx: FrameContext, res) -> None:
+    """``neighbours``: detections as Boxes2D (label: the track id when associated, and the
+    score), the tracks seen in this frame as Points3D in ``world/neighbours`` (the observer's body
+    frame of seeds/002, X forward, Y left, Z up, under a static rotation into the world axes),
+    labels = track ids, and metrics n_detections / n_tracks / range_m (nearest track)."""
+    rr = _rr()
+    det = getattr(res, "detections", None)
+    boxes = np.asarray(getattr(det, "boxes", np.zeros((0, 4))), np.float32).reshape(-1, 4)
+    scores = np.asarray(getattr(det, "scores", np.zeros(0)), np.float32).reshape(-1)
+    tid = np.asarray(getattr(res, "det_track_ids", np.zeros(0)), np.int64).reshape(-1)
+    if len(tid) != len(boxes):
+        tid = np.zeros(len(boxes), np.int64)
+    half = (boxes[:, 2:] - boxes[:, :2]) / 2
+    labels = [(f"#{int(i)} " if i > 0 else "") + f"{sc:.2f}" for i, sc in zip(tid, scores)] \
+        if len(scores) == len(boxes) else [f"#{int(i)}" if i > 0 else "" for i in tid]
+    cls = np.where(tid > 0, CLASS_TRACK, CLASS_DETECTION).astype(np.uint16)
+    ctx.overlay(E_DETECTIONS, rr.Boxes2D, "half_sizes", half_sizes=half, centers=boxes[:, :2] + half,
+                labels=labels, class_ids=cls)
+    seen = [t for t in getattr(res, "tracks", []) if getattr(t, "seen", False)]
+    xyz = np.array([t.xyz_m for t in seen], np.float32).reshape(-1, 3)
+    ctx.overlay(E_NEIGHBOURS, rr.Points3D, "positions", positions=xyz,
+                labels=[str(int(t.track_id)) for t in seen], class_ids=np.full(len(seen), CLASS_TRACK, np.uint16))
+    ctx.add("metrics/n_detections", rr.Scalars, scalars=np.array([float(len(boxes))]))
+    ctx.add("metrics/n_tracks", rr.Scalars, scalars=np.array([float(len(seen))]))
+    if seen:
+        ctx.add("metrics/range_m", rr.Scalars, scalars=np.array([float(min(t.range_m for t in seen))]))
+
+
+def _runway_views():
+    import rerun.blueprint as rrb
+    return [rrb.TimeSeriesView(origin="metrics", contents=["$origin/n_matches", "$origin/n_inliers"],
+                               name="matches / inliers"),
+            rrb.TimeSeriesView(origin="metrics/mse", name="mse"),
+            rrb.TimeSeriesView(origin="metrics/ok", name="ok")]
+
+
+def _neighbours_views():
+    import rerun.blueprint as rrb
+    return [rrb.TimeSeriesView(origin="metrics/range_m", name="range (m)"),
+            rrb.TimeSeriesView(origin="metrics", contents=["$origin/n_detections", "$origin/n_tracks"],
+                               name="detections / tracks")]
+
+
 @dataclass(frozen=True)
 class Family:
-    """How one result family is recorded: per-frame logger and its metric views."""
+    """How one result family is recorded: per-frame logger, its metric views, the overlay
+    entities it may write, and how the camera is mounted ("nadir": looking down, image-up =
+    forward, the ground-speed convention; "forward": looking ahead, the nose camera of runway
+    and neighbours)."""
     log: Callable[[FrameContext, Any], None]
     views: Callable[[], list]
     overlay_entities: tuple[str, ...]
+    mount: str = "nadir"
 
 
 def _generic_views():
@@ -484,11 +594,12 @@ def _generic_views():
     return [rrb.TimeSeriesView(origin="metrics", name="metrics")]
 
 
-#: pipeline-name prefix -> Family (runway adds camera/overlay/runway LineStrips2D; neighbours
-#: Boxes2D detections and world/neighbours Points3D)
+#: pipeline-name prefix -> Family (like app/csvout.py's writers)
 FAMILIES: dict[str, Family] = {
     "groundspeed.": Family(_log_groundspeed, _groundspeed_views,
                            (E_VELOCITY, E_POINTS, E_LOST, E_TRACKS, E_REGIONS, E_MATCHES)),
+    "runway": Family(_log_runway, _runway_views, (E_RUNWAY, E_MARKERS, E_POINTS), "forward"),
+    "neighbours": Family(_log_neighbours, _neighbours_views, (E_DETECTIONS, E_NEIGHBOURS), "forward"),
 }
 _GENERIC = Family(lambda ctx, res: None, _generic_views, ())
 
@@ -520,8 +631,9 @@ class Recorder:
     ``jpeg_quality`` 1..100, ``image_every`` N >= 1 (JPEG frames only: log the image of every
     Nth logged frame; overlays, poses and metrics are logged on every frame), ``video`` "auto" |
     "jpeg" | "reference" (see the module docstring), ``arrow_seconds`` > 0 (velocity arrows),
-    ``threaded`` (log from a background thread, see :meth:`log`; the counters ``frames``,
-    ``images``, ``image_bytes`` are final after ``close``), ``queue_size`` (frames in flight).
+    ``threaded`` (encode JPEG frames on a background thread; ``images``, ``image_bytes`` are
+    final after ``close``), ``queue_size`` (frames being encoded at most), ``flush_every``
+    (frames per columnar batch of the small entities).
     The output path is checked first (UserError, one line). Uses its own
     ``rr.RecordingStream``, never the global one, so the GUI can record while it is showing.
     """
@@ -556,8 +668,9 @@ class Recorder:
         self._pinhole_size: tuple[int, int] | None = None
         self._cols: ColumnBuffer | None = None
         self._error: BaseException | None = None
-        self._queue: queue.Queue | None = None
-        self._worker: threading.Thread | None = None
+        self._encoder: ThreadPoolExecutor | None = None
+        self._pending: deque[tuple[int, float, Future]] = deque()
+        self._queue_size = max(1, int(queue_size))
 
         # video referencing
         self.image_mode, self.video_note, self._video_ts = "jpeg", "", None
@@ -585,12 +698,13 @@ class Recorder:
             self._cols = ColumnBuffer(self.rec, every=flush_every)
             self._log_static(asset)
         except BaseException:
+            rec = getattr(self, "rec", None)
+            if rec is not None:
+                rec.disconnect()
             self._discard()
             raise
-        if threaded:
-            self._queue = queue.Queue(maxsize=max(1, int(queue_size)))
-            self._worker = threading.Thread(target=self._work, name="uavtune-recorder", daemon=True)
-            self._worker.start()
+        if threaded and self.image_mode == "jpeg":
+            self._encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="uavtune-jpeg")
 
     # -- static part -----------------------------------------------------------------------------
     def _log_static(self, asset) -> None:
@@ -623,6 +737,8 @@ class Recorder:
         rec.log(E_OVERLAY, rr.AnnotationContext([rr.AnnotationInfo(id=i, label=l, color=c) for i, l, c in _CLASSES]),
                 static=True)
         rec.log(E_WORLD, rr.ViewCoordinates.RBD, static=True)
+        if E_NEIGHBOURS in self.family.overlay_entities:
+            rec.log(E_NEIGHBOURS, rr.Transform3D(mat3x3=WORLD_FROM_BODY), static=True)
         if asset is not None:
             rec.log(E_VIDEO, asset, static=True)
 
@@ -634,39 +750,39 @@ class Recorder:
 
     # -- per frame -------------------------------------------------------------------------------
     def log(self, frame, result) -> None:
-        """Record one frame and its result. Threaded (the default): hands them to the recorder's
-        thread through a bounded queue (at most ``queue_size`` frames wait; the caller must not
-        modify the frame or the result afterwards) so that JPEG encoding and logging overlap the
-        next ``pipeline.step``. An error in that thread is raised here or by ``close``."""
+        """Record one frame and its result. With ``threaded`` the frame's image is encoded on the
+        encoder thread and logged by a later call (or ``close``): the caller must not modify
+        ``frame.image`` afterwards (sources hand out a new array per frame)."""
         if self._closed:
             raise RuntimeError("Recorder.log after close")
         if self._error is not None:
             raise self._error
-        if self._queue is None:
+        try:
             self._log_now(frame, result)
-            return
-        while True:
-            try:
-                self._queue.put((frame, result), timeout=0.5)
-                return
-            except queue.Full:
-                if self._error is not None:
-                    raise self._error from None
-                if not self._worker.is_alive():
-                    raise RuntimeError("the recorder thread has stopped") from None
+        except BaseException as e:
+            self._error = e
+            raise
 
-    def _work(self) -> None:
-        q = self._queue
-        while True:
-            item = q.get()
-            if item is None:
-                return
-            if self._error is not None:
-                continue                       # drain: the run will fail at the next log/close
-            try:
-                self._log_now(*item)
-            except BaseException as e:         # noqa: BLE001 - re-raised in the caller's thread
-                self._error = e
+    def _encode(self, image: np.ndarray) -> np.ndarray | None:
+        ok, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+        return jpg if ok else None
+
+    def _log_image(self, index: int, t: float, jpg: np.ndarray | None) -> None:
+        if jpg is None:
+            return
+        rr = _rr()
+        self.rec.set_time("frame", sequence=index)
+        self.rec.set_time("time", duration=t)
+        self.rec.log(E_IMAGE, rr.EncodedImage(contents=jpg, media_type="image/jpeg"))
+        self.images += 1
+        self.image_bytes += int(jpg.size)
+
+    def _drain(self, keep: int) -> None:
+        """Log the encoded images that are ready, and wait for the oldest beyond ``keep``."""
+        p = self._pending
+        while p and (len(p) > keep or p[0][2].done()):
+            index, t, fut = p.popleft()
+            self._log_image(index, t, fut.result())
 
     def _log_now(self, frame, result) -> None:
         rr = _rr()
@@ -688,11 +804,12 @@ class Recorder:
             else:
                 rec.log(E_IMAGE, rr.VideoFrameReference(seconds=float(frame.t), video_reference=E_VIDEO))
         elif self.frames % self.image_every == 0:
-            ok, jpg = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
-            if ok:
-                rec.log(E_IMAGE, rr.EncodedImage(contents=jpg, media_type="image/jpeg"))
-                self.images += 1
-                self.image_bytes += int(jpg.size)
+            if self._encoder is not None:
+                self._pending.append((int(frame.index), float(frame.t), self._encoder.submit(self._encode, frame.image)))
+            else:
+                self._log_image(int(frame.index), float(frame.t), self._encode(frame.image))
+        if self._pending:
+            self._drain(self._queue_size)
 
         # overlay + metrics of the family
         cols = self._cols
@@ -703,7 +820,8 @@ class Recorder:
         # camera pose
         if self._pinhole_size != (w, h):
             rec.log(E_CAMERA, rr.Pinhole(image_from_camera=cam.K, resolution=[w, h],
-                                         image_plane_distance=float(alt) if alt else None), static=True)
+                                         image_plane_distance=float(alt) if alt and self.family.mount == "nadir"
+                                         else None), static=True)
             self._pinhole_size = (w, h)
         m = ctx.motion
         if tel is not None and tel.yaw_deg is not None:
@@ -720,7 +838,10 @@ class Recorder:
                 self._pos = self._pos + v_world[:2] * float(m["dt_s"])
         roll = tel.roll_deg if tel is not None and tel.roll_deg is not None else 0.0
         pitch = tel.pitch_deg if tel is not None and tel.pitch_deg is not None else 0.0
-        R = Ryaw @ level_from_camera(roll, pitch)
+        if self.family.mount == "forward":
+            R = Ryaw @ WORLD_FROM_BODY @ BODY_FROM_FORWARD_CAM
+        else:
+            R = Ryaw @ level_from_camera(roll, pitch)
         centre = np.array([[self._pos[0], self._pos[1], -float(alt) if alt else 0.0]], np.float32)
         cols.add(E_CAMERA, rr.Transform3D, translation=centre, mat3x3=R.reshape(1, 3, 3).astype(np.float32))
         if v_world is not None:
@@ -743,14 +864,15 @@ class Recorder:
         if self._closed:
             return self.path if ok else None
         self._closed = True
-        if self._worker is not None:
-            self._queue.put(None)
-            self._worker.join()
         if self._error is None:
             try:
+                self._drain(0)
                 self._cols.flush()
             except BaseException as e:  # noqa: BLE001
                 self._error = e
+        if self._encoder is not None:
+            self._encoder.shutdown(wait=True, cancel_futures=True)
+            self._pending.clear()
         if self._error is not None:
             ok = False
         try:

@@ -29,7 +29,6 @@ import numpy as np
 
 from pipelines.runway.geometry import RunwaySpec, outline_problem
 
-from .csvout import _num
 from .errors import UserError
 from .loaders import register_loader
 
@@ -125,10 +124,28 @@ register_loader("reference", load_reference)
 register_loader("runway", load_runway)
 
 
+def _num(x: Any, digits: int = 6) -> str:
+    """A number for the CSV: fixed point without trailing zeros, empty for None / non-finite."""
+    if x is None:
+        return ""
+    x = float(x)
+    if not math.isfinite(x):
+        return ""
+    t = f"{x:.{digits}f}"
+    if "." in t:
+        t = t.rstrip("0").rstrip(".")
+    return "0" if t in ("-0", "") else t
+
+
+def _sig(x: float) -> str:
+    """Homography entries span 1e-7 (perspective terms) to 1e3: 12 significant digits."""
+    return "" if not math.isfinite(x) else f"{x:.12g}"
+
+
 def runway_rows(res) -> list[list[str]]:
     """One CSV row: empty h cells and mse when there is no estimate (ok = 0)."""
     H = res.H if getattr(res, "ok", False) else None
-    hs = [""] * 9 if H is None else [_num(float(v), 12) for v in np.asarray(H, np.float64).reshape(-1)]
+    hs = [""] * 9 if H is None else [_sig(float(v)) for v in np.asarray(H, np.float64).reshape(-1)]
     mse = res.mse if (res.mse is not None and math.isfinite(res.mse)) else None
     return [[str(res.frame), _num(res.t_s)] + hs + [str(int(res.n_matches)), str(int(res.n_inliers)),
                                                      _num(mse, 3), "1" if res.ok else "0"]]

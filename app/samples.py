@@ -82,6 +82,8 @@ def regenerate(name: str | None = None, *, samples_dir: Path | None = None,
     root = Path(samples_dir) if samples_dir is not None else SAMPLES_DIR
     specs = SAMPLE_SPECS if specs is None else specs
     info = SAMPLE_INFO if info is None else info
+    if specs is SAMPLE_SPECS and name in OTHER_SAMPLES:      # a sample from another generator
+        return [OTHER_SAMPLES[name](root / name)]
     if name is not None and name not in specs:
         raise KeyError(f"unknown sample {name!r} (known: {', '.join(sorted(specs))})")
     names = [name] if name is not None else sorted(specs)
@@ -89,4 +91,23 @@ def regenerate(name: str | None = None, *, samples_dir: Path | None = None,
     for n in names:
         meta = json.dumps(sample_json(n, specs[n], info.get(n, {})), indent=2) + "\n"
         out.append(write_flight(specs[n], root / n, video=True, codec="mp4v", extra={SAMPLE_FILE: meta}))
+    if specs is SAMPLE_SPECS and name is None:
+        out += [fn(root / n) for n, fn in sorted(OTHER_SAMPLES.items())]
     return out
+
+
+def _formation(folder: Path) -> Path:
+    from .formation import write_sample
+    return write_sample(folder)
+
+
+#: samples made by other generators than synth.write_flight: name -> writer(folder) -> folder
+OTHER_SAMPLES = {"formation": _formation}
+
+
+def _approach(folder: Path) -> Path:
+    from .approach import write_sample
+    return write_sample(folder)
+
+
+OTHER_SAMPLES["approach"] = _approach     # the runway pipeline's sample (app/approach.py)

@@ -178,6 +178,10 @@ def build_session(inp: Inputs) -> Session:
             params.update(ps.validate({key: val}, where=flag))
     except ParamError as e:
         raise UserError(str(e)) from None
+    if sample:   # a sample may bring its file inputs (the runway sample: reference.png, runway.json)
+        for key in FILE_OPTIONS:
+            if key in ps.by_name and not params.get(key) and isinstance(sample[1].get(key), str):
+                params[key] = str(sample[0] / sample[1][key])
     for key in FILE_OPTIONS:
         val = params.get(key) if key in ps.by_name else None
         if val and not Path(val).is_file():

@@ -77,6 +77,7 @@ def bench_overhead(work: Path, repeats: int, quick: bool) -> dict:
     pc, rc = statistics.median(p[1] for p in plain), statistics.median(r[1] for r in rec)
     return {"source": desc, "frames": n, "repeats": repeats,
             "plain_s": pw, "rrd_s": rw, "ratio_wall": rw / pw, "ratio_cpu": rc / pc,
+            "ratio_wall_min": min(r[0] for r in rec) / min(p[0] for p in plain),
             "plain_ms_per_frame": pw / n * 1e3, "rrd_ms_per_frame": rw / n * 1e3,
             "all_plain_s": [round(p[0], 3) for p in plain], "all_rrd_s": [round(r[0], 3) for r in rec],
             "rrd_kb_per_frame": rrd.stat().st_size / n / 1024}
@@ -137,9 +138,11 @@ start = rss_mb()
 t0 = time.perf_counter()
 if {record}:
     def progress(done, tot):
-        for q in (25, 50, 100):
+        for q in range(10, 101, 10):
             if q not in marks and done >= tot * q / 100:
                 marks[q] = rss_mb()
+        if 25 not in marks and done >= tot / 4:
+            marks[25] = rss_mb()
     s = record_session(sess, {out!r}, progress=progress)
     frames, size = s.frames, s.file_bytes
 else:
@@ -148,7 +151,7 @@ else:
     for f in sess.frames():
         pipe.step(f)
         frames += 1
-        for q in (25, 50, 100):
+        for q in (*range(10, 101, 10), 25):
             if q not in marks and frames >= total * q / 100:
                 marks[q] = rss_mb()
     size = 0
@@ -195,7 +198,8 @@ def main(argv: list[str] | None = None) -> int:
     if "overhead" not in a.skip:
         o = figures["overhead"] = bench_overhead(work, 1 if a.quick else a.repeats, a.quick)
         print(f"[overhead] {o['source']}: without --rrd {o['plain_s']:.2f} s ({o['plain_ms_per_frame']:.1f} ms/frame), "
-              f"with --rrd {o['rrd_s']:.2f} s ({o['rrd_ms_per_frame']:.1f} ms/frame): wall x{o['ratio_wall']:.3f}, "
+              f"with --rrd {o['rrd_s']:.2f} s ({o['rrd_ms_per_frame']:.1f} ms/frame): wall x{o['ratio_wall']:.3f} "
+              f"(fastest runs x{o['ratio_wall_min']:.3f}), "
               f"CPU x{o['ratio_cpu']:.3f} (median of {o['repeats']}; runs {o['all_plain_s']} / {o['all_rrd_s']})",
               flush=True)
     if "size" not in a.skip:
@@ -219,6 +223,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"25% {q.get('25', float('nan')):.0f} MB, 50% {q.get('50', float('nan')):.0f} MB, "
                   f"100% {q.get('100', float('nan')):.0f} MB, peak {v['peak_mb']:.0f} MB"
                   + (f"; file {v['file_mb']:.0f} MB" if label == "record" else ""), flush=True)
+            tens = [q[str(k)] for k in range(10, 101, 10) if str(k) in q]
+            print(f"[memory] {label:6s}: RSS at 10..100 %: {' '.join(f'{x:.0f}' for x in tens)} MB", flush=True)
     figures["loadavg_end"] = os.getloadavg()
     print(f"(load average {figures['loadavg_start'][0]:.1f} -> {figures['loadavg_end'][0]:.1f} on {figures['cpus']} CPUs)")
     if a.json:

@@ -18,6 +18,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -85,6 +86,8 @@ def server():
     if url is None:
         proc.kill()
         pytest.fail("the server printed no URL:\n" + "".join(lines))
+    # keep reading: a full pipe would block the server (and shows its output on a failure)
+    threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
     yield url, t0, proc
     proc.send_signal(signal.SIGINT)
     try:
@@ -171,6 +174,8 @@ def test_workbench_in_chromium(server, tmp_path):
             changed = (np.abs(after.astype(int) - before.astype(int)).max(axis=2) > 40).mean()
             assert changed > 0.001, f"overlay pixels did not change ({changed:.5f})"
             assert after_txt != before_txt
+            points = lambda txt: int(re.search(r"points\s+(\d+)", txt).group(1))
+            assert points(after_txt) != points(before_txt)     # more corners asked, more tracked
 
             # 3. a second tab has its own state
             page2 = ctx.new_page()

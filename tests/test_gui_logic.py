@@ -3,7 +3,6 @@ parameter declarations, the path policy, the re-run rules, picture composition a
 whole tab (app.gui.ClientApp) driven through fake viser handles from many threads."""
 from __future__ import annotations
 
-import os
 import random
 import threading
 import time
@@ -17,7 +16,7 @@ import pytest
 import pipelines
 from app import overlay
 from app.errors import UserError
-from app.gui_core import (MAX_SLIDER_STEPS, FrameCache, LatestWorker, PathPolicy, Runner, control_spec,
+from app.gui_core import (MAX_SLIDER_STEPS, FrameCache, LatestWorker, PathPolicy, Runner,
                           control_specs, hint_for, letterbox, safe_name, side_by_side, value_from_control, wipe)
 from app.synth import FlightSpec, write_flight
 from pipelines.params import Param, ParamError
@@ -485,8 +484,61 @@ def test_tab_compare_preset_and_pipeline_switch(bench, tmp_path, monkeypatch):
     assert app.worker.wait_idle(30) and app.errors == []
     assert app.sess.pipeline_name == "groundspeed.edges" and len(c.images) > n_img
     assert set(app.g_param) == {p.name for p in pipelines.get_pipeline("groundspeed.edges").PARAMS}
+    # upload a preset (for the corners pipeline: the pipeline switches back) and a video
+    text = presets.preset_to_json("groundspeed.corners", {"max_corners": 90}, "uploaded")
+    app.g_editing.value = "A"
+    _callback(app.g_editing)(SimpleNamespace(client=c, target=SimpleNamespace(value="A")))
+    app.g_preset_upload.on_upload.call_args[0][0](
+        SimpleNamespace(client=c, target=SimpleNamespace(value=SimpleNamespace(name="up.json", content=text.encode()))))
+    assert app.worker.wait_idle(30) and app.errors == []
+    assert app.sess.pipeline_name == "groundspeed.corners"
+    assert dict(app.last_painted["params"])["max_corners"] == 90
+    app.g_preset_upload.on_upload.call_args[0][0](
+        SimpleNamespace(client=c, target=SimpleNamespace(value=SimpleNamespace(name="bad.json", content=b"{"))))
+    assert any("not valid JSON" in b for _, b in c.notes)
+    video = (Path(app.sess.inputs.source)).read_bytes()
+    app.g_upload.on_upload.call_args[0][0](
+        SimpleNamespace(client=c, target=SimpleNamespace(value=SimpleNamespace(name="../clip one.mp4", content=video))))
+    assert app.worker.wait_idle(30) and app.errors == []
+    up = Path(app.sess.inputs.source)
+    assert up.name == "clip_one.mp4" and up.parent.parent == bench.upload_dir
+    assert app.sess.telemetry is None and app.sess.altitude == pytest.approx(30.0)   # fixed altitude
+    # reset to defaults, scrub, step
+    app.g_reset.on_click.call_args[0][0](SimpleNamespace(client=c))
+    _callback(app.g_frame)(SimpleNamespace(client=c, target=SimpleNamespace(value=7)))
+    assert app.worker.wait_idle(30)
+    defaults = pipelines.get_pipeline("groundspeed.corners").param_set().defaults()
+    assert dict(app.last_painted["params"]) == defaults and app.last_painted["frame"] == 7
+    app.g_step.on_click.call_args[0][0](SimpleNamespace(client=c, target=SimpleNamespace(value="forward ▶")))
+    assert app.worker.wait_idle(30) and app.last_painted["frame"] == 8
+    # playback runs to the end of the source and stops
+    app.g_play.on_click.call_args[0][0](SimpleNamespace(client=c))
+    deadline = time.monotonic() + 30
+    while app.worker.read(lambda d: d.playing) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert app.worker.wait_idle(30) and app.last_painted["frame"] == 11 and app.errors == []
     # a path outside the allowed folders is refused with a message, nothing changes
     app.g_path.value = "/etc/passwd"
     app.g_open.on_click.call_args[0][0](SimpleNamespace(client=c))
     assert any("outside the folders" in b for _, b in c.notes)
-    assert app.sess.inputs.source.endswith("flight.mp4")
+    assert app.sess.inputs.source == str(up)
+
+
+def test_readouts_of_a_family_without_its_own():
+    """A later pipeline's result gets readouts from its scalar fields, no GUI code needed."""
+    from dataclasses import dataclass, field
+    from app.gui import _fmt_scalar, _scalar_fields
+
+    @dataclass
+    class R:
+        frame: int = 3
+        t_s: float = 0.1
+        n_inliers: int = 40
+        mse: float | None = None
+        ok: bool = True
+        H: np.ndarray | None = None
+        boxes: list = field(default_factory=list)
+        note: str = ""
+
+    assert _scalar_fields(R()) == ["n_inliers", "mse", "ok"]
+    assert [_fmt_scalar(v) for v in (None, True, 3, 2.34567)] == ["—", "yes", "3", "2.346"]

@@ -224,14 +224,31 @@ def test_yolox_raw_layout(tmp_path):
 
 
 def test_yolox_decoded_layout(tmp_path):
-    """One box per cell holding pixel values: a YOLOX export with decode_in_inference."""
+    """One box per cell holding pixel values: a YOLOX export with decode_in_inference, or a
+    transposed YOLOv8 - the shape cannot tell, so without a statement it is an error."""
     rng = np.random.default_rng(3)
     out = v5_output(rng, anchors_per_cell=1)
+    with pytest.raises(InputError) as e:
+        Detector(make_model(tmp_path / "amb.onnx", out), threads=1)
+    assert "yolox_decoded or yolov8_transposed" in str(e.value) and "[1,252,8]" in str(e.value)
+    (tmp_path / "yoloxd.json").write_text(json.dumps({"names": ["a", "b", "c"]}))     # 8 - 5 classes
     d = Detector(make_model(tmp_path / "yoloxd.onnx", out), threads=1)
     assert d.layout == "yolox_decoded"
     det = d.detect(frame_image(), confidence=0.3, classes=[0, 2], nms_iou=0.45)
     sx, sy, left, top = ref_letterbox(*FRAME, W_NET, H_NET, False)
     assert_same(det, ref_finish(ref_obj(out, [0, 2]), 0.3, 0.45, sx, sy, left, top))
+    # the same tensor stated as a transposed YOLOv8: column 4 is class 0, four classes
+    (tmp_path / "v8t.json").write_text(json.dumps({"layout": "yolov8_transposed"}))
+    d = Detector(make_model(tmp_path / "v8t.onnx", out), threads=1)
+    assert (d.layout, d.nc, d.pre.channels) == ("yolov8_transposed", 4, "rgb")
+    det = d.detect(frame_image(), confidence=0.3, classes=None, nms_iou=0.45)
+    cands = []
+    for r in out[0]:
+        c = int(np.argmax(r[4:]))
+        cx, cy, w, h = r[:4]
+        cands.append((cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2, r[4 + c], c))
+    sx, sy, left, top = ref_letterbox(*FRAME, W_NET, H_NET, True)
+    assert_same(det, ref_finish(cands, 0.3, 0.45, sx, sy, left, top))
 
 
 def test_yolov8_layout(tmp_path):
@@ -285,6 +302,18 @@ def test_fastestdet_layout(tmp_path):
             h = 1 / (1 + math.exp(-v[4])) * 128
             cands.append((cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2, score, k))
     assert_same(det, ref_finish(cands, 0.3, 0.45, 160 / 320, 128 / 200, 0, 0))
+
+
+def test_nhwc_input(tmp_path):
+    """A TensorFlow-style [1, H, W, 3] input gets an HWC blob; the decode is the same."""
+    rng = np.random.default_rng(14)
+    out = v5_output(rng)
+    d = Detector(make_model(tmp_path / "nhwc.onnx", out, in_shape=(1, H_NET, W_NET, 3)), threads=1)
+    blob, _ = d.preprocess(frame_image())
+    assert d.nhwc and blob.shape == (1, H_NET, W_NET, 3)
+    det = d.detect(frame_image(), confidence=0.3, classes=None, nms_iou=0.45)
+    sx, sy, left, top = ref_letterbox(*FRAME, W_NET, H_NET, True)
+    assert_same(det, ref_finish(ref_obj(out, range(NC)), 0.3, 0.45, sx, sy, left, top))
 
 
 def test_detector_picks_the_detection_output_among_several(tmp_path):

@@ -336,6 +336,67 @@ def test_bad_options_are_user_errors(flight, tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+def _fake_session(name: str):
+    """What Recorder reads from a Session, for families whose real inputs (a runway reference,
+    an ONNX model) the test does not have."""
+    from types import SimpleNamespace
+    from pipelines.camera import CameraModel
+    cls = pipelines.get_pipeline(name)
+    return SimpleNamespace(pipeline_name=name, params=cls.param_set().resolve({}), preset_note="",
+                           inputs=SimpleNamespace(source="test", telemetry=None),
+                           source=SimpleNamespace(kind="folder", path="test", spec="test"),
+                           camera=CameraModel.from_hfov(W, H, 70.0), camera_desc="test", altitude=None)
+
+
+def _frames(n: int):
+    from pipelines.base import Frame
+    for i in range(n):
+        yield Frame(i, i / 10, np.full((H, W, 3), 40 * i, np.uint8))
+
+
+@pytest.mark.skipif("runway" not in pipelines.REGISTRY, reason="no runway pipeline")
+def test_runway_family(tmp_path):
+    from types import SimpleNamespace
+    rec = record.Recorder(_fake_session("runway"), tmp_path / "r.rrd")
+    outline = np.array([[100, 150], [220, 150], [180, 60], [140, 60]], float)
+    for f in _frames(3):
+        ok = f.index > 0
+        rec.log(f, SimpleNamespace(ok=ok, n_matches=40, n_inliers=30 if ok else 0, mse=12.5 if ok else None,
+                                   outline=outline if ok else None, threshold=outline[:2] if ok else None,
+                                   centreline=None, extended_centreline=None, fpm=np.array([160.0, 90.0]),
+                                   touchdown=np.array([160.0, 140.0]) if ok else None,
+                                   points=np.zeros((5, 2)), inliers=np.array([1, 1, 0, 1, 0], bool)))
+    rec.close(True)
+    data = load(tmp_path / "r.rrd")
+    rw = by_frame(data["camera/overlay/runway"])
+    assert sorted(rw) == [1, 2] and len(rw[1]["LineStrips2D:strips"]) == 2
+    assert np.allclose(rw[1]["LineStrips2D:strips"][0], np.vstack([outline, outline[:1]]))
+    assert rw[1]["LineStrips2D:labels"] == ["outline", "threshold"]
+    assert [r[0] for r in data["metrics/mse"]["rows"]] == [1, 2]
+    assert len(data["metrics/n_inliers"]["rows"]) == 3
+    assert len(by_frame(data["camera/overlay/markers"])[2]["Points2D:positions"]) == 2
+
+
+@pytest.mark.skipif("neighbours" not in pipelines.REGISTRY, reason="no neighbours pipeline")
+def test_neighbours_family(tmp_path):
+    from types import SimpleNamespace
+    rec = record.Recorder(_fake_session("neighbours"), tmp_path / "n.rrd")
+    for f in _frames(3):
+        tracks = [SimpleNamespace(track_id=7, seen=True, xyz_m=(10.0 + f.index, 1.0, 2.0), range_m=10.3 + f.index),
+                  SimpleNamespace(track_id=9, seen=f.index != 1, xyz_m=(20.0, -3.0, 0.5), range_m=20.2)]
+        det = SimpleNamespace(boxes=np.array([[10, 10, 50, 30], [100, 50, 120, 60]], float), scores=np.array([0.9, 0.4]))
+        rec.log(f, SimpleNamespace(ok=True, detections=det, det_track_ids=np.array([7, 0]), tracks=tracks))
+    rec.close(True)
+    data = load(tmp_path / "n.rrd")
+    nb = by_frame(data["world/neighbours"])
+    assert nb[0]["Points3D:labels"] == ["7", "9"] and nb[1]["Points3D:labels"] == ["7"]
+    assert np.allclose(nb[2]["Points3D:positions"][0], [12.0, 1.0, 2.0])
+    assert "Transform3D:mat3x3" in data["world/neighbours"]["static"]      # body frame -> world axes
+    boxes = by_frame(data["camera/overlay/detections"])[0]
+    assert np.allclose(boxes["Boxes2D:centers"], [[30, 20], [110, 55]]) and boxes["Boxes2D:labels"][0].startswith("#7")
+    assert [c["Scalars:scalars"][0] for _, _, c in data["metrics/range_m"]["rows"]] == pytest.approx([10.3, 11.3, 12.3])
+
+
 # -- bad output paths ------------------------------------------------------------------------------
 def _count_steps(monkeypatch) -> list:
     calls = []

@@ -3,28 +3,33 @@
 Layouts (``N`` anchors, ``nc`` classes, input ``H x W``; ``cells(S) = sum_s ceil(H/s) ceil(W/s)``
 over the strides ``S``, by default 8, 16, 32, or 8..64 for P6 models):
 
-============  ==========================  ===============================================================
-layout        output                      recognised when
-============  ==========================  ===============================================================
-``yolov5``    ``[1, N, 5+nc]`` decoded     ``N = 3 cells(S)`` (YOLOv5/v7, three anchors per cell); also
-              cx, cy, w, h, obj, cls...    ``N = cells(S)`` when the values are decoded pixels (a YOLOX
-                                           export with ``decode_in_inference``)
-``yolox``     ``[1, N, 5+nc]`` raw         ``N = cells(S)`` and the values are grid offsets:
-                                           xy = (p + grid) * stride, wh = exp(p) * stride
-``yolov8``    ``[1, 4+nc, N]``             ``N = cells(S)`` (YOLOv8/11, YOLOv5u: no objectness)
-``e2e``       ``[1, K, 6]``                last dim 6 and ``K`` not an anchor count: x1, y1, x2, y2,
-                                           score, class in input pixels (YOLOv10, NMS exports)
-``fastestdet````[1, 5+nc, H/16, W/16]``     a 4-D grid at stride 16: obj, tx, ty, tw, th, cls...;
-                                           cx = (col + tanh tx) / gw, w = sigmoid(tw) (normalised),
-                                           score = obj^0.6 cls^0.4
-============  ==========================  ===============================================================
+=================  =========================  ==========================================================
+layout             output                     recognised when
+=================  =========================  ==========================================================
+``yolov5``         ``[1, N, 5+nc]`` decoded:  ``N = 3 cells(S)`` (YOLOv5/v7: three anchors per cell)
+                   cx, cy, w, h, obj, cls...
+``yolox``          ``[1, N, 5+nc]`` raw       ``N = cells(S)`` and the values are grid offsets:
+                                              xy = (p + grid) * stride, wh = exp(p) * stride
+``yolox_decoded``  ``[1, N, 5+nc]`` decoded   ``N = cells(S)`` and the values are pixels (a YOLOX export
+                                              with ``decode_in_inference``); decoded as yolov5. Only
+                                              when stated: the same shape could be a transposed YOLOv8
+``yolov8_transposed`` ``[1, N, 4+nc]``        the same, stated (``layout``, or as many class ``names``
+                                              as columns - 4)
+``yolov8``         ``[1, 4+nc, N]``           ``N = cells(S)`` (YOLOv8/11, YOLOv5u: no objectness)
+``e2e``            ``[1, K, 6]``              last dim 6 and ``K`` no anchor count: x1, y1, x2, y2,
+                                              score, class in input pixels (YOLOv10, NMS exports)
+``fastestdet``     ``[1, 5+nc, H/16, W/16]``  a 4-D grid at stride 16: obj, tx, ty, tw, th, cls...;
+                                              cx = (col + tanh tx) / gw, w = sigmoid(tw) (normalised),
+                                              score = obj^0.6 cls^0.4
+=================  =========================  ==========================================================
 
 Nothing is guessed silently. Raw and decoded ``[1, N, 5+nc]`` outputs have the same shape, so a
 probe inference at load time (a deterministic synthetic image) tells them apart: raw outputs
 have xy offsets of a few cells at most, decoded ones lie within a few strides of their anchor
 cell's centre. When neither (or both) holds, or scores are outside [0, 1] (logits), or no output
 matches a layout, loading fails with one line naming the shapes seen. A sidecar (below) may
-force ``"layout"``; the shapes must still agree.
+force ``"layout"``; the shapes must still agree. One ambiguity is left, knowingly: a YOLOX head
+transposed to ``[1, 5+nc, N]`` (no exporter writes that) would read as YOLOv8 with one class more.
 
 Pre-processing, per setting, from the first of:
 
@@ -35,10 +40,11 @@ Pre-processing, per setting, from the first of:
    or an Ultralytics ``author``) mean letterbox centred, pad 114, RGB, 1/255, and ``imgsz``;
 3. the defaults of the layout's family (stated here):
    - yolov5 / yolov8 / e2e (Ultralytics): letterbox centred, pad 114, RGB, scale 1/255;
-   - yolox (Megvii YOLOX, legacy=False): letterbox top-left, pad 114, BGR, scale 1 (0..255);
+   - yolox, yolox_decoded (Megvii YOLOX, legacy=False): letterbox top-left, pad 114, BGR, scale 1
+     (0..255);
    - fastestdet: plain resize (stretch), BGR, scale 1/255.
 
-Sidecar keys (unknown keys are an error): ``layout`` (auto|yolov5|yolox|yolov8|e2e|fastestdet),
+Sidecar keys (unknown keys are an error): ``layout`` (auto or one of the layouts above),
 ``input_size`` (N or [width, height]), ``resize`` (letterbox|stretch), ``pad`` (center|topleft),
 ``pad_value``, ``channels`` (rgb|bgr), ``scale``, ``mean`` and ``std`` (3 numbers each, applied
 after ``scale``: (x * scale - mean) / std, in the network's channel order), ``strides`` (list),
@@ -65,12 +71,12 @@ import numpy as np
 
 from ..base import InputError
 
-LAYOUTS = ("yolov5", "yolox", "yolox_decoded", "yolov8", "e2e", "fastestdet")
+LAYOUTS = ("yolov5", "yolox", "yolox_decoded", "yolov8", "yolov8_transposed", "e2e", "fastestdet")
 SIDECAR_KEYS = ("layout", "input_size", "resize", "pad", "pad_value", "channels", "scale", "mean", "std",
                 "strides", "names", "note")
 STRIDE_SETS = ((8, 16, 32), (8, 16, 32, 64))
 DEFAULT_DYNAMIC_SIZE = 640
-MAX_CANDIDATES = 1000            # best-scoring boxes handed to NMS
+MAX_CANDIDATES = 300             # best-scoring boxes handed to NMS
 
 _EXPECTED = ("expected YOLOv5/v7 [1,N,5+nc], YOLOv8/11 [1,4+nc,N], end-to-end [1,K,6], "
              "YOLOX [1,N,5+nc] or FastestDet [1,5+nc,H/16,W/16]")
@@ -94,7 +100,8 @@ FAMILY_DEFAULTS = {
     "fastestdet": Preprocess("stretch", "center", 0.0, "bgr", 1.0 / 255.0),
 }
 _FAMILY_OF = {"yolov5": "ultralytics", "yolov8": "ultralytics", "e2e": "ultralytics",
-              "yolox": "yolox", "yolox_decoded": "yolox", "fastestdet": "fastestdet"}
+              "yolox": "yolox", "yolox_decoded": "yolox", "yolov8_transposed": "ultralytics",
+              "fastestdet": "fastestdet"}
 _PRE_KEYS = ("resize", "pad", "pad_value", "channels", "scale", "mean", "std")
 
 
@@ -516,7 +523,7 @@ class Detector:
         for i, o in enumerate(outs):
             c = self._candidates(o.shape, W, H, stated.get("strides"))
             if forced:
-                want = "obj-cells" if forced in ("yolox", "yolox_decoded") else forced
+                want = "obj-cells" if forced in ("yolox", "yolox_decoded", "yolov8_transposed") else forced
                 c = [x for x in c if x[0] == want]
             cands += [(i,) + x for x in c]
         if not cands:
@@ -533,6 +540,10 @@ class Detector:
             # raw YOLOX, or decoded (a YOLOX export with decode_in_inference): the values tell
             o = self._probe(self._pre_for("yolox"))[self.output_index][0]
             kind = self._raw_or_decoded(o, W, H, self.strides)
+            if kind == "yolox_decoded":
+                kind = self._decoded_which(forced)
+            if kind == "yolov8_transposed":
+                self.nc = self.output_shape[2] - 4
             if forced and forced != kind:
                 raise InputError(f"{self.path}: {self.sources.get('layout')} states layout {forced!r} but "
                                  f"output {_shape_text([self.output_shape])} holds {kind!r} values")
@@ -616,10 +627,24 @@ class Detector:
                          f"(p99 |x| {np.percentile(np.abs(x), 99):.3g}, median cell offset {np.median(dx):.3g}); "
                          f"state \"layout\" in {sidecar_path(self.path).name}")
 
+    def _decoded_which(self, forced) -> str:
+        """[1, cells, C] of decoded pixel boxes: a YOLOX export with decode_in_inference (C = 5 + nc)
+        or a transposed YOLOv8 (C = 4 + nc). The shape cannot tell; a stated layout or the number
+        of class names can."""
+        C = self.output_shape[2]
+        if forced in ("yolox_decoded", "yolov8_transposed"):
+            return forced
+        if self.names is not None and len(self.names) in (C - 4, C - 5):
+            return "yolov8_transposed" if len(self.names) == C - 4 else "yolox_decoded"
+        raise InputError(f"{self.path}: output {_shape_text([self.output_shape])} holds decoded boxes, one per "
+                         f"cell: a decoded YOLOX ({C - 5} classes) or a transposed YOLOv8 ({C - 4} classes); "
+                         f"state \"layout\" (yolox_decoded or yolov8_transposed) or \"names\" in "
+                         f"{sidecar_path(self.path).name}")
+
     def _check_values(self, out: np.ndarray) -> None:
         o = out[0]
         where = f"{self.path}: output {_shape_text([self.output_shape])} ({self.layout})"
-        if self.layout in ("yolov5", "yolox", "yolox_decoded"):
+        if self.layout in ("yolov5", "yolox", "yolox_decoded", "yolov8_transposed"):
             sc = o[:, 4:]
         elif self.layout == "yolov8":
             sc = o[4:]
@@ -667,6 +692,8 @@ class Detector:
             b, s, c = decode_yolox(o, self._grid, self._stride, confidence, cls)
         elif self.layout == "yolov8":
             b, s, c = decode_v8(o, confidence, cls)
+        elif self.layout == "yolov8_transposed":
+            b, s, c = decode_v8(o.T, confidence, cls)
         elif self.layout == "e2e":
             b, s, c = decode_e2e(o, confidence, cls)
         else:

@@ -15,10 +15,18 @@ Thresholds: boxes scoring below ``confidence`` are dropped, except that the Kalm
 receives boxes down to ``low_confidence`` for its second association stage (they continue tracks
 but never start one). Reported rows are the confirmed tracks seen in this frame; tracks held until
 ``lost_timeout_s`` are in the result with ``seen = False`` (drawn dimmed, not written to CSV).
+
+Defaults differ from the paper where the benchmark (benchmarks/neighbours_bench.py) says so: the
+tracker is ``kalman`` (same ID switches as the seed filter on crossing scenes, about 25 points more
+coverage since it keeps low-score boxes and predicts through misses) and ``min_hits`` is 2 (a
+one-frame false positive never becomes a UAV; the paper reports a UAV from its first box: 1).
+Positions use ``ranging="angular"`` (exact off axis and under distortion; the seed's d = f L / l is
+``ranging="seed"``). ``object_width_m`` is the width L the box is read against; for a quadcopter the
+visible width changes with its yaw (about +-10 % for an X frame), so the best L is its median
+apparent width rather than the tip-to-tip span.
 """
 from __future__ import annotations
 
-import math
 import os
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -156,7 +164,7 @@ PARAMS = [
           "track"),
     Param("low_confidence", 0.1, "float", 0.01, 1.0, 0.01, "", "Kalman: boxes from this score up continue tracks (second stage)",
           "track"),
-    Param("min_hits", 1, "int", 1, 30, 1, "frames", "detections before a track is reported (1 = at once, as the paper)", "track"),
+    Param("min_hits", 2, "int", 1, 30, 1, "frames", "detections before a track is reported (paper: 1 = at once)", "track"),
     # locate
     Param("object_width_m", 0.5, "float", 0.01, 50.0, 0.01, "m", "the UAV's real width L (d = f L / l)", "locate", resets=False),
     Param("ranging", "angular", "enum", choices=("angular", "seed"), stage="locate", resets=False,

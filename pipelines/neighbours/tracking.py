@@ -24,18 +24,23 @@ then matched against the low boxes (``low`` <= score < ``high``), which can cont
 never start one. Cost = centre distance / gate_px + 0.5 |log(w_det / w_pred)|; pairs farther than
 ``gate_px`` from the prediction or whose widths differ by more than 2x are not allowed. A new
 track is tentative until ``min_hits`` detections; a tentative track that misses a frame is dropped
-(as in ByteTrack), a confirmed one coasts on its prediction until ``lost_timeout_s``.
+(as in ByteTrack), a confirmed one coasts on its prediction until ``lost_timeout_s``. An unmatched
+box overlapping a track's box of this frame or its prediction (IoU >= 0.3, or its centre inside that
+box) is a duplicate detection and starts nothing (the seed's "multiple detections of the same UAV"); two
+tracks whose boxes overlap at IoU > 0.7 are one UAV: the one with fewer hits goes.
 ``min_hits`` applies to the seed filter too (1 = the paper: a UAV counts from its first box).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
+from .detector import iou_matrix
 
-@dataclass
+
+@dataclass(eq=False)          # compared by identity (the fields hold arrays)
 class Track:
     """One UAV as a tracker knows it. ``box`` x1, y1, x2, y2 in frame pixels."""
     track_id: int                  # 0 while tentative (no public id yet)
@@ -141,6 +146,18 @@ _W_VEL = 1.0 / 160.0       # ByteTrack's std_weight_velocity
 _MIN_SIZE = 4.0            # px: noise floor for tiny boxes
 
 
+def _duplicate(box: np.ndarray, others: np.ndarray) -> bool:
+    """The box overlaps one of ``others`` (IoU >= 0.3) or its centre lies inside one."""
+    if iou_matrix(box[None], others).max() >= 0.3:
+        return True
+    cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+    return bool(np.any((others[:, 0] <= cx) & (cx <= others[:, 2]) & (others[:, 1] <= cy) & (cy <= others[:, 3])))
+
+
+_F = np.eye(8)
+_DIAG4 = np.arange(4)
+
+
 def _box_to_z(b: np.ndarray) -> np.ndarray:
     return np.array([(b[0] + b[2]) / 2, (b[1] + b[3]) / 2, b[2] - b[0], b[3] - b[1]], np.float64)
 
@@ -154,6 +171,7 @@ class KalmanTracker(_Base):
     """Constant-velocity Kalman + Hungarian + ByteTrack two-stage association (module docstring)."""
 
     def __init__(self, *, high: float = 0.5, low: float = 0.1, **kw):
+        import scipy.optimize  # noqa: F401  (imported here, not on the first frame: it takes ~0.3 s)
         self.high = float(high)
         self.low = float(low)
         super().__init__(**kw)
@@ -167,8 +185,8 @@ class KalmanTracker(_Base):
         return max(_MIN_SIZE, float(max(x[2], x[3])))
 
     def _predict(self, tr: Track, dt: float) -> None:
-        F = np.eye(8)
-        F[:4, 4:] = np.eye(4) * dt
+        F = _F.copy()
+        F[_DIAG4, _DIAG4 + 4] = dt
         s = self._size(tr.x)
         # noise per second of a 30 fps frame interval, scaled to dt
         k = max(dt, 1e-3) * 30.0
@@ -181,13 +199,10 @@ class KalmanTracker(_Base):
     def _update(self, tr: Track, box: np.ndarray) -> None:
         z = _box_to_z(box)
         s = self._size(z)
-        R = np.diag(np.full(4, (_W_POS * s) ** 2))
-        H = np.zeros((4, 8))
-        H[:, :4] = np.eye(4)
-        S = H @ tr.P @ H.T + R
-        K = tr.P @ H.T @ np.linalg.inv(S)
-        tr.x = tr.x + K @ (z - H @ tr.x)
-        tr.P = (np.eye(8) - K @ H) @ tr.P
+        S = tr.P[:4, :4] + np.eye(4) * (_W_POS * s) ** 2       # H P H^T + R, H = [I 0]
+        K = np.linalg.solve(S, tr.P[:4, :]).T                   # P H^T S^-1 (S symmetric)
+        tr.x = tr.x + K @ (z - tr.x[:4])
+        tr.P = tr.P - K @ tr.P[:4, :]
         tr.box = _z_to_box(tr.x)
 
     def _new(self, box: np.ndarray, score: float, t: float, i: int) -> Track:
@@ -250,16 +265,40 @@ class KalmanTracker(_Base):
         # tentative tracks that missed are dropped (ByteTrack); confirmed ones coast
         missed = {id(rest[i]) for i in un_t2}
         self.tracks = [tr for tr in self.tracks if not (id(tr) in missed and not tr.confirmed)]
-        # unmatched high boxes start tracks (best first), up to max_uavs
+        # unmatched high boxes start tracks (best first), up to max_uavs; a box overlapping a known
+        # UAV (its box of this frame or its prediction) is a duplicate detection of it (seeds/002
+        # Fig. 5.7), not a new UAV
+        taken = [tr.box for tr in self.tracks]
         for b in sorted(un_b, key=lambda j: (-scores[hi[j]], j)):
             i = int(hi[b])
+            if taken and _duplicate(boxes[i], np.array(taken)):
+                self.merged += 1
+                continue
             if len(self.tracks) >= self.max_uavs:
                 self.ignored += 1
                 continue
             tr = self._new(boxes[i], scores[i], t, i)
             self.tracks.append(tr)
             self._confirm(tr)
+            taken.append(tr.box)
+        self._remove_duplicate_tracks()
         return self.confirmed()
+
+    def _remove_duplicate_tracks(self) -> None:
+        """Two tracks on one UAV (their boxes overlap at IoU > 0.7): keep the one with more hits
+        (ByteTrack's remove_duplicate_stracks keeps the older)."""
+        if len(self.tracks) < 2:
+            return
+        b = np.array([tr.box for tr in self.tracks])
+        iou = iou_matrix(b, b)
+        drop = set()
+        for i in range(len(self.tracks)):
+            for j in range(i + 1, len(self.tracks)):
+                if iou[i, j] > 0.7 and i not in drop and j not in drop:
+                    a, c = self.tracks[i], self.tracks[j]
+                    drop.add(j if (a.hits, -a.first_t) >= (c.hits, -c.first_t) else i)
+        if drop:
+            self.tracks = [tr for k, tr in enumerate(self.tracks) if k not in drop]
 
     def _hit(self, tr: Track, box: np.ndarray, score: float, t: float, i: int) -> None:
         self._update(tr, box)

@@ -241,8 +241,10 @@ def ransac_homography(src: np.ndarray, dst: np.ndarray, *, tol: float = 2.0, max
     best_H = None
     needed = max_iters
     done = 0
+    size = 16                     # growing batches: a clean set stops after the first one
     while done < min(needed, max_iters):
-        b = int(min(batch, max_iters - done))
+        b = int(min(size, batch, max_iters - done))
+        size *= 2
         idx = rng.integers(0, n, (b, 4))
         srt = np.sort(idx, 1)
         distinct = np.all(srt[:, 1:] != srt[:, :-1], 1)

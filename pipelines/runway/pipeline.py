@@ -16,7 +16,11 @@ Per frame:
    relate reference pixels to frame pixels directly (no chaining of H);
 5. RANSAC + normalized DLT (§III.D-E, homography.py), or OpenCV's RANSAC / USAC_MAGSAC;
 6. after an acquisition (no prediction) the frame is matched once more with the fresh H as
-   the pre-warp and the tracking radius, which turns a rough first estimate into an accurate one;
+   the pre-warp and the tracking radius, which turns a rough first estimate into an accurate one.
+   With ``matcher`` = ``orb`` or ``sift`` (beyond the paper: features invariant to rotation and
+   scale, matched over the whole image, gated by the prediction when tracking) that second pass
+   is the pre-warped NCC pass (``refine_ncc``): the features find the view, the Harris/NCC
+   matches give the sub-pixel accuracy the features lack;
 7. the estimate is accepted when it has at least ``min_inliers`` inliers and is not degenerate;
    otherwise the row says ``ok = 0`` (a clean "no estimate") and tracking resets, so the next
    frame starts over from the acquisition;
@@ -30,7 +34,8 @@ Per frame:
 10. optionally (``epipolar``) the fundamental matrix between the previous and the current frame
     from NCC matches of their corners (epipolar.py), its inliers and epipoles.
 
-Without a reference image the *first frame* becomes the reference (the paper's "reference
+A reference of another size than the frames starts from the scaling that maps it onto the frame
+(the same field of view assumed). Without a reference image the *first frame* becomes the reference (the paper's "reference
 frame" case): its own row has H = identity. A runway description needs a reference image (its
 pixels are reference pixels).
 
@@ -80,13 +85,15 @@ PARAMS = [
     # matching
     Param("matcher", "ncc", "enum", choices=("ncc", "ssd", "orb", "sift"), stage="matching",
           help="NCC of Harris patches (the paper), SSD (§IV.E), ORB or SIFT features (large rotation / scale)"),
+    Param("refine_ncc", True, "bool", stage="matching",
+          help="orb / sift: refine their estimate by one pre-warped NCC pass (sub-pixel Harris matches)"),
     Param("patch", 11, "int", 5, 31, 2, "px", "NCC / SSD patch side", "matching"),
     Param("search_radius", 24.0, "float", 2.0, 400.0, 1.0, "px", "tracking: a match lies within this distance of its prediction", "matching"),
     Param("acquire_radius", 250.0, "float", 5.0, 2000.0, 5.0, "px", "no prediction (start, reset): search radius", "matching"),
     Param("min_ncc", 0.7, "float", -1.0, 1.0, 0.01, "", "NCC: accept a mutual-best pair from this score", "matching"),
-    Param("ncc_ratio", 0.9, "float", 0.3, 1.0, 0.01, "", "NCC: best patch distance below this times the second best (1 = off)", "matching"),
+    Param("ncc_ratio", 0.85, "float", 0.3, 1.0, 0.01, "", "NCC: best patch distance below this times the second best (1 = off)", "matching"),
     Param("max_ssd", 400.0, "float", 1.0, 20000.0, 10.0, "grey^2", "SSD: accept a pair up to this mean squared difference", "matching"),
-    Param("subpixel", True, "bool", help="re-centre matches to sub-pixel accuracy by NCC + parabola", stage="matching"),
+    Param("subpixel", True, "bool", help="re-centre matches to sub-pixel accuracy (NCC at 3 x 3 offsets + quadratic fit)", stage="matching"),
     # estimation
     Param("estimator", "own", "enum", choices=("own", "opencv-ransac", "magsac"), stage="estimate",
           help="own RANSAC + normalized DLT, or cv2.findHomography with RANSAC / USAC_MAGSAC"),
@@ -175,7 +182,7 @@ class _Reference:
         half = int(p["patch"]) // 2
         self.pts, _ = harris.corners(self.gray, window=int(p["harris_window"]), k=float(p["harris_k"]),
                                      kind=p["corner_response"], threshold=float(p["corner_threshold"]),
-                                     nms_radius=int(p["nms_radius"]), max_corners=int(p["max_corners"]) * 2,
+                                     nms_radius=int(p["nms_radius"]), max_corners=int(p["max_corners"]),
                                      border=half + 1)
         self.features = None
         if p["matcher"] in ("orb", "sift"):
@@ -216,6 +223,7 @@ class RunwayAlignment(Pipeline):
         self._prev_gray: np.ndarray | None = None
         self._prev_corners: np.ndarray | None = None
         self._own_reference = False
+        self._ws = preprocess.Workspace()
 
     # -- helpers -------------------------------------------------------------------------------
     def _reference(self) -> _Reference | None:
@@ -252,38 +260,40 @@ class RunwayAlignment(Pipeline):
         return H / H[2, 2], m.reshape(-1).astype(bool)
 
     def _match_patches(self, ref: _Reference, gray: np.ndarray, fc: np.ndarray, H0: np.ndarray,
-                       radius: float, tm: StageTimer, want_warp: bool):
-        """One pre-warped NCC/SSD pass: (reference px, frame px, scores, warped reference)."""
+                       radius: float, tm: StageTimer):
+        """One pre-warped NCC/SSD pass: (reference px, frame px, scores).
+
+        The reference corners are carried into the frame by H0 (rounded to integer pixels),
+        and their patches are sampled from the reference through H0^-1, i.e. from the
+        reference pre-warped by H0 (matching.sample_patches)."""
         p = self.params
         h, w = gray.shape[:2]
         half = int(p["patch"]) // 2
-        warped = cv2.warpPerspective(ref.gray, H0, (w, h), flags=cv2.INTER_LINEAR,
-                                     borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        tm.lap("warp")
         q = transfer(H0, ref.pts)
-        margin = half + 3
-        ok = matching.inside(q, w, h, margin)
-        # the patch must come from inside the reference (no black fill from the warp)
+        ok = matching.inside(q, w, h, half + 3)
         Hi = np.linalg.inv(H0)
         qi = np.rint(q[ok])
+        # the patch must come from inside the reference (no border fill)
         corners_ok = np.ones(len(qi), bool)
         for dx, dy in ((-half, -half), (half, -half), (half, half), (-half, half)):
             back = transfer(Hi, qi + [dx, dy])
             corners_ok &= matching.inside(back, ref.w, ref.h, 0)
         qi = qi[corners_ok]
+        tm.lap("warp")
         if len(qi) == 0 or len(fc) == 0:
-            return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, np.float32), warped
-        Pa = matching.gather(warped, qi, half)
+            return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, np.float32)
+        Pa = matching.sample_patches(ref.gray, qi, Hi, half)
         Pb = matching.gather(gray, fc, half)
-        ia, ib, sc = matching.match_patches(qi, Pa, fc, Pb, radius=radius, method=p["matcher"],
+        ia, ib, sc = matching.match_patches(qi, Pa, fc, Pb, radius=radius,
+                                            method="ssd" if p["matcher"] == "ssd" else "ncc",
                                             min_score=float(p["min_ncc"]), max_ssd=float(p["max_ssd"]),
-                                            ratio=float(p["ncc_ratio"]))
+                                            ratio=float(p["ncc_ratio"]), image_area=float(w * h))
         a, b = qi[ia], fc[ib].astype(np.float64)
         if p["subpixel"] and len(a):
-            b2, good = matching.refine_subpixel(warped, a, gray, b, half=half, search=2)
+            b2, good = matching.refine_subpixel(Pa[ia], gray, b, half=half, search=2)
             a, b, sc = a[good], b2[good], sc[good]
         tm.lap("match")
-        return transfer(Hi, a), b, sc, warped
+        return transfer(Hi, a), b, sc
 
     def _match_features(self, ref: _Reference, gray: np.ndarray, H0: np.ndarray | None, radius: float,
                         tm: StageTimer):
@@ -307,13 +317,13 @@ class RunwayAlignment(Pipeline):
         img = frame.image
         h, w = img.shape[:2]
         res = RunwayResult(frame=frame.index, t_s=frame.t, frame_size=(w, h))
-        gray_raw = preprocess.to_gray(img)
-        gray = preprocess.median(gray_raw, int(p["median_kernel"]))
+        gray_raw, gray = preprocess.gray_median(img, int(p["median_kernel"]), self._ws)
         tm.lap("prepare")
 
         if self._ref_image is None:                     # the first frame becomes the reference
             self._ref_image = img.copy()
             self._own_reference = True
+            gray_raw, gray = gray_raw.copy(), gray.copy()
             ref = self._reference()
             res.H, res.ok, res.mode = np.eye(3), True, "reference"
             res.reference_size = (ref.w, ref.h)
@@ -331,19 +341,29 @@ class RunwayAlignment(Pipeline):
         resp = None
         if p["matcher"] in ("ncc", "ssd"):
             resp = harris.response(gray, window=int(p["harris_window"]), k=float(p["harris_k"]),
-                                   kind=p["corner_response"])
+                                   kind=p["corner_response"], ws=self._ws)
             fc, _ = harris.corners(gray, threshold=float(p["corner_threshold"]), nms_radius=int(p["nms_radius"]),
-                                   max_corners=int(p["max_corners"]), border=half + 4, resp=resp)
+                                   max_corners=int(p["max_corners"]), border=half + 4, resp=resp, ws=self._ws)
             tm.lap("corners")
         tracking = bool(p["tracking"]) and self._H is not None
         H0 = self._H if tracking else self._initial(ref, w, h)
         res.mode = "track" if tracking else "acquire"
+        feature = p["matcher"] in ("orb", "sift")
         passes = int(p["passes"]) if tracking else 1 + 1   # acquisition: + one pre-warped pass
+        if feature and p["refine_ncc"]:
+            passes = max(passes, 2)
         radius = float(p["search_radius"]) if tracking else float(p["acquire_radius"])
-        H, inl, a, b, sc, warped = None, np.zeros(0, bool), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), None
+        H, inl, a, b, sc = None, np.zeros(0, bool), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)
+        hc = fc
         for k in range(passes):
-            if p["matcher"] in ("ncc", "ssd"):
-                a_k, b_k, sc_k, warped = self._match_patches(ref, gray, fc, H0, radius, tm, k == passes - 1)
+            if not feature or (k > 0 and p["refine_ncc"]):
+                if feature and k == 1:
+                    hc, _ = harris.corners(gray, window=int(p["harris_window"]), k=float(p["harris_k"]),
+                                           kind=p["corner_response"], threshold=float(p["corner_threshold"]),
+                                           nms_radius=int(p["nms_radius"]), max_corners=int(p["max_corners"]),
+                                           border=half + 4, ws=self._ws)
+                    tm.lap("corners")
+                a_k, b_k, sc_k = self._match_patches(ref, gray, hc, H0, radius, tm)
             else:
                 a_k, b_k, sc_k, fc = self._match_features(ref, gray, H0 if (tracking or k > 0) else None, radius, tm)
             H_k, inl_k = self._estimate(a_k, b_k, seed=frame.index * 7 + k)
@@ -374,7 +394,7 @@ class RunwayAlignment(Pipeline):
                 res.note += " (tracking reset)"
             self._H = None
         if resp is not None and "harris_response" in self.want:
-            res.intermediates["harris_response"] = resp
+            res.intermediates["harris_response"] = resp.copy()
         self._finish(res, gray, gray_raw, fc, tm, frame)
         return res
 
@@ -416,34 +436,41 @@ class RunwayAlignment(Pipeline):
                 fc, _ = harris.corners(gray, window=int(p["harris_window"]), k=float(p["harris_k"]),
                                        kind=p["corner_response"], threshold=float(p["corner_threshold"]),
                                        nms_radius=int(p["nms_radius"]), max_corners=int(p["max_corners"]),
-                                       border=int(p["patch"]) // 2 + 4)
+                                       border=int(p["patch"]) // 2 + 4, ws=self._ws)
             self._epipolar(res, gray, fc, frame)
             tm.lap("epipolar")
         res.timings_ms = tm.ms
 
     def _mse(self, ref_gray: np.ndarray, gray: np.ndarray, H: np.ndarray) -> float | None:
+        """Mean squared grey difference between the reference warped by H and the frame, over
+        the frame pixels the warped reference covers (not within a pixel of its edge)."""
         h, w = gray.shape[:2]
-        warped = cv2.warpPerspective(ref_gray.astype(np.float32), H, (w, h), flags=cv2.INTER_LINEAR,
-                                     borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0)
-        valid = warped >= 0.0
-        n = int(np.count_nonzero(valid))
+        ws = self._ws
+        warped = cv2.warpPerspective(ref_gray, H, (w, h), dst=ws.get("mse_warp", (h, w), np.uint8),
+                                     flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        ones = ws.get("mse_ones", ref_gray.shape[:2], np.uint8)
+        ones[...] = 255
+        mask = cv2.warpPerspective(ones, H, (w, h), dst=ws.get("mse_mask", (h, w), np.uint8),
+                                   flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        mask = cv2.erode(mask, None, dst=ws.get("mse_mask2", (h, w), np.uint8))
+        n = cv2.countNonZero(mask)
         if n == 0:
             return None
-        d = cv2.subtract(warped, gray.astype(np.float32))
-        return float(np.sum(np.square(d[valid])) / n)
+        return float(cv2.norm(gray, warped, cv2.NORM_L2SQR, mask) / n)
 
     def _epipolar(self, res: RunwayResult, gray: np.ndarray, fc: np.ndarray, frame: Frame) -> None:
         p = self.params
         prev, pc = self._prev_gray, self._prev_corners
-        self._prev_gray, self._prev_corners = gray, fc
+        self._prev_gray, self._prev_corners = gray.copy(), fc
         if prev is None or prev.shape != gray.shape or pc is None or len(pc) < 8 or len(fc) < 8:
             return
         half = int(p["patch"]) // 2
         ia, ib, _ = matching.match_patches(pc, matching.gather(prev, pc, half), fc, matching.gather(gray, fc, half),
-                                           radius=2.0 * float(p["search_radius"]), min_score=float(p["min_ncc"]))
+                                           radius=2.0 * float(p["search_radius"]), min_score=float(p["min_ncc"]),
+                                           ratio=float(p["ncc_ratio"]), image_area=float(gray.size))
         a, b = pc[ia].astype(np.float64), fc[ib].astype(np.float64)
         if p["subpixel"] and len(a):
-            b, good = matching.refine_subpixel(prev, a, gray, b, half=half, search=2)
+            b, good = matching.refine_subpixel(matching.gather(prev, a, half), gray, b, half=half, search=2)
             a, b = a[good], b[good]
         est = epipolar.estimate(a, b, method=p["epipolar_estimator"], tol=float(p["epipolar_px"]), seed=frame.index)
         res.epi_prev, res.epi_points, res.epi_inliers = a, b, est["inliers"]

@@ -52,3 +52,37 @@ def hough_lines(edge_map: np.ndarray, *, threshold: int = 60, min_length_frac: f
     segs = segs.reshape(-1, 4).astype(np.float32)
     length = np.hypot(segs[:, 2] - segs[:, 0], segs[:, 3] - segs[:, 1])
     return segs[np.argsort(-length)][:max_lines]
+
+
+class Workspace:
+    """Reusable image buffers, one per name.
+
+    Allocating a fresh multi-megabyte array per operation costs page faults that here take
+    longer than the OpenCV operation itself (a 960x540 float32 buffer: ~1 ms to fault in,
+    0.05-0.3 ms to compute); a pipeline keeps one Workspace and passes its buffers as ``dst``."""
+
+    def __init__(self) -> None:
+        self._bufs: dict[str, np.ndarray] = {}
+
+    def get(self, name: str, shape: tuple[int, ...], dtype=np.float32) -> np.ndarray:
+        b = self._bufs.get(name)
+        if b is None or b.shape != tuple(shape) or b.dtype != np.dtype(dtype):
+            b = self._bufs[name] = np.empty(shape, dtype)
+        return b
+
+
+def gray_median(image: np.ndarray, kernel: int, ws: Workspace | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(grey, median-filtered grey), into workspace buffers when given."""
+    h, w = image.shape[:2]
+    if image.ndim == 3 and image.shape[2] == 3 and ws is not None:
+        g = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY, dst=ws.get("gray_raw", (h, w), np.uint8))
+    else:
+        g = to_gray(image)
+    k = int(kernel)
+    if k <= 1:
+        return g, g
+    if k % 2 == 0:
+        k += 1
+    if ws is None:
+        return g, cv2.medianBlur(g, k)
+    return g, cv2.medianBlur(g, k, dst=ws.get("gray", (h, w), np.uint8))

@@ -1,0 +1,219 @@
+"""Latency and playback benchmark of the browser workbench, measured in chromium.
+
+    .venv/bin/python benchmarks/gui_latency.py [--source sample:nadir] [--pipeline groundspeed.corners]
+                                               [--changes 40] [--window 1280x720] [--play-seconds 5]
+
+Starts ``uavtune serve`` in a subprocess, opens it in headless chromium (Playwright, the flags of
+the browser test) and measures, in the page's own clock:
+
+- **slider change -> new overlay painted**: a key press on the ``max_corners`` slider (alternately
+  ArrowRight / ArrowLeft, so every press is a new value) until the first animation frame after
+  the new background picture was decoded and installed as the viewport texture (viser loads it
+  from a blob URL and revokes the URL once the texture is in place). The next press waits until
+  the page is idle again (the readouts that follow the picture have rendered), so each figure is
+  one change, not a queue;
+- **playback frames/s displayed**: pictures installed per second in the page during playback at
+  1x (the source's frame rate is the ceiling) and at "max".
+
+Prints medians / p95 in ms and frames/s. Headless chromium without a GPU renders WebGL in
+software (SwiftShader), which costs tens of ms per frame at desktop window sizes; the window
+size is therefore part of the result (``--window``).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+HOOKS = """
+(() => {
+  window.__bg = []; window.__kd = [];
+  const urls = new Set();
+  const create = URL.createObjectURL.bind(URL), revoke = URL.revokeObjectURL.bind(URL);
+  URL.createObjectURL = (o) => { const u = create(o); if (o && o.type === "image/jpeg") urls.add(u); return u; };
+  URL.revokeObjectURL = (u) => {
+    if (urls.has(u)) { urls.delete(u); requestAnimationFrame(() => window.__bg.push(performance.now())); }
+    return revoke(u);
+  };
+  document.addEventListener("keydown", () => window.__kd.push(performance.now()), true);
+})();
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _pct(xs: list[float], q: float) -> float:
+    xs = sorted(xs)
+    if not xs:
+        return float("nan")
+    k = (len(xs) - 1) * q
+    lo, hi = int(k), min(len(xs) - 1, int(k) + 1)
+    return xs[lo] + (xs[hi] - xs[lo]) * (k - lo)
+
+
+SERVER_LINES: list[tuple[float, str]] = []
+
+
+def _drain(proc: subprocess.Popen) -> None:
+    for line in proc.stdout:                   # keep the pipe empty so the server never blocks
+        SERVER_LINES.append((time.monotonic(), line))
+
+
+def _start_server(source: str, pipeline: str | None) -> tuple[subprocess.Popen, str, float]:
+    cmd = [sys.executable, "-m", "app.cli", "serve", source, "--port", str(_free_port())]
+    if pipeline:
+        cmd += ["--pipeline", pipeline]
+    t0 = time.monotonic()
+    env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONUNBUFFERED="1", UAVTUNE_DEBUG="1")
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        m = re.search(r"open (http://[\d.]+:\d+)", line)
+        if m:
+            threading.Thread(target=_drain, args=(proc,), daemon=True).start()
+            return proc, m.group(1), t0
+    proc.kill()
+    raise SystemExit("benchmark: the server printed no URL")
+
+
+def _server_ms(since: float, until: float) -> list[float]:
+    """Server-side time per computation (request received -> picture queued), from the
+    UAVTUNE_DEBUG lines printed between two moments."""
+    out = []
+    for t, line in SERVER_LINES:
+        m = re.search(r"since request ([\d.]+) ms", line)
+        if m and since <= t <= until:
+            out.append(float(m.group(1)))
+    return out
+
+
+def _slider(page, label: str):
+    lab = page.locator("label").filter(has_text=re.compile(rf"^{re.escape(label)}")).first
+    return page.locator(f'[id="{lab.get_attribute("for")}"] [role=slider]')
+
+
+def _count_during(page, seconds: float) -> float:
+    n0 = page.evaluate("window.__bg.length")
+    t0 = time.monotonic()
+    page.wait_for_timeout(int(seconds * 1000))
+    n1 = page.evaluate("window.__bg.length")
+    return (n1 - n0) / (time.monotonic() - t0)
+
+
+def _play(page, speed: str, seconds: float) -> float:
+    lab = page.locator("label").filter(has_text=re.compile("^Speed$")).first
+    page.locator(f'[id="{lab.get_attribute("for")}"]').click()
+    page.get_by_role("option", name=speed, exact=True).click()
+    frame = page.locator("label").filter(has_text=re.compile("^Frame$")).first
+    page.locator(f'[id="{frame.get_attribute("for")}"] [role=slider]').focus()
+    page.keyboard.press("Home")                  # back to frame 0
+    page.wait_for_timeout(600)
+    page.get_by_role("button", name="Play").click()
+    page.wait_for_timeout(500)
+    fps = _count_during(page, seconds)
+    pause = page.get_by_role("button", name="Pause")
+    if pause.count():
+        pause.click()
+    page.wait_for_timeout(300)
+    return fps
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--source", default="sample:nadir")
+    ap.add_argument("--pipeline", default="groundspeed.corners")
+    ap.add_argument("--param", default="max_corners", help="the slider to move")
+    ap.add_argument("--changes", type=int, default=40)
+    ap.add_argument("--window", default="1280x720", help="browser window WxH")
+    ap.add_argument("--play-seconds", type=float, default=3.0, help="measured playback (inside the source)")
+    ap.add_argument("--idle-ms", type=int, default=700, help="pause between two changes")
+    a = ap.parse_args(argv)
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        print("benchmark: chromium is not installed (apt-get install chromium)", file=sys.stderr)
+        return 2
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        print("benchmark: the playwright Python package is not installed", file=sys.stderr)
+        return 2
+    w, h = (int(v) for v in a.window.lower().split("x"))
+
+    proc, url, t_launch = _start_server(a.source, a.pipeline)
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": w, "height": h})
+            page.add_init_script(HOOKS)
+            t_nav = time.monotonic()
+            page.goto(url)
+            page.wait_for_function("window.__bg.length >= 1", timeout=30000)
+            t_first = time.monotonic()
+            page.wait_for_function("document.body.innerText.includes('ms per stage')", timeout=30000)
+            size = page.evaluate("(() => { const c = [...document.querySelectorAll('canvas')].sort("
+                                 "(a, b) => b.width * b.height - a.width * a.height)[0]; "
+                                 "return [c.width, c.height]; })()")
+
+            # slider change -> new overlay painted
+            slider = _slider(page, a.param)
+            slider.focus()
+            page.wait_for_timeout(a.idle_ms)
+            lat = []
+            t_lat0 = time.monotonic()
+            for k in range(a.changes):
+                n = page.evaluate("window.__bg.length")
+                page.keyboard.press("ArrowRight" if k % 2 == 0 else "ArrowLeft")
+                page.wait_for_function(f"window.__bg.length > {n}", timeout=20000)
+                lat.append(page.evaluate(
+                    "(() => { const kd = window.__kd[window.__kd.length - 1]; "
+                    "return window.__bg.find(t => t > kd) - kd; })()"))
+                page.wait_for_timeout(a.idle_ms)
+
+            srv = _server_ms(t_lat0, time.monotonic())
+
+            # playback (the sample is 150 frames = 5 s at 30 fps: measure inside it)
+            fps_1x = _play(page, "1x", a.play_seconds)
+            fps_max = _play(page, "max", a.play_seconds)
+            browser.close()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+    print(f"uavtune GUI benchmark: {a.source}, {a.pipeline}, chromium {a.window} "
+          f"(viewport canvas {size[0]}x{size[1]}, software WebGL), {os.cpu_count()} CPUs")
+    print(f"  start-up: server launch -> first overlaid frame painted {t_first - t_launch:.2f} s "
+          f"(page load -> first frame {t_first - t_nav:.2f} s)")
+    print(f"  slider change -> new overlay painted ({len(lat)} changes): median {statistics.median(lat):.0f} ms, "
+          f"p95 {_pct(lat, 0.95):.0f} ms, min {min(lat):.0f} ms, max {max(lat):.0f} ms")
+    if srv:
+        print(f"    of which server (request received -> picture queued): median {statistics.median(srv):.0f} ms, "
+              f"p95 {_pct(srv, 0.95):.0f} ms; the rest is transport, JPEG decode and software-WebGL frames")
+    print(f"  playback displayed: {fps_1x:.1f} frames/s at 1x (source 30 fps), {fps_max:.1f} frames/s at max")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

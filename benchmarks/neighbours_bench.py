@@ -1,0 +1,451 @@
+"""Benchmark of the ``neighbours`` pipeline (issue 6). Run from the project root:
+
+    .venv/bin/python benchmarks/neighbours_bench.py [--quick] [--json OUT] [--data ../shared/data]
+
+1. Time per frame, split by stage (pre-processing, inference, decoding incl. NMS, tracking,
+   localisation, follower), for FastestDet and YOLOX-nano at 1 and 2 onnxruntime threads, through
+   the whole pipeline on a real 640x512 video (V_DRONE_001). Medians over frames after a warm-up.
+   These machines are shared: compare numbers within one run.
+2. Ranging on generated formation scenes (app/formation.py, exact truth): with truth boxes, for
+   both ranging methods (``seed`` d = f L / l, ``angular``) and two widths L (the true apparent
+   width of the model at that pose, and the airframe's nominal tip-to-tip width D + 2 r that a user
+   would set); range error |d / d_true - 1| and direction error (angle between the estimated and the
+   true position). Only neighbours wholly in the image and not overlapped by a nearer one count.
+   Then with detections (YOLOX-nano and FastestDet, classes aeroplane/bird/kite, matched to truth
+   at IoU >= 0.3): recall and the same errors with the nominal width.
+3. ID switches of both trackers (``seed`` §4.2 and ``kalman``) on the generated scenes, fed (a) a
+   simulated detector (truth boxes with jitter, misses, low-score stretches, duplicates and false
+   positives; seeded) and (b) YOLOX-nano's detections. Tracks are matched to truth per frame
+   (Hungarian, IoU >= 0.3); an ID switch is a truth neighbour matched to another track id than the
+   last time it was matched (CLEAR-MOT). Also: coverage (truth boxes matched by a track) and false
+   track-frames (tracks matched to nothing).
+4. The real CC0 videos (../shared/data/drones/svanstrom) with YOLOX-nano, class 4 "aeroplane" as
+   UAV (COCO has no drone class): per video recall and precision of the detections at IoU 0.3
+   against the labels (label row k = the k-th decoded frame, as SOURCES.md says; shifting by one
+   frame changed the mean IoU by < 0.01 on V_DRONE_001/002/013, whose drones move slowly);
+   V_BIRD_001 has no drone: every class-4 detection there is a false alarm. Labels are
+   MATLAB 1-based top-left corners: x - 1, y - 1 in pixel-centre coordinates. An honest baseline
+   for a later UAV model.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from pipelines.base import Frame  # noqa: E402
+from pipelines.neighbours import Detections, Neighbours  # noqa: E402
+from pipelines.neighbours.detector import Detector, iou_matrix  # noqa: E402
+from pipelines.neighbours.geometry import relative_position  # noqa: E402
+from pipelines.neighbours.tracking import make_tracker  # noqa: E402
+
+from app.formation import FormationRenderer, FormationScene, FormationSpec, truth_rows  # noqa: E402
+
+UAV_LIKE = [4, 14, 33]            # COCO aeroplane, bird, kite
+
+
+def med(v):
+    return float(np.median(v)) if len(v) else float("nan")
+
+
+def pct(v, q):
+    return float(np.percentile(v, q)) if len(v) else float("nan")
+
+
+# -- scenes -------------------------------------------------------------------------------------------
+def scenes(quick: bool) -> dict[str, FormationSpec]:
+    n = 45 if quick else 90
+    base = FormationSpec(width=640, height=480, fps=30.0, n_frames=n, dist=(-0.08, 0.01, 0.0, 0.0, 0.0))
+    s = {
+        "sky 4-15 m": dataclasses.replace(base, background="sky", pitch_deg=-8.0, above_m=(0.5, 3.0),
+                                          range_m=(4.0, 15.0), n_drones=4, seed=21),
+        "horizon crossing 5-22 m": dataclasses.replace(base, background="mixed", pitch_deg=4.0, above_m=(-2.0, 2.0),
+                                                       range_m=(5.0, 22.0), n_drones=4, pattern="crossing", seed=22),
+        "terrain 6-25 m": dataclasses.replace(base, background="terrain", pitch_deg=12.0, above_m=(-8.0, -3.0),
+                                              range_m=(6.0, 25.0), n_drones=4, seed=23),
+        "far 15-40 m": dataclasses.replace(base, background="mixed", pitch_deg=0.0, above_m=(-3.0, 3.0),
+                                           range_m=(15.0, 40.0), n_drones=5, seed=24),
+        "crossing x6 5-20 m": dataclasses.replace(base, background="mixed", pitch_deg=3.0, above_m=(-1.5, 1.5),
+                                                  range_m=(5.0, 20.0), n_drones=6, pattern="crossing", seed=25),
+    }
+    if quick:
+        s = {k: s[k] for k in ("sky 4-15 m", "horizon crossing 5-22 m", "far 15-40 m")}
+    return s
+
+
+def usable(row) -> bool:
+    return row["x1"] is not None and bool(row["in_frame"]) and row["occluded"] <= 0.0
+
+
+def direction_error_deg(est, row) -> float:
+    t = np.array([row["x_m"], row["y_m"], row["z_m"]])
+    c = float(est @ t / np.linalg.norm(est) / np.linalg.norm(t))
+    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
+
+
+# -- 1. timing ----------------------------------------------------------------------------------------
+def bench_timing(models: dict[str, Path], video: Path, n_frames: int) -> list[dict]:
+    cap = cv2.VideoCapture(str(video))
+    frames = []
+    while len(frames) < n_frames:
+        ok, img = cap.read()
+        if not ok:
+            break
+        frames.append(img)
+    cap.release()
+    fps = 30.0
+    out = []
+    for name, path in models.items():
+        for threads in (1, 2):
+            p = Neighbours({"model": str(path), "threads": threads, "classes": "4"})
+            stages: dict[str, list[float]] = {}
+            totals = []
+            for k in range(2):                         # warm-up
+                p.step(Frame(k, k / fps, frames[k]))
+            p.reset()
+            for i, img in enumerate(frames):
+                t0 = time.perf_counter()
+                res = p.step(Frame(i, i / fps, img))
+                totals.append((time.perf_counter() - t0) * 1e3)
+                for k, v in res.timings_ms.items():
+                    stages.setdefault(k, []).append(v)
+            row = {"model": name, "threads": threads, "frames": len(frames),
+                   **{k: med(v) for k, v in stages.items()}, "total_ms": med(totals)}
+            row["post_ms"] = med([sum(stages[k][i] for k in ("decode", "tracking", "localisation", "follow"))
+                                  for i in range(len(frames))])
+            row["fps"] = 1000.0 / row["total_ms"]
+            out.append(row)
+    return out
+
+
+# -- 2. ranging -----------------------------------------------------------------------------------------
+def calibrated_width(spec: FormationSpec) -> float:
+    """The median apparent width of the scenes' airframe over random poses, from a separate
+    calibration scene (another seed): the L a user would measure for this airframe."""
+    cal = dataclasses.replace(spec, seed=9999, n_drones=8, n_frames=60, pattern="formation")
+    sc = FormationScene(cal)
+    w = [row["width_m"] for i in range(0, cal.n_frames, 2) for row in truth_rows(sc, i) if usable(row)]
+    return float(np.median(w))
+
+
+WIDTHS = ("true width", "nominal width", "calibrated width")
+
+
+def ranging_truth(specs: dict[str, FormationSpec], L_cal: float) -> dict:
+    res = {}
+    for sname, spec in specs.items():
+        sc = FormationScene(spec)
+        cam = sc.camera
+        acc = {}
+        for i in range(spec.n_frames):
+            for row in truth_rows(sc, i):
+                if not usable(row):
+                    continue
+                for method in ("seed", "angular"):
+                    for wname, L in (("true width", row["width_m"]), ("nominal width", spec.object_width_m),
+                                     ("calibrated width", L_cal)):
+                        rp = relative_position(cam, row["u_px"], row["v_px"], row["w_px"], L, ranging=method)
+                        a = acc.setdefault((method, wname), {"range": [], "dir": []})
+                        a["range"].append(abs(rp.range_m / row["range_m"] - 1) * 100)
+                        a["dir"].append(direction_error_deg(rp.xyz_m, row))
+        res[sname] = acc
+    return res
+
+
+def render_and_detect(specs, detectors: dict[str, Detector]):
+    """Per scene: truth rows per frame and each detector's detections (classes UAV_LIKE, conf 0.1)."""
+    out = {}
+    for sname, spec in specs.items():
+        r = FormationRenderer(spec)
+        frames = []
+        for i in range(spec.n_frames):
+            fr, rows = r.frame(i)
+            dets = {m: d.detect(fr.image, confidence=0.1, classes=UAV_LIKE, nms_iou=0.45) for m, d in detectors.items()}
+            frames.append((rows, dets))
+        out[sname] = (spec, r.camera, frames)
+    return out
+
+
+def _match(a_boxes, b_boxes, thr=0.3):
+    """Hungarian matches (i, j) between two box lists with IoU >= thr."""
+    if not len(a_boxes) or not len(b_boxes):
+        return []
+    from scipy.optimize import linear_sum_assignment
+    iou = iou_matrix(np.asarray(a_boxes), np.asarray(b_boxes))
+    r, c = linear_sum_assignment(-iou)
+    return [(int(i), int(j)) for i, j in zip(r, c) if iou[i, j] >= thr]
+
+
+def ranging_detections(rendered, L: float, conf: float = 0.3) -> dict:
+    res = {}
+    for sname, (spec, cam, frames) in rendered.items():
+        for m in frames[0][1]:
+            a = res.setdefault(m, {"range": [], "signed": [], "dir": [], "truth": 0, "hit": 0, "det": 0})
+            for rows, dets in frames:
+                d = dets[m].subset(dets[m].scores >= conf)
+                good = [q for q in rows if usable(q)]
+                tb = [[q["x1"], q["y1"], q["x2"], q["y2"]] for q in good]
+                a["truth"] += len(good)
+                a["det"] += len(d)
+                for i, j in _match(tb, d.boxes):
+                    q, b = good[i], d.boxes[j]
+                    a["hit"] += 1
+                    rp = relative_position(cam, (b[0] + b[2]) / 2, (b[1] + b[3]) / 2, b[2] - b[0], L)
+                    a["range"].append(abs(rp.range_m / q["range_m"] - 1) * 100)
+                    a["signed"].append((rp.range_m / q["range_m"] - 1) * 100)
+                    a["dir"].append(direction_error_deg(rp.xyz_m, q))
+    return res
+
+
+# -- 3. ID switches ---------------------------------------------------------------------------------------
+def simulated_detections(rows, rng) -> Detections:
+    boxes, scores = [], []
+    for q in rows:
+        if q["x1"] is None:
+            continue
+        p_miss = 0.1 + 0.6 * q["occluded"]
+        if rng.random() < p_miss:
+            continue
+        w, h = q["x2"] - q["x1"], q["y2"] - q["y1"]
+        b = np.array([q["x1"], q["y1"], q["x2"], q["y2"]]) + rng.normal(0, 1, 4) * [0.04 * w, 0.04 * h, 0.04 * w, 0.04 * h]
+        s = rng.uniform(0.12, 0.3) if rng.random() < 0.2 else rng.uniform(0.35, 0.95)
+        boxes.append(b)
+        scores.append(s)
+        if rng.random() < 0.05:                                # a duplicate box (seeds/002 Fig. 5.7)
+            boxes.append(b + rng.normal(0, 0.15 * w, 4))
+            scores.append(s * 0.8)
+    for _ in range(rng.poisson(0.5)):                            # false positives
+        x, y = rng.uniform(0, 620), rng.uniform(0, 460)
+        s_ = rng.uniform(8, 40)
+        boxes.append([x, y, x + s_, y + s_ * 0.6])
+        scores.append(rng.uniform(0.1, 0.5))
+    b = np.array(boxes, float).reshape(-1, 4)
+    return Detections(b, np.array(scores, float), np.zeros(len(b), np.int64))
+
+
+def _pipeline_defaults() -> dict:
+    d = Neighbours.param_set().defaults()
+    return dict(max_uavs=8, gate_px=d["gate_px"], lost_timeout_s=d["lost_timeout_s"], min_hits=d["min_hits"],
+                high=d["confidence"], low=d["low_confidence"])
+
+
+#: the pipeline's defaults, with room for the 6-neighbour scene
+TRACK_PARAMS = _pipeline_defaults()
+
+
+def id_switches(frames_dets, fps: float, kind: str, **over) -> dict:
+    """frames_dets: list of (truth rows, Detections). Returns switches, coverage, false track-frames."""
+    kw = dict(TRACK_PARAMS, **over)
+    tr = make_tracker(kind, **kw)
+    last: dict[int, int] = {}
+    sw = cov = n_truth = fp = 0
+    for i, (rows, det) in enumerate(frames_dets):
+        if kind == "seed":
+            det = det.subset(det.scores >= kw["high"])
+        tracks = [t for t in tr.update(det.boxes, det.scores, i / fps) if t.seen]
+        good = [q for q in rows if q["x1"] is not None]
+        n_truth += len(good)
+        m = _match([[q["x1"], q["y1"], q["x2"], q["y2"]] for q in good], [t.box for t in tracks])
+        cov += len(m)
+        fp += len(tracks) - len(m)
+        for a, b in m:
+            tid, did = tracks[b].track_id, good[a]["drone_id"]
+            if did in last and last[did] != tid:
+                sw += 1
+            last[did] = tid
+    return {"switches": sw, "coverage": 100.0 * cov / max(n_truth, 1), "false_track_frames": fp, "truth": n_truth}
+
+
+# -- 4. real videos ---------------------------------------------------------------------------------------
+def read_labels(path: Path) -> dict[int, list[float] | None]:
+    out = {}
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            k = int(r["frame"])
+            out[k] = None if r["x"] == "" else [float(r["x"]) - 1, float(r["y"]) - 1,
+                                                 float(r["x"]) - 1 + float(r["w"]), float(r["y"]) - 1 + float(r["h"])]
+    return out
+
+
+def real_videos(drones: Path, yolox: Path, conf: float, quick: bool) -> dict:
+    det = Detector(yolox, threads=2)
+    res = {}
+    videos = sorted((drones / "videos").glob("*.mp4"))
+    for v in videos:
+        labels = read_labels(drones / "labels" / (v.stem + ".csv"))
+        cap = cv2.VideoCapture(str(v))
+        dets = []
+        while True:
+            ok, img = cap.read()
+            if not ok:
+                break
+            dets.append(det.detect(img, confidence=conf, classes=[4], nms_iou=0.45))
+            if quick and len(dets) >= 120:
+                break
+        cap.release()
+        tp = fn = fp = 0
+        for i, d in enumerate(dets):
+            lab = labels.get(i + 1)          # label row k belongs to decoded frame k (1-based)
+            if lab is None:
+                fp += len(d)
+                continue
+            m = _match([lab], d.boxes) if len(d) else []
+            tp += len(m)
+            fn += 1 - len(m)
+            fp += len(d) - len(m)
+        documented = {"frames": len(dets), "labelled": tp + fn, "tp": tp, "fn": fn, "fp": fp,
+                      "recall": 100.0 * tp / max(tp + fn, 1), "precision": 100.0 * tp / max(tp + fp, 1)}
+        res[v.stem] = documented
+    return res
+
+
+# -- report ---------------------------------------------------------------------------------------------------
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer frames and scenes")
+    ap.add_argument("--json", help="write every figure to this JSON file")
+    ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data"), help="the shared data folder")
+    a = ap.parse_args(argv)
+    data = Path(a.data)
+    models = {"FastestDet": data / "models" / "fastestdet" / "FastestDet.onnx",
+              "YOLOX-nano": data / "models" / "yolox_nano" / "yolox_nano.onnx"}
+    drones = data / "drones" / "svanstrom"
+    have_models = all(p.is_file() for p in models.values())
+    have_videos = (drones / "videos").is_dir()
+    report: dict = {}
+    cv2.setNumThreads(1)
+
+    print("# neighbours benchmark" + (" (quick)" if a.quick else ""))
+    if have_models and have_videos:
+        print("\n## 1. time per frame (ms, medians; V_DRONE_001 640x512, classes=4, tracker kalman)\n")
+        rows = bench_timing(models, drones / "videos" / "V_DRONE_001.mp4", 60 if a.quick else 150)
+        report["timing"] = rows
+        print("| model | threads | preprocess | inference | decode+NMS | tracking | localisation | follow | "
+              "decode..follow | total | frames/s |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
+        for r in rows:
+            print(f"| {r['model']} | {r['threads']} | {r['preprocess']:.2f} | {r['inference']:.2f} | {r['decode']:.3f} | "
+                  f"{r['tracking']:.3f} | {r['localisation']:.3f} | {r['follow']:.3f} | {r['post_ms']:.3f} | "
+                  f"{r['total_ms']:.2f} | {r['fps']:.1f} |")
+    else:
+        print(f"\n(skipped timing and real videos: {data} has no models / drone videos)")
+
+    specs = scenes(a.quick)
+    print("\n## 2. ranging on generated scenes\n")
+    L_cal = calibrated_width(next(iter(specs.values())))
+    L_nom = next(iter(specs.values())).object_width_m
+    print("With truth boxes (neighbours wholly in view, not overlapped). Median range error (p90) for "
+          "d = f L / l (seed) and the angular width (angular), with L = the true apparent width at that pose, "
+          f"the nominal tip-to-tip width D + 2 r = {L_nom:.3f} m, and a calibrated L = {L_cal:.3f} m (the "
+          "median apparent width of this airframe over random poses, from a separate scene); direction error "
+          "of the angular method:\n")
+    report["widths_m"] = {"nominal": L_nom, "calibrated": L_cal}
+    rt = ranging_truth(specs, L_cal)
+    report["ranging_truth"] = {s: {f"{k[0]}/{k[1]}": {"median_range_pct": med(v["range"]), "p90_range_pct": pct(v["range"], 90),
+                                                     "median_dir_deg": med(v["dir"]), "n": len(v["range"])}
+                                   for k, v in acc.items()} for s, acc in rt.items()}
+    KEYS = [(m, w) for w in WIDTHS for m in ("seed", "angular")]
+    print("| scene | n | " + " | ".join(f"{m}, {w.split()[0]} L" for m, w in KEYS) + " | direction (median / p90) |")
+    print("|---|---|" + "---|" * len(KEYS) + "---|")
+    allacc: dict = {}
+    for s, acc in rt.items():
+        cells = []
+        for key in KEYS:
+            v = acc[key]["range"]
+            allacc.setdefault(key, []).extend(v)
+            cells.append(f"{med(v):.2f} % (p90 {pct(v, 90):.1f})")
+        d = acc[("angular", "true width")]["dir"]
+        allacc.setdefault("dir", []).extend(d)
+        print(f"| {s} | {len(acc[('seed', 'true width')]['range'])} | " + " | ".join(cells) + f" | {med(d):.3f} / {pct(d, 90):.3f} deg |")
+    cells = [f"{med(allacc[k]):.2f} % (p90 {pct(allacc[k], 90):.1f})" for k in KEYS]
+    print(f"| **all** | {len(allacc['dir'])} | " + " | ".join(cells) + f" | {med(allacc['dir']):.3f} / {pct(allacc['dir'], 90):.3f} deg |")
+    report["ranging_truth_all"] = {f"{k[0]}/{k[1]}": med(v) for k, v in allacc.items() if k != "dir"}
+    report["direction_truth_all_deg"] = med(allacc["dir"])
+
+    rendered = None
+    if have_models:
+        print(f"\nWith detections (classes 4,14,33 = aeroplane, bird, kite; confidence 0.3; matched at IoU >= 0.3; "
+              f"angular, calibrated L = {L_cal:.3f} m):\n")
+        dets = {m: Detector(p, threads=2) for m, p in models.items()}
+        t0 = time.perf_counter()
+        rendered = render_and_detect(specs, dets)
+        rd = ranging_detections(rendered, L_cal)
+        report["ranging_detections"] = {}
+        print("| detector | truth boxes | recall | detections | median range error | signed (median) | direction median |")
+        print("|---|---|---|---|---|---|---|")
+        for m, v in rd.items():
+            rec = 100.0 * v["hit"] / max(v["truth"], 1)
+            report["ranging_detections"][m] = {"recall_pct": rec, "median_range_pct": med(v["range"]),
+                                               "median_signed_pct": med(v["signed"]), "median_dir_deg": med(v["dir"]),
+                                               "matched": v["hit"], "truth": v["truth"], "detections": v["det"]}
+            print(f"| {m} | {v['truth']} | {rec:.1f} % | {v['det']} | {med(v['range']):.1f} % | {med(v['signed']):+.1f} % | "
+                  f"{med(v['dir']):.2f} deg |")
+        print(f"\n(rendering and detection: {time.perf_counter() - t0:.0f} s)")
+
+    tp = TRACK_PARAMS
+    print(f"\n## 3. ID switches (the pipeline's defaults: gate {tp['gate_px']:g} px, timeout {tp['lost_timeout_s']:g} s, "
+          f"min_hits {tp['min_hits']}, thresholds {tp['high']:g} / low {tp['low']:g}; max 8 UAVs)\n")
+    rng = np.random.default_rng(2024)
+    report["id_switches"] = {}
+    print("| scene | detections | tracker | ID switches | coverage | false track-frames |")
+    print("|---|---|---|---|---|---|")
+    tot: dict = {}
+    for sname, spec in specs.items():
+        sc = FormationScene(spec)
+        truth = [truth_rows(sc, i) for i in range(spec.n_frames)]
+        sources = {"simulated": [(rows, simulated_detections(rows, rng)) for rows in truth]}
+        if rendered is not None:
+            sources["YOLOX-nano"] = [(rows, d["YOLOX-nano"]) for rows, d in rendered[sname][2]]
+        for src, fd in sources.items():
+            for kind in ("seed", "kalman"):
+                r = id_switches(fd, spec.fps, kind)
+                report["id_switches"][f"{sname}/{src}/{kind}"] = r
+                t = tot.setdefault((src, kind), {"switches": 0, "cov": [], "fp": 0})
+                t["switches"] += r["switches"]
+                t["cov"].append(r["coverage"])
+                t["fp"] += r["false_track_frames"]
+                print(f"| {sname} | {src} | {kind} | {r['switches']} | {r['coverage']:.1f} % | {r['false_track_frames']} |")
+    for (src, kind), t in tot.items():
+        print(f"| **all** | {src} | {kind} | {t['switches']} | {np.mean(t['cov']):.1f} % | {t['fp']} |")
+    report["id_switches_total"] = {f"{s}/{k}": t["switches"] for (s, k), t in tot.items()}
+
+    if have_models and have_videos:
+        print("\n## 4. real CC0 videos: YOLOX-nano, class 4 (aeroplane) as UAV, confidence 0.3, IoU >= 0.3\n")
+        rv = real_videos(drones, models["YOLOX-nano"], 0.3, a.quick)
+        report["real_videos"] = rv
+        print("| video | frames | labelled | TP | FN | FP | recall | precision |")
+        print("|---|---|---|---|---|---|---|---|")
+        T = {"tp": 0, "fn": 0, "fp": 0}
+        for name, r in rv.items():
+            print(f"| {name} | {r['frames']} | {r['labelled']} | {r['tp']} | {r['fn']} | {r['fp']} | {r['recall']:.1f} % | "
+                  f"{r['precision']:.1f} % |")
+            if not name.startswith("V_BIRD"):
+                for k in T:
+                    T[k] += r[k]
+        rec = 100.0 * T["tp"] / max(T["tp"] + T["fn"], 1)
+        prec = 100.0 * T["tp"] / max(T["tp"] + T["fp"], 1)
+        report["real_videos_drones_total"] = {"recall_pct": rec, "precision_pct": prec, **T}
+        print(f"| **drone videos** | | | {T['tp']} | {T['fn']} | {T['fp']} | {rec:.1f} % | {prec:.1f} % |")
+        bird = rv.get("V_BIRD_001")
+        if bird:
+            print(f"\nV_BIRD_001 (a bird, no drone): {bird['tp'] + bird['fp']} class-4 detections in {bird['frames']} frames "
+                  f"({bird['tp']} of them on the bird).")
+    if a.json:
+        Path(a.json).write_text(json.dumps(report, indent=2, default=float) + "\n")
+        print(f"\nJSON: {a.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

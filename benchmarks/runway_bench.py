@@ -1,0 +1,208 @@
+"""Benchmark of the ``runway`` pipeline (issue 5).
+
+1. Oxford sequences (../shared/data/homography/oxford: graf, boat, leuven; img1 -> img2..img6
+   with the ground-truth H1toNp). Each pair runs exactly as ``uavtune run imgN --pipeline runway
+   --reference img1`` does (app.session builds the pipeline and loads the reference), for three
+   methods side by side: ``ncc`` (Harris + NCC + own RANSAC / normalized DLT, the defaults),
+   ``orb`` (ORB features + own RANSAC, then one pre-warped NCC pass: the default ``refine_ncc``),
+   ``orb (pure)`` (without that pass) and the reference ``sift`` + OpenCV's USAC_MAGSAC.
+   Error = mean distance of the four image corners of img1 mapped by the estimate and by the
+   truth (px); a pair without an estimate counts as a failure (infinite error).
+2. Generated approaches (app/approach.py, 960 x 540, 3 deg glide path): clips whose camera stays
+   within 2 deg attitude and 10 m position of the reference's nominal pose, for several runways
+   of the LARD database (dimensions stored in the specs), reference distances and seeds; the
+   default ``ncc`` matcher with tracking. Error = mean distance of the four runway corners of
+   the runway JSON mapped by the estimate and by the truth (px, frame pixels). Time per frame
+   (wall clock of ``pipeline.step``) at 960 x 540.
+3. The bundled sample (samples/approach, the mp4 video: 120 m along the glide path, so far more
+   motion than 10 m) with and without tracking, when it is present.
+
+Usage: ``.venv/bin/python benchmarks/runway_bench.py [--quick] [--skip-oxford] [--skip-approach]``
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+OXFORD = ROOT.parent / "shared" / "data" / "homography" / "oxford"
+METHODS = [("ncc", {}), ("orb", {"matcher": "orb"}), ("orb (pure)", {"matcher": "orb", "refine_ncc": "false"}),
+           ("sift+magsac", {"matcher": "sift", "estimator": "magsac", "refine_ncc": "false"})]
+
+
+def _session_pipeline(image: str, reference: str, overrides: dict):
+    from app.session import Inputs, build_session
+    sess = build_session(Inputs(source=image, pipeline="runway", overrides=[f"{k}={v}" for k, v in overrides.items()],
+                                files={"reference": reference}))
+    return sess, sess.make_pipeline()
+
+
+def oxford() -> int:
+    from pipelines.runway.homography import corner_error
+    import cv2
+    if not (OXFORD / "graf" / "img1.png").is_file():
+        print(f"Oxford data not found at {OXFORD}: skipped")
+        return 0
+    errs: dict[str, list[float]] = {m: [] for m, _ in METHODS}
+    times: dict[str, list[float]] = {m: [] for m, _ in METHODS}
+    pairs = []
+    print("Oxford img1 -> imgN: mean corner error (px), inliers/matches; '-' = no estimate")
+    print(f"{'pair':12s}" + "".join(f"{m:>24s}" for m, _ in METHODS))
+    for seq in ("graf", "boat", "leuven"):
+        ref = str(OXFORD / seq / "img1.png")
+        h, w = cv2.imread(ref).shape[:2]
+        corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float)
+        for n in range(2, 7):
+            img = str(OXFORD / seq / f"img{n}.png")
+            Ht = np.loadtxt(OXFORD / seq / f"H1to{n}p")
+            cells = []
+            for m, over in METHODS:
+                sess, pipe = _session_pipeline(img, ref, over)
+                frame = next(iter(sess.frames(prefetch=0)))
+                t = time.perf_counter()
+                res = pipe.step(frame)
+                times[m].append((time.perf_counter() - t) * 1e3)
+                e = corner_error(res.H, Ht, corners) if res.ok else math.inf
+                errs[m].append(e)
+                cells.append(f"{e:9.2f} ({res.n_inliers:4d}/{res.n_matches:4d})" if math.isfinite(e)
+                             else f"{'-':>9s} ({res.n_inliers:4d}/{res.n_matches:4d})")
+                sess.source.close()
+            pairs.append((seq, n))
+            print(f"{seq + ' 1->' + str(n):12s}" + "".join(f"{c:>24s}" for c in cells))
+    print()
+    print(f"{'method':14s}{'estimated':>10s}{'mean err':>10s}{'median':>9s}{'<1px':>7s}{'<3px':>7s}{'<5px':>7s}{'ms/pair':>9s}")
+    for m, _ in METHODS:
+        e = np.array(errs[m])
+        fin = e[np.isfinite(e)]
+        print(f"{m:14s}{len(fin):>6d}/{len(e):<3d}{(fin.mean() if len(fin) else math.nan):>10.2f}"
+              f"{np.median(e):>9.2f}{np.mean(e < 1):>7.0%}{np.mean(e < 3):>7.0%}{np.mean(e < 5):>7.0%}"
+              f"{np.median(times[m]):>9.0f}")
+    print("(mean err over the pairs with an estimate; the shares count failures as misses)")
+    # the issue's targets
+    idx = {p: i for i, p in enumerate(pairs)}
+    ok_ncc = all(errs["ncc"][idx[(s, n)]] <= 3 for s, n in (("leuven", 2), ("leuven", 3), ("graf", 2)))
+    orb_ok = all(errs["orb"][idx[(s, n)]] <= 5 for s in ("graf", "boat", "leuven") for n in (2, 3, 4)
+                 if errs["sift+magsac"][idx[(s, n)]] <= 5)
+    print(f"target ncc <= 3 px on leuven 1->2, 1->3 and graf 1->2: {'met' if ok_ncc else 'NOT met'}")
+    print(f"target orb <= 5 px on every 1->2..4 pair where SIFT+MAGSAC is: {'met' if orb_ok else 'NOT met'}")
+    return 0
+
+
+# -- generated approaches --------------------------------------------------------------------------
+RUNWAYS = [("LFST", "23", 2394.0, 43.5), ("LICJ", "02", 2075.0, 44.7), ("LFPO", "25", 2877.0, 43.8),
+           ("LSZH", "32", 3147.0, 59.9)]
+
+
+def approach_specs(quick: bool):
+    from app.approach import ApproachSpec
+    specs = []
+    dists = (500.0, 700.0, 900.0, 1100.0)
+    n = 2 if quick else 6
+    for k in range(n):
+        ap, rwid, L, wid = RUNWAYS[k % len(RUNWAYS)]
+        d = dists[k % len(dists)]
+        # <= 4 m along the glide path + <= 6 m navigation error: <= 10 m from the reference pose
+        specs.append(ApproachSpec(n_frames=15 if quick else 30, airport=ap, runway_id=rwid, runway_length_m=L,
+                                  runway_width_m=wid, ref_distance_m=d, start_m=d + 4.0, end_m=d - 4.0,
+                                  att_err_deg=2.0, pos_err_m=6.0, seed=10 + k))
+    return specs
+
+
+def approaches(quick: bool) -> int:
+    import pipelines
+    from app.approach import ApproachRenderer
+    from app.runway_io import runway_from_dict
+    from pipelines.base import Context, Frame
+    from pipelines.runway.homography import corner_error
+    print("Generated approaches (960 x 540, ncc + own RANSAC/DLT + tracking): runway corner error (px)")
+    print(f"{'runway':8s}{'ref dist':>9s}{'frames':>7s}{'max pos':>8s}{'max att':>8s}{'median':>8s}{'<1px':>7s}{'<3px':>7s}"
+          f"{'ms med':>8s}{'ms p90':>8s}")
+    all_e, all_t = [], []
+    for spec in approach_specs(quick):
+        r = ApproachRenderer(spec)
+        ref = r.reference()
+        rw = runway_from_dict(r.runway_json())
+        pipe = pipelines.get_pipeline("runway")({}, Context(camera=r.camera, extra={"reference": ref, "runway": rw}))
+        errs, times, pos, att = [], [], [], []
+        for i in range(spec.n_frames):
+            img = r.render(i)
+            row = r.truth_row(i)
+            pos.append(row["pos_err_m"])
+            att.append(row["att_err_deg"])
+            t = time.perf_counter()
+            res = pipe.step(Frame(i, i / spec.fps, img))
+            dt = (time.perf_counter() - t) * 1e3
+            if res.mode == "track":
+                times.append(dt)
+            errs.append(corner_error(res.H, r.truth_h(i), rw.corners) if res.ok else math.inf)
+        e = np.array(errs)
+        all_e += errs
+        all_t += times
+        print(f"{spec.airport + ' ' + spec.runway_id:8s}{spec.ref_distance_m:>8.0f}m{spec.n_frames:>7d}{max(pos):>7.1f}m"
+              f"{max(att):>7.2f}d{np.median(e):>8.3f}{np.mean(e < 1):>7.0%}{np.mean(e < 3):>7.0%}"
+              f"{np.median(times):>8.1f}{np.percentile(times, 90):>8.1f}")
+    e = np.array(all_e)
+    print(f"{'all':8s}{'':>9s}{len(e):>7d}{'':>16s}{np.median(e):>8.3f}{np.mean(e < 1):>7.0%}{np.mean(e < 3):>7.0%}"
+          f"{np.median(all_t):>8.1f}{np.percentile(all_t, 90):>8.1f}")
+    print(f"targets: median <= 1 px: {'met' if np.median(e) <= 1 else 'NOT met'}; >= 95 % within 3 px: "
+          f"{'met' if np.mean(e < 3) >= 0.95 else 'NOT met'}; <= 15 ms per tracked frame (median): "
+          f"{'met' if np.median(all_t) <= 15 else 'NOT met'} (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
+    return 0
+
+
+def sample() -> int:
+    import pipelines  # noqa: F401
+    from pipelines.runway.homography import corner_error
+    from app.session import Inputs, build_session
+    d = ROOT / "samples" / "approach"
+    if not (d / "sample.json").is_file():
+        print("samples/approach not generated (uavtune samples --regenerate): skipped")
+        return 0
+    import json
+    truth = list(csv.DictReader(open(d / "truth.csv")))
+    corners = np.array(json.loads((d / "runway.json").read_text())["corners"])
+    print("Bundled sample (samples/approach/flight.mp4, mp4v): runway corner error (px)")
+    for label, over in (("tracking", []), ("no tracking", ["tracking=false"])):
+        sess = build_session(Inputs(source="sample:approach", overrides=over))
+        pipe = sess.make_pipeline()
+        errs, times = [], []
+        for fr, t in zip(sess.frames(prefetch=0), truth):
+            t0 = time.perf_counter()
+            res = pipe.step(fr)
+            times.append((time.perf_counter() - t0) * 1e3)
+            Ht = np.array([float(t[f"h{i}{j}"]) for i in range(3) for j in range(3)]).reshape(3, 3)
+            errs.append(corner_error(res.H, Ht, corners) if res.ok else math.inf)
+        sess.source.close()
+        e = np.array(errs)
+        print(f"  {label:12s} frames {len(e)}  estimated {np.isfinite(e).sum()}  median {np.median(e):.3f}  "
+              f"<1px {np.mean(e < 1):.0%}  <3px {np.mean(e < 3):.0%}  max {e.max():.2f}  ms/frame {np.median(times):.1f}")
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="fewer and shorter generated approaches")
+    ap.add_argument("--skip-oxford", action="store_true")
+    ap.add_argument("--skip-approach", action="store_true")
+    a = ap.parse_args(argv)
+    if not a.skip_oxford:
+        oxford()
+        print()
+    if not a.skip_approach:
+        approaches(a.quick)
+        print()
+        sample()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
