@@ -7,7 +7,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .errors import UserError
+from .errors import UserError, check_output_path
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -27,6 +27,13 @@ def _parser() -> argparse.ArgumentParser:
     _inputs(rn, source=True)
     rn.add_argument("--csv", metavar="OUT", help="write one row per processed frame (per track for neighbours)")
     rn.add_argument("--rrd", metavar="OUT", help="record to a Rerun file")
+    rn.add_argument("--rrd-jpeg-quality", type=int, default=75, metavar="Q",
+                    help="JPEG quality of the frames in the recording (1-100, default 75)")
+    rn.add_argument("--rrd-image-every", type=int, default=1, metavar="N",
+                    help="log the frame image every Nth frame only (overlays and metrics every frame)")
+    rn.add_argument("--rrd-video", choices=["auto", "jpeg", "reference"], default="auto",
+                    help="video sources: reference the video file when Rerun decodes its codec (auto), "
+                         "always log JPEG frames, or insist on referencing")
     rn.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
 
     pr = sub.add_parser("presets", help="list, show or validate presets")
@@ -72,19 +79,6 @@ def _session_inputs(a):
                   files={"reference": a.reference, "runway": a.runway, "model": a.model})
 
 
-def check_output_path(path: str, flag: str) -> Path:
-    """Fail before any processing when an output cannot be written."""
-    p = Path(path)
-    parent = p.parent if str(p.parent) else Path(".")
-    if p.is_dir():
-        raise UserError(f"{flag} {path}: is a folder, expected a file name")
-    if not parent.is_dir():
-        raise UserError(f"{flag} {path}: folder {parent} does not exist")
-    if not os.access(parent, os.W_OK):
-        raise UserError(f"{flag} {path}: no permission to write in {parent}")
-    return p
-
-
 def cmd_run(a) -> int:
     from .csvout import writer_for
     from .progress import Progress
@@ -104,7 +98,12 @@ def cmd_run(a) -> int:
             from .record import Recorder
         except ImportError:
             raise UserError("--rrd: recording is not available in this build") from None
-        recorder = Recorder(sess, rrd_path)
+        if not 1 <= a.rrd_jpeg_quality <= 100:
+            raise UserError(f"--rrd-jpeg-quality {a.rrd_jpeg_quality}: expected 1..100")
+        if a.rrd_image_every < 1:
+            raise UserError(f"--rrd-image-every {a.rrd_image_every}: expected an integer >= 1")
+        recorder = Recorder(sess, rrd_path, jpeg_quality=a.rrd_jpeg_quality, image_every=a.rrd_image_every,
+                            video=a.rrd_video)
 
     tmp = None
     out = None
@@ -134,6 +133,8 @@ def cmd_run(a) -> int:
         if out is not None:
             out.close()
             if ok:
+                umask = os.umask(0); os.umask(umask)        # mkstemp makes 0600; a CSV is 0666 & ~umask
+                os.chmod(tmp, 0o666 & ~umask)
                 os.replace(tmp, csv_path)
             else:
                 os.unlink(tmp)

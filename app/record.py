@@ -77,8 +77,8 @@ the fourcc OpenCV reports, confirmed by letting Rerun parse the container.
 Cost and memory. JPEG encoding (OpenCV releases the GIL) runs on an encoder thread, at most
 ``queue_size`` frames ahead of their logging, so that it overlaps the next ``pipeline.step``;
 all Rerun calls stay on the caller's thread (a second Python thread doing them competes for the
-GIL with the pipeline and costs more than it saves). Small per-frame entities (overlay, pose, metrics) are buffered for
-``flush_every`` frames and sent with ``send_columns`` (one call per entity instead of one
+GIL with the pipeline and costs more than it saves). Small per-frame entities (overlay, pose,
+metrics) are buffered for ``flush_every`` frames and sent with ``send_columns`` (one call per entity instead of one
 ``rr.log`` per entity and frame); images are logged frame by frame. Nothing else is kept:
 RecordingStream's batcher writes to the file sink as it goes. The only large allocation is a
 referenced video's bytes (once).
@@ -94,8 +94,9 @@ of ``re_analytics``: off when the environment variable ``CI`` is set (to anythin
 viewer running *in the browser* has its own sender (to ``https://tel.rerun.io``) that no
 environment variable reaches. :func:`view` therefore starts the ``rerun`` process with ``CI=1``
 and serves the web viewer through a local proxy whose Content-Security-Policy only allows
-connections to this machine (which also keeps the page from fetching web fonts: it needs no
-internet). ``UAVTUNE_RERUN_ANALYTICS=1`` opts back in (no ``CI``, telemetry host allowed).
+connections to this machine. In Chromium the page then reports its blocked attempts to post to
+``https://tel.rerun.io/api/pog`` and to ask ``api.github.com`` for the latest release; it also
+fetches no web fonts, so it needs no internet. ``UAVTUNE_RERUN_ANALYTICS=1`` opts back in (no ``CI``, telemetry host allowed).
 """
 from __future__ import annotations
 
@@ -122,7 +123,7 @@ import numpy as np
 
 from pipelines.camera import CameraModel, level_from_camera, yaw_matrix
 
-from .errors import UserError
+from .errors import UserError, check_output_path as _check_output_path
 
 APP_ID = "uavtune"
 DEFAULT_JPEG_QUALITY = 75
@@ -197,18 +198,7 @@ def velocity_arrow_px(vx_mps: float, vy_mps: float, f_px: float, altitude_m: flo
 
 
 def check_output_path(path: str | os.PathLike, flag: str = "--rrd") -> Path:
-    """UserError (one line) unless a file can be written at ``path``; before any processing."""
-    p = Path(path)
-    parent = p.parent if str(p.parent) else Path(".")
-    if p.is_dir():
-        raise UserError(f"{flag} {path}: is a folder, expected a file name")
-    if not parent.is_dir():
-        raise UserError(f"{flag} {path}: folder {parent} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise UserError(f"{flag} {path}: no permission to write in {parent}")
-    if p.exists() and not os.access(p, os.W_OK):
-        raise UserError(f"{flag} {path}: the file exists and is read-only")
-    return p
+    return _check_output_path(path, flag)
 
 
 def track_colors(ids: np.ndarray) -> np.ndarray:
@@ -224,31 +214,12 @@ def track_colors(ids: np.ndarray) -> np.ndarray:
 def tail_track_ids(res) -> np.ndarray | None:
     """The track id of each of ``res.tails`` (None when they cannot be told).
 
-    ``GroundSpeedResult.tails`` is a list without ids: the corners pipeline keeps tails for the
-    tracks it carries on (the inliers), in ``track_ids`` order. A ``tail_ids`` attribute, if a
-    result has one, wins. Otherwise each tail's last vertex is the current position of its
-    point, which identifies the point and hence its id."""
+    ``GroundSpeedResult.tails[k]`` is the history of ``track_ids[k]`` (see common.py)."""
     tails = list(getattr(res, "tails", []) or [])
     if not tails:
         return np.zeros((0,), np.int64)
-    explicit = getattr(res, "tail_ids", None)
-    if explicit is not None and len(explicit) == len(tails):
-        return np.asarray(explicit, np.int64)
     ids = np.asarray(getattr(res, "track_ids", []), np.int64).reshape(-1)
-    pts = np.asarray(getattr(res, "points", np.zeros((0, 2))), np.float64).reshape(-1, 2)
-    if len(ids) == len(tails):
-        return ids
-    if len(ids) != len(pts) or len(ids) == 0:
-        return None
-    last = np.array([np.asarray(t, np.float64).reshape(-1, 2)[-1] for t in tails])
-    d = np.abs(last[:, None, :] - pts[None, :, :]).max(axis=2)
-    j = d.argmin(axis=1)
-    if np.all(d[np.arange(len(tails)), j] < 1e-3) and len(set(j.tolist())) == len(j):
-        return ids[j]
-    inl = np.asarray(getattr(res, "inliers", []), bool).reshape(-1)
-    if len(inl) == len(ids) and int(inl.sum()) == len(tails):
-        return ids[inl]
-    return None
+    return ids if len(ids) == len(tails) else None
 
 
 _STRIP_TYPE = None
@@ -1048,8 +1019,9 @@ class WebViewer:
         cmd = [exe, str(self.file), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(inner),
                "--port", str(self.grpc_port)]
         self._errlog = tempfile.TemporaryFile()
+        # own session: a terminal's Ctrl-C reaches only us, and close() stops the child
         self.proc = subprocess.Popen(cmd, env=viewer_env(), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                     stderr=self._errlog)
+                                     stderr=self._errlog, start_new_session=True)
         base = f"http://127.0.0.1:{inner}"
         deadline = time.monotonic() + startup_timeout
         while True:

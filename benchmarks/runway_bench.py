@@ -118,6 +118,7 @@ def approach_specs(quick: bool):
 
 
 def approaches(quick: bool) -> int:
+    import cv2
     import pipelines
     from app.approach import ApproachRenderer
     from app.runway_io import runway_from_dict
@@ -126,36 +127,41 @@ def approaches(quick: bool) -> int:
     print("Generated approaches (960 x 540, ncc + own RANSAC/DLT + tracking): runway corner error (px)")
     print(f"{'runway':8s}{'ref dist':>9s}{'frames':>7s}{'max pos':>8s}{'max att':>8s}{'median':>8s}{'<1px':>7s}{'<3px':>7s}"
           f"{'ms med':>8s}{'ms p90':>8s}")
-    all_e, all_t = [], []
+    all_e, all_t, all_c = [], [], []
     for spec in approach_specs(quick):
         r = ApproachRenderer(spec)
         ref = r.reference()
         rw = runway_from_dict(r.runway_json())
         pipe = pipelines.get_pipeline("runway")({}, Context(camera=r.camera, extra={"reference": ref, "runway": rw}))
-        errs, times, pos, att = [], [], [], []
+        errs, times, cpus, pos, att = [], [], [], [], []
         for i in range(spec.n_frames):
             img = r.render(i)
             row = r.truth_row(i)
             pos.append(row["pos_err_m"])
             att.append(row["att_err_deg"])
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.thread_time()
             res = pipe.step(Frame(i, i / spec.fps, img))
             dt = (time.perf_counter() - t) * 1e3
             if res.mode == "track":
                 times.append(dt)
+                cpus.append((time.thread_time() - c) * 1e3)
             errs.append(corner_error(res.H, r.truth_h(i), rw.corners) if res.ok else math.inf)
         e = np.array(errs)
         all_e += errs
         all_t += times
+        all_c += cpus
         print(f"{spec.airport + ' ' + spec.runway_id:8s}{spec.ref_distance_m:>8.0f}m{spec.n_frames:>7d}{max(pos):>7.1f}m"
               f"{max(att):>7.2f}d{np.median(e):>8.3f}{np.mean(e < 1):>7.0%}{np.mean(e < 3):>7.0%}"
               f"{np.median(times):>8.1f}{np.percentile(times, 90):>8.1f}")
     e = np.array(all_e)
     print(f"{'all':8s}{'':>9s}{len(e):>7d}{'':>16s}{np.median(e):>8.3f}{np.mean(e < 1):>7.0%}{np.mean(e < 3):>7.0%}"
           f"{np.median(all_t):>8.1f}{np.percentile(all_t, 90):>8.1f}")
+    print(f"time per tracked frame: wall median {np.median(all_t):.1f} ms, CPU (this thread; OpenCV threads "
+          f"{cv2.getNumThreads()}) median {np.median(all_c):.1f} ms; load average {os.getloadavg()[0]:.1f} on "
+          f"{os.cpu_count()} CPUs")
     print(f"targets: median <= 1 px: {'met' if np.median(e) <= 1 else 'NOT met'}; >= 95 % within 3 px: "
-          f"{'met' if np.mean(e < 3) >= 0.95 else 'NOT met'}; <= 15 ms per tracked frame (median): "
-          f"{'met' if np.median(all_t) <= 15 else 'NOT met'} (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
+          f"{'met' if np.mean(e < 3) >= 0.95 else 'NOT met'}; <= 15 ms per tracked frame (wall median): "
+          f"{'met' if np.median(all_t) <= 15 else 'NOT met'}")
     return 0
 
 
@@ -193,7 +199,11 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="fewer and shorter generated approaches")
     ap.add_argument("--skip-oxford", action="store_true")
     ap.add_argument("--skip-approach", action="store_true")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="OpenCV threads (default 1: the per-frame time is then the CPU cost of one core)")
     a = ap.parse_args(argv)
+    import cv2
+    cv2.setNumThreads(a.threads)
     if not a.skip_oxford:
         oxford()
         print()

@@ -178,3 +178,17 @@ def test_distortion_round_trip_against_opencv_projection():
     ref, _ = cv2.projectPoints(np.column_stack((xy, np.ones(len(xy)))), np.zeros(3), np.zeros(3), cam.K, cam.D)
     assert np.allclose(cam.project_normalized(xy), ref.reshape(-1, 2), atol=1e-9)
     assert np.allclose(cam.normalize(ref.reshape(-1, 2)), xy, atol=1e-9)
+
+
+def test_tails_are_aligned_with_track_ids(texture):
+    cam = CameraModel.from_hfov(W, H, 60.0)
+    d = np.array([2.0, 1.0])
+    frames = [Frame(i, i / 30.0, view(texture, np.array([1200.0, 1200.0]) + d * i, angle_deg=0.3 * i)[0])
+              for i in range(6)]
+    res = run(frames, cam, 40.0, tail_length=3)
+    r = res[-1]
+    assert len(r.tails) == len(r.track_ids) == len(r.points)
+    for tail, pt in zip(r.tails, r.points):
+        assert np.allclose(tail[-1], pt)
+        assert 1 <= len(tail) <= 4
+    assert max(len(t) for t in r.tails) == 4

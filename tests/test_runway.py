@@ -304,3 +304,12 @@ def test_planar_scene_flags_f_as_degenerate():
     x1, x2, _, _ = two_views(planar=True)
     est = epipolar.estimate(x1, x2 + np.random.default_rng(1).normal(0, 0.2, x2.shape), tol=1.0)
     assert est["degenerate"]
+
+
+def test_candidate_pairs_equal_brute_force():
+    rng = np.random.default_rng(0)
+    for r in (3.0, 24.0, 70.0):
+        a, b = rng.uniform(0, 900, (300, 2)), rng.uniform(0, 900, (350, 2))
+        i, j = matching.candidate_pairs(a, b, r)
+        I, J = np.nonzero(np.linalg.norm(a[:, None] - b[None], axis=2) <= r)
+        assert set(zip(i.tolist(), j.tolist())) == set(zip(I.tolist(), J.tolist()))

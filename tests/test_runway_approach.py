@@ -93,6 +93,16 @@ def test_pipeline_tracks_the_approach_and_the_overlay_matches_the_truth(approach
     assert img.shape == frames[-1].shape and np.any(img != frames[-1])
 
 
+def test_epipolar_geometry_on_the_flat_approach_is_flagged_degenerate(approach):
+    """All matched points lie on the ground plane: F between frames is not determined."""
+    r, ref, frames = approach
+    pipe = pipelines.get_pipeline("runway")({"epipolar": True}, Context(camera=r.camera, extra={"reference": ref}))
+    for i in range(3):
+        res = pipe.step(Frame(i, i / SPEC.fps, frames[i]))
+    assert res.F is not None and res.f_degenerate
+    assert len(res.epi_points) == len(res.epi_prev) == len(res.epi_inliers) >= 8
+
+
 def test_written_approach_runs_through_the_cli(tmp_path):
     spec = ApproachSpec(width=320, height=180, n_frames=3, runway_length_m=1200.0, ref_distance_m=450.0,
                         start_m=452.0, end_m=448.0, att_err_deg=1.0, pos_err_m=2.0, seed=4)

@@ -41,7 +41,7 @@ class GroundSpeedResult:
     inliers: np.ndarray = field(default_factory=lambda: np.zeros((0,), bool))
     lost: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))        # previous positions of lost points
     track_ids: np.ndarray = field(default_factory=lambda: np.zeros((0,), np.int64))
-    tails: list[np.ndarray] = field(default_factory=list)      # per current point, its last positions
+    tails: list[np.ndarray] = field(default_factory=list)      # tails[k]: last positions of track_ids[k], ending at points[k]
     regions: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))     # edges: x,y,w,h boxes
     matches: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))     # edges: x0,y0,x1,y1 of matched pairs
     timings_ms: dict[str, float] = field(default_factory=dict)

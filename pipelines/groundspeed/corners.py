@@ -356,22 +356,26 @@ class CornersGroundSpeed(Pipeline):
                 ids_keep = np.concatenate([ids_keep, new_ids])
         tm.lap("detect")
 
-        # tails
+        # tails: ``res.tails[k]`` is the history of ``res.track_ids[k]`` ending at ``res.points[k]``
         L = int(p["tail_length"])
         if L > 0:
+            def push(i: int, xy) -> None:
+                dq = self._tails.get(i)
+                if dq is None or dq.maxlen != L + 1:
+                    dq = deque(dq or (), maxlen=L + 1)
+                    self._tails[i] = dq
+                dq.append((float(xy[0]), float(xy[1])))
+
+            for i, xy in zip(res.track_ids, res.points):
+                push(int(i), xy)
+            res.tails = [np.array(self._tails[int(i)], np.float32) for i in res.track_ids]
             alive = set(int(i) for i in ids_keep)
             for k in [k for k in self._tails if k not in alive]:
                 del self._tails[k]
             pts_in = (cur_keep.reshape(-1, 2) + 0.5) * inv - 0.5
             for i, xy in zip(ids_keep, pts_in):
-                dq = self._tails.get(int(i))
-                if dq is None or dq.maxlen != L + 1:
-                    dq = deque(dq or (), maxlen=L + 1)
-                    self._tails[int(i)] = dq
-                dq.append((float(xy[0]), float(xy[1])))
-            if len(res.track_ids):
-                res.tails = [np.array(self._tails[int(i)], np.float32) for i in res.track_ids
-                             if int(i) in self._tails]
+                if int(i) not in self._tails:          # just detected: its tail starts here
+                    push(int(i), xy)
         if "corner_response" in self.want:
             resp = cv2.cornerMinEigenVal(gray, int(p["block_size"]))
             resp = cv2.normalize(np.sqrt(np.maximum(resp, 0)), None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)

@@ -100,13 +100,17 @@ def corners(gray: np.ndarray | None = None, *, window: int = 5, k: float = 0.04,
     vals = R[ys, xs]
     # ties (plateaus of equal response) survive the dilation test together: keep the first in
     # raster order among candidates of equal response within the radius
-    from .matching import candidate_pairs
-    i, j = candidate_pairs(nz, nz, float(r))
-    tie = (i < j) & (vals[i] == vals[j])
-    if tie.any():
-        drop = np.zeros(len(vals), bool)
-        drop[j[tie]] = True
-        xs, ys, vals = xs[~drop], ys[~drop], vals[~drop]
+    _, inv, cnt = np.unique(vals, return_inverse=True, return_counts=True)
+    dup = np.flatnonzero(cnt[inv] > 1)
+    if len(dup):
+        from .matching import candidate_pairs
+        i, j = candidate_pairs(nz[dup], nz[dup], float(r))
+        i, j = dup[i], dup[j]
+        tie = (i < j) & (vals[i] == vals[j])
+        if tie.any():
+            drop = np.zeros(len(vals), bool)
+            drop[j[tie]] = True
+            xs, ys, vals = xs[~drop], ys[~drop], vals[~drop]
     if len(vals) > max_corners:
         top = np.argpartition(-vals, max_corners - 1)[:max_corners]
         xs, ys, vals = xs[top], ys[top], vals[top]

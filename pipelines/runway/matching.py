@@ -74,46 +74,44 @@ def sample_patches(src: np.ndarray, centres: np.ndarray, Hi: np.ndarray, half: i
         return np.zeros((0, k * k), np.float32)
     dy, dx = np.mgrid[-half:half + 1, -half:half + 1]
     q = np.asarray(centres, np.float64)
-    X = q[:, 0:1] + dx.reshape(1, -1)
-    Y = q[:, 1:2] + dy.reshape(1, -1)
-    w = Hi[2, 0] * X + Hi[2, 1] * Y + Hi[2, 2]
-    mx = ((Hi[0, 0] * X + Hi[0, 1] * Y + Hi[0, 2]) / w).astype(np.float32)
-    my = ((Hi[1, 0] * X + Hi[1, 1] * Y + Hi[1, 2]) / w).astype(np.float32)
-    out = cv2.remap(src, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    grid = np.empty((n, k * k, 2), np.float64)
+    grid[:, :, 0] = q[:, 0:1] + dx.reshape(1, -1)
+    grid[:, :, 1] = q[:, 1:2] + dy.reshape(1, -1)
+    m = cv2.perspectiveTransform(grid, np.asarray(Hi, np.float64)).astype(np.float32)
+    out = cv2.remap(src, m, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return out.astype(np.float32).reshape(n, k * k)
 
 
 def candidate_pairs(pa: np.ndarray, pb: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """All index pairs (i, j) with |pa_i - pb_j| <= radius, by hashing pb into a grid of
-    radius-sized cells (each pa looks at its 3 x 3 cells)."""
-    cell = max(float(radius), 1.0)
+    """All index pairs (i, j) with |pa_i - pb_j| <= radius, by hashing pb into a grid of cells
+    of side 2 radius: the disc around pa_i lies in the 2 x 2 cells nearest to it."""
+    cell = max(2.0 * float(radius), 1.0)
     pa = np.asarray(pa, np.float64)
     pb = np.asarray(pb, np.float64)
     if len(pa) == 0 or len(pb) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    ka = np.floor(pa / cell).astype(np.int64)
+    ka = np.floor(pa / cell - 0.5).astype(np.int64)       # the lower of the two nearest cells
     kb = np.floor(pb / cell).astype(np.int64)
     lo = np.minimum(ka.min(0), kb.min(0)) - 1
     ka -= lo
     kb -= lo
-    stride = int(max(ka[:, 0].max(), kb[:, 0].max())) + 2
+    stride = int(max(ka[:, 0].max() + 1, kb[:, 0].max())) + 2
     keyb = kb[:, 1] * stride + kb[:, 0]
     order = np.argsort(keyb, kind="stable")
     sk = keyb[order]
+    base = ka[:, 1] * stride + ka[:, 0]
     I, J = [], []
-    for oy in (-1, 0, 1):
-        for ox in (-1, 0, 1):
-            key = (ka[:, 1] + oy) * stride + (ka[:, 0] + ox)
-            start = np.searchsorted(sk, key, "left")
-            end = np.searchsorted(sk, key, "right")
-            cnt = end - start
-            tot = int(cnt.sum())
-            if tot == 0:
-                continue
-            ia = np.repeat(np.arange(len(pa)), cnt)
-            pos = np.arange(tot) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(start, cnt)
-            I.append(ia)
-            J.append(order[pos])
+    for off in (0, 1, stride, stride + 1):
+        key = base + off
+        start = np.searchsorted(sk, key, "left")
+        end = np.searchsorted(sk, key, "right")
+        cnt = end - start
+        tot = int(cnt.sum())
+        if tot == 0:
+            continue
+        I.append(np.repeat(np.arange(len(pa)), cnt))
+        pos = np.arange(tot) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(start, cnt)
+        J.append(order[pos])
     if not I:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     ia, ib = np.concatenate(I), np.concatenate(J)

@@ -8,11 +8,12 @@ Per frame:
 2. a *pre-warp* of the reference by the prediction H0 (tracking: the previous frame's H; at
    the start or after a reset: identity, or a scaling when the sizes differ), so the patches
    compared are nearly aligned even when the view has rotated, scaled or moved in perspective;
-3. Harris corners (§III.A) of the frame; the reference's corners (detected once on the
-   reference) are carried into the frame by H0;
+3. Harris corners (§III.A) of the frame (when tracking, only in the region a predicted
+   reference corner can reach); the reference's corners (detected once on the reference) are
+   carried into the frame by H0;
 4. NCC (or SSD) matching of the two corner sets within ``search_radius`` (``acquire_radius``
-   when there is no prediction), one-to-one by mutual best, then sub-pixel re-centring
-   (matching.py); a match's reference pixel is H0^-1 of its pre-warped position, so the pairs
+   when there is no prediction), one-to-one by mutual best, with a distinctiveness (ratio) test
+   beyond the paper (``ncc_ratio``), then sub-pixel re-centring (matching.py); a match's reference pixel is H0^-1 of its pre-warped position, so the pairs
    relate reference pixels to frame pixels directly (no chaining of H);
 5. RANSAC + normalized DLT (§III.D-E, homography.py), or OpenCV's RANSAC / USAC_MAGSAC;
 6. after an acquisition (no prediction) the frame is matched once more with the fresh H as
@@ -34,10 +35,11 @@ Per frame:
 10. optionally (``epipolar``) the fundamental matrix between the previous and the current frame
     from NCC matches of their corners (epipolar.py), its inliers and epipoles.
 
-A reference of another size than the frames starts from the scaling that maps it onto the frame
-(the same field of view assumed). Without a reference image the *first frame* becomes the reference (the paper's "reference
-frame" case): its own row has H = identity. A runway description needs a reference image (its
-pixels are reference pixels).
+A reference of another size than the frames starts from the scaling that maps it onto the
+frame (the same field of view assumed). Without a reference image the *first frame* becomes the
+reference (the paper's "reference frame" case): its own row has H = identity, and it stays the
+reference across resets (seeks). A runway description needs a reference image (its pixels are
+reference pixels).
 
 Where seeds/001 is vague or wrong (decisions): the Harris threshold is relative to the strongest
 response (harris.py); NCC is computed for all pairs within a radius, not literally for all
@@ -216,13 +218,16 @@ class RunwayAlignment(Pipeline):
                 raise InputError(f"{where}reference_size is {rw.reference_size[0]}x{rw.reference_size[1]} px "
                                  f"but the reference image is {W}x{Hh} px")
         self._runway: RunwaySpec | None = rw
+        if ref is None and getattr(self, "_own_reference", False):
+            ref = self._ref_image            # a reference frame taken earlier survives a reset (seek)
+        else:
+            self._own_reference = False
         self._ref_image = ref
         self._ref: _Reference | None = None
         self._ref_key = None
         self._H: np.ndarray | None = None
         self._prev_gray: np.ndarray | None = None
         self._prev_corners: np.ndarray | None = None
-        self._own_reference = False
         self._ws = preprocess.Workspace()
 
     # -- helpers -------------------------------------------------------------------------------
@@ -340,10 +345,26 @@ class RunwayAlignment(Pipeline):
         fc = np.zeros((0, 2), np.float32)
         resp = None
         if p["matcher"] in ("ncc", "ssd"):
-            resp = harris.response(gray, window=int(p["harris_window"]), k=float(p["harris_k"]),
+            # tracking: only where a reference corner can find a partner (the sky of an approach
+            # view, say, holds none), a region of interest around the predicted reference corners
+            x0, y0, x1, y1 = 0, 0, w, h
+            if p["tracking"] and self._H is not None:
+                q = transfer(self._H, ref.pts)
+                q = q[matching.inside(q, w, h, 0)]
+                if len(q):
+                    m = int(p["search_radius"]) + half + 8
+                    x0, y0 = max(0, int(q[:, 0].min()) - m), max(0, int(q[:, 1].min()) - m)
+                    x1, y1 = min(w, int(q[:, 0].max()) + m + 1), min(h, int(q[:, 1].max()) + m + 1)
+            roi = gray[y0:y1, x0:x1]
+            resp = harris.response(roi, window=int(p["harris_window"]), k=float(p["harris_k"]),
                                    kind=p["corner_response"], ws=self._ws)
-            fc, _ = harris.corners(gray, threshold=float(p["corner_threshold"]), nms_radius=int(p["nms_radius"]),
+            fc, _ = harris.corners(roi, threshold=float(p["corner_threshold"]), nms_radius=int(p["nms_radius"]),
                                    max_corners=int(p["max_corners"]), border=half + 4, resp=resp, ws=self._ws)
+            fc = fc + np.float32([x0, y0])
+            if (x0, y0, x1, y1) != (0, 0, w, h) and "harris_response" in self.want:
+                full = np.zeros((h, w), np.float32)
+                full[y0:y1, x0:x1] = resp
+                resp = full
             tm.lap("corners")
         tracking = bool(p["tracking"]) and self._H is not None
         H0 = self._H if tracking else self._initial(ref, w, h)
@@ -448,10 +469,19 @@ class RunwayAlignment(Pipeline):
         ws = self._ws
         warped = cv2.warpPerspective(ref_gray, H, (w, h), dst=ws.get("mse_warp", (h, w), np.uint8),
                                      flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        ones = ws.get("mse_ones", ref_gray.shape[:2], np.uint8)
-        ones[...] = 255
-        mask = cv2.warpPerspective(ones, H, (w, h), dst=ws.get("mse_mask", (h, w), np.uint8),
-                                   flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        rh, rw = ref_gray.shape[:2]
+        rect = np.array([[0, 0], [rw - 1, 0], [rw - 1, rh - 1], [0, rh - 1]], np.float64)
+        wq = rect @ H[2, :2] + H[2, 2]
+        mask = ws.get("mse_mask", (h, w), np.uint8)
+        if np.all(wq > 1e-9):                    # the reference's outline, mapped: a convex polygon
+            mask[...] = 0
+            poly = np.round(transfer(H, rect) * 16).astype(np.int32)
+            cv2.fillConvexPoly(mask, poly, 255, cv2.LINE_8, 4)
+        else:
+            ones = ws.get("mse_ones", (rh, rw), np.uint8)
+            ones[...] = 255
+            cv2.warpPerspective(ones, H, (w, h), dst=mask, flags=cv2.INTER_NEAREST,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         mask = cv2.erode(mask, None, dst=ws.get("mse_mask2", (h, w), np.uint8))
         n = cv2.countNonZero(mask)
         if n == 0:

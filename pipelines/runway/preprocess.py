@@ -65,10 +65,14 @@ class Workspace:
         self._bufs: dict[str, np.ndarray] = {}
 
     def get(self, name: str, shape: tuple[int, ...], dtype=np.float32) -> np.ndarray:
+        """A C-contiguous array of ``shape`` backed by the buffer ``name``; the buffer only
+        grows, so a varying shape (a region of interest) costs no new allocation."""
+        n = int(np.prod(shape))
+        dt = np.dtype(dtype)
         b = self._bufs.get(name)
-        if b is None or b.shape != tuple(shape) or b.dtype != np.dtype(dtype):
-            b = self._bufs[name] = np.empty(shape, dtype)
-        return b
+        if b is None or b.dtype != dt or b.size < n:
+            b = self._bufs[name] = np.empty(max(n, 1), dt)
+        return b[:n].reshape(shape)
 
 
 def gray_median(image: np.ndarray, kernel: int, ws: Workspace | None = None) -> tuple[np.ndarray, np.ndarray]:
