@@ -47,7 +47,7 @@ def _parser() -> argparse.ArgumentParser:
     sm.add_argument("--regenerate", action="store_true")
 
     be = sub.add_parser("bench", help="benchmarks that print figures")
-    be.add_argument("what", choices=["groundspeed"])
+    be.add_argument("what", choices=["groundspeed", "runway", "neighbours", "record", "gui"])
     be.add_argument("--quick", action="store_true", help="fewer, shorter flights")
 
     vw = sub.add_parser("view", help="serve Rerun's web viewer for a recording")
@@ -211,9 +211,29 @@ def cmd_serve(a) -> int:
     return serve(_session_inputs(a), host=a.host, port=a.port, allow=a.allow)
 
 
+#: benchmark scripts in the checkout's benchmarks/ folder
+BENCH_SCRIPTS = {"runway": "runway_bench.py", "neighbours": "neighbours_bench.py",
+                 "record": "record_bench.py", "gui": "gui_latency.py"}
+
+
 def cmd_bench(a) -> int:
-    from .bench import bench_groundspeed
-    return bench_groundspeed(quick=a.quick)
+    if a.what == "groundspeed":
+        from .bench import bench_groundspeed
+        return bench_groundspeed(quick=a.quick)
+    import runpy
+    script = Path(__file__).resolve().parent.parent / "benchmarks" / BENCH_SCRIPTS[a.what]
+    if not script.is_file():
+        raise UserError(f"{script}: benchmark script not found (benchmarks/ ships with the source checkout)")
+    argv0 = sys.argv
+    quick = a.quick and "--quick" in script.read_text()
+    sys.argv = [str(script)] + (["--quick"] if quick else [])
+    try:
+        runpy.run_path(str(script), run_name="__main__")
+    except SystemExit as e:
+        return int(e.code or 0) if not isinstance(e.code, str) else 1
+    finally:
+        sys.argv = argv0
+    return 0
 
 
 def cmd_view(a) -> int:

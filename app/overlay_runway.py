@@ -22,7 +22,6 @@ attribute names; missing attributes default to on):
 """
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import cv2

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import pipelines
-from app.approach import (ApproachRenderer, ApproachSpec, ground_homography, nominal_pose, project,
+from app.approach import (ApproachRenderer, ApproachSpec, nominal_pose, project,
                           runway_points, write_approach)
 from app.cli import main
 from app.overlay_runway import draw_runway
@@ -122,3 +122,12 @@ def test_written_approach_runs_through_the_cli(tmp_path):
         Hm = np.array([float(r[f"h{i}{j}"]) for i in range(3) for j in range(3)]).reshape(3, 3)
         Ht = np.array([float(t[f"h{i}{j}"]) for i in range(3) for j in range(3)]).reshape(3, 3)
         assert corner_error(Hm, Ht, np.array(rw["corners"])) < 1.5
+
+
+def test_default_runway_dimensions_come_from_lard():
+    from app.approach import LARD_DB, lard_runway
+    if not LARD_DB.is_file():
+        pytest.skip(f"LARD runway database not found at {LARD_DB} (only on the project machine)")
+    d = lard_runway("LFST", "23")
+    spec = ApproachSpec()
+    assert abs(d["length_m"] - spec.runway_length_m) < 1.0 and abs(d["width_m"] - spec.runway_width_m) < 0.5

@@ -20,7 +20,7 @@ A straight line on the ground maps to a straight line in the image under a homog
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
