@@ -58,6 +58,8 @@ import numpy as np
 from pipelines.base import Frame
 from pipelines.camera import CameraModel
 
+from .fileio import atomic_dir
+
 DEFAULT_BITRATE = 4_000_000
 LARD_DB = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "runway" / "runways_database.json"
 
@@ -652,12 +654,8 @@ def _fmt(v) -> str:
 def write_approach(spec: ApproachSpec, out_dir, *, bitrate: int = DEFAULT_BITRATE, video: bool = True,
                    extra: dict[str, str] | None = None) -> Path:
     """Render ``spec`` into ``out_dir`` (see the module docstring); atomic like synth.write_flight."""
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
     r = ApproachRenderer(spec)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=out_dir.parent))
-    os.chmod(tmp, 0o755)                      # mkdtemp makes it private
-    try:
+    with atomic_dir(out_dir, extra) as tmp:
         cam = r.camera
         (tmp / "camera.json").write_text(json.dumps({"width": cam.width, "height": cam.height, "fx": cam.fx,
                                                      "fy": cam.fy, "cx": cam.cx, "cy": cam.cy,
@@ -689,21 +687,7 @@ def write_approach(spec: ApproachSpec, out_dir, *, bitrate: int = DEFAULT_BITRAT
             if writer is not None:
                 writer.release()
         (tmp / "truth.csv").write_text(buf.getvalue())
-        for name, text in (extra or {}).items():
-            (tmp / name).write_text(text)
-        old = None
-        if out_dir.exists():
-            old = out_dir.with_name(f".{out_dir.name}.old-{os.getpid()}")
-            if old.exists():
-                shutil.rmtree(old)
-            out_dir.rename(old)
-        tmp.rename(out_dir)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return out_dir
+    return Path(out_dir)
 
 
 # -- the bundled sample --------------------------------------------------------------------------

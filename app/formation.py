@@ -61,6 +61,8 @@ import numpy as np
 from pipelines.base import Frame, Telemetry
 from pipelines.camera import CameraModel
 
+from .fileio import atomic_dir
+
 TRUTH_COLUMNS = ("frame", "t_s", "drone_id", "x1", "y1", "x2", "y2", "u_px", "v_px", "w_px", "h_px",
                  "in_frame", "occluded", "x_m", "y_m", "z_m", "range_m", "width_m", "wx_m", "wy_m", "wz_m")
 OBSERVER_COLUMNS = ("frame", "t_s", "x_m", "y_m", "z_m", "yaw_deg", "pitch_deg", "roll_deg")
@@ -726,11 +728,8 @@ def write_formation(spec: FormationSpec, out_dir, *, bitrate: int = 2_000_000,
     """Render ``spec`` into ``out_dir``: formation.mp4, camera.json, truth.csv, observer.csv,
     telemetry.csv (observer altitude and attitude in the project's aerospace convention) and
     formation.json, plus ``extra`` text files. Written into a temporary folder first."""
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
     r = FormationRenderer(spec)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=out_dir.parent))
-    try:
+    with atomic_dir(out_dir, extra) as tmp:
         (tmp / "camera.json").write_text(json.dumps(camera_json(r.camera), indent=2) + "\n")
         meta = spec.to_dict()
         meta["object_width_m"] = spec.object_width_m
@@ -759,22 +758,7 @@ def write_formation(spec: FormationSpec, out_dir, *, bitrate: int = 2_000_000,
         (tmp / "truth.csv").write_text(tru.getvalue())
         (tmp / "observer.csv").write_text(obs.getvalue())
         (tmp / "telemetry.csv").write_text(tel.getvalue())
-        for name, text in (extra or {}).items():
-            (tmp / name).write_text(text)
-        old = None
-        if out_dir.exists():
-            old = out_dir.with_name(f".{out_dir.name}.old-{os.getpid()}")
-            if old.exists():
-                shutil.rmtree(old)
-            out_dir.rename(old)
-        tmp.rename(out_dir)
-        os.chmod(out_dir, 0o755)                # mkdtemp makes it private
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return out_dir
+    return Path(out_dir)
 
 
 # -- the bundled sample -----------------------------------------------------------------------------------

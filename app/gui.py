@@ -282,6 +282,7 @@ class ClientApp:
         self.last_painted: dict[str, Any] = {}     # what is on screen (tests read it)
         self.pic_shape: tuple = ()
         self._t_req = time.perf_counter()
+        self._t_req_wall = time.time()
 
     # -- lifecycle ---------------------------------------------------------------------------
     def start(self) -> None:
@@ -337,6 +338,7 @@ class ClientApp:
 
     def request(self, edit) -> None:
         self._t_req = time.perf_counter()
+        self._t_req_wall = time.time()
         if self.worker is not None and not self.worker.closed:
             self.worker.update(edit)
 
@@ -1116,6 +1118,10 @@ class ClientApp:
         if d.viewport == VIEWPORTS[0]:
             rgb = cv2.cvtColor(pic, cv2.COLOR_BGR2RGB)
             self.scene.set_background_image(rgb, format="jpeg", jpeg_quality=JPEG_QUALITY)
+            try:
+                self.client.flush()      # skip viser's 1/60 s message window: latency matters here
+            except Exception:
+                pass
             if self._viewport_shown != d.viewport:
                 self.s_root.visible = False
                 self.scene.set_global_visibility(False)
@@ -1131,7 +1137,8 @@ class ClientApp:
         if _DEBUG:
             print(f"[uavtune] frame {i} aspect {d.aspect} read {t_read:.1f} A {t_a:.1f} ({self.runner_a.last_how}) B {t_b:.1f} "
                   f"draw {t_draw:.1f} send {t_send:.1f} total {(time.perf_counter() - t0) * 1e3:.1f} ms "
-                  f"since request {(time.perf_counter() - self._t_req) * 1e3:.1f} ms", file=sys.stderr, flush=True)
+                  f"since request {(time.perf_counter() - self._t_req) * 1e3:.1f} ms "
+                  f"(request at {self._t_req_wall:.3f}, queued at {time.time():.3f})", file=sys.stderr, flush=True)
         now = time.monotonic()
         self._last_paint = now
         self.pic_shape = pic.shape

@@ -64,6 +64,7 @@ class LatestWorker:
         self._gen = 0
         self._done = 0
         self._busy = False
+        self._running = 0            # the request number being computed
         self._closed = False
         self.computed = 0            # computations run (for tests and the benchmark)
         self._deferred: tuple[float, Callable[[], None]] | None = None
@@ -88,8 +89,11 @@ class LatestWorker:
 
         For work that only matters once things settle (the GUI uses it for the readouts: while
         a slider is dragged only the picture is refreshed). One deferred task at a time; a new
-        one replaces the old."""
+        one replaces the old. Called during a computation that a newer request has already
+        superseded, it does nothing (the task would describe a stale state)."""
         with self._cond:
+            if self._busy and self._gen > self._running:
+                return
             self._deferred = (time.monotonic() + delay_s, fn)
             self._cond.notify_all()
 
@@ -159,6 +163,7 @@ class LatestWorker:
                     return
                 if task is None:
                     gen = self._gen
+                    self._running = gen
                     snap = self._snapshot(self.state)
                 self._busy = True
             if task is not None:

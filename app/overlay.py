@@ -253,8 +253,20 @@ def draw_note_only(img: np.ndarray, res: Any, style: Style | None = None) -> np.
 
 
 #: pipeline-name prefix -> drawer(img_bgr (drawn in place, returned), result, style)
+def _draw_runway(img, res, style=None):
+    from .overlay_runway import draw_runway
+    return draw_runway(img, res, style)
+
+
+def _draw_neighbours(img, res, style=None):
+    from .overlay_neighbours import draw_neighbours
+    return draw_neighbours(img, res, style)
+
+
 DRAWERS: dict[str, Callable[[np.ndarray, Any, Style | None], np.ndarray]] = {
     "groundspeed.": draw_groundspeed,
+    "runway": _draw_runway,
+    "neighbours": _draw_neighbours,
 }
 
 

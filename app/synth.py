@@ -69,6 +69,8 @@ import numpy as np
 from pipelines.base import Frame, Telemetry
 from pipelines.camera import CameraModel, level_from_camera, yaw_matrix
 
+from .fileio import atomic_dir
+
 TRUTH_COLUMNS = ("frame", "t_s", "x_m", "y_m", "altitude_m", "yaw_deg", "roll_deg", "pitch_deg",
                  "vx_mps", "vy_mps", "speed_mps", "heading_deg", "yaw_rate_dps", "climb_mps")
 TELEMETRY_COLUMNS = ("t_s", "altitude_m", "roll_deg", "pitch_deg", "yaw_deg")
@@ -804,28 +806,10 @@ def write_flight(spec: FlightSpec, out_dir, *, video: bool = True, codec: str = 
     fixed bitrate, and OpenCV's FFmpeg mp4v encoder output was checked to be independent of its
     thread count (OPENCV_FFMPEG_THREADS 0/1/2/8 and cv2.setNumThreads give identical files) and
     of the wall clock (no creation time is written)."""
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
     renderer = FlightRenderer(spec)            # fails early on a bad spec
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=out_dir.parent))
-    try:
-        tmp.chmod(0o755)                       # mkdtemp makes it private
+    with atomic_dir(out_dir, extra) as tmp:
         _write_into(renderer, tmp, video=video, codec=codec, bitrate=bitrate)
-        for name, text in (extra or {}).items():
-            (tmp / name).write_text(text)
-        old = None
-        if out_dir.exists():
-            old = out_dir.with_name(f".{out_dir.name}.old-{os.getpid()}")
-            if old.exists():
-                shutil.rmtree(old)
-            out_dir.rename(old)
-        tmp.rename(out_dir)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return out_dir
+    return Path(out_dir)
 
 
 def _write_into(r: FlightRenderer, d: Path, *, video: bool, codec: str, bitrate: int) -> None:

@@ -7,9 +7,10 @@ Starts ``uavtune serve`` in a subprocess, opens it in headless chromium (Playwri
 the browser test) and measures, in the page's own clock:
 
 - **slider change -> new overlay painted**: a key press on the ``max_corners`` slider (alternately
-  ArrowRight / ArrowLeft, so every press is a new value) until the first animation frame after
-  the new background picture was decoded and installed as the viewport texture (viser loads it
-  from a blob URL and revokes the URL once the texture is in place). The next press waits until
+  ArrowRight / ArrowLeft, so every press is a new value) until the new background picture is on
+  screen: viser loads it from a blob URL and revokes the URL once the texture is decoded and
+  installed; the frame that draws it is the next animation frame, and the time is taken at the
+  animation frame after that one (i.e. once the drawing frame has been produced). The next press waits until
   the page is idle again (the readouts that follow the picture have rendered), so each figure is
   one change, not a queue;
 - **playback frames/s displayed**: pictures installed per second in the page during playback at
@@ -45,7 +46,7 @@ HOOKS = """
   const create = URL.createObjectURL.bind(URL), revoke = URL.revokeObjectURL.bind(URL);
   URL.createObjectURL = (o) => { const u = create(o); if (o && o.type === "image/jpeg") urls.add(u); return u; };
   URL.revokeObjectURL = (u) => {
-    if (urls.has(u)) { urls.delete(u); requestAnimationFrame(() => window.__bg.push(performance.now())); }
+    if (urls.has(u)) { urls.delete(u); requestAnimationFrame(() => requestAnimationFrame(() => window.__bg.push(performance.now()))); }
     return revoke(u);
   };
   document.addEventListener("keydown", () => window.__kd.push(performance.now()), true);
@@ -159,12 +160,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     w, h = (int(v) for v in a.window.lower().split("x"))
 
-    proc, url, t_launch = _start_server(a.source, a.pipeline)
+    proc = None
     try:
         with sync_playwright() as p:
+            # the browser is already open when the server starts, as for a user
             browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": w, "height": h})
             page.add_init_script(HOOKS)
+            proc, url, t_launch = _start_server(a.source, a.pipeline)
             t_nav = time.monotonic()
             page.goto(url)
             page.wait_for_function("window.__bg.length >= 1", timeout=30000)
@@ -196,16 +199,17 @@ def main(argv: list[str] | None = None) -> int:
             fps_max = _play(page, "max", a.play_seconds)
             browser.close()
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        if proc is not None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
 
     print(f"uavtune GUI benchmark: {a.source}, {a.pipeline}, chromium {a.window} "
           f"(viewport canvas {size[0]}x{size[1]}, software WebGL), {os.cpu_count()} CPUs")
     print(f"  start-up: server launch -> first overlaid frame painted {t_first - t_launch:.2f} s "
-          f"(page load -> first frame {t_first - t_nav:.2f} s)")
+          f"(URL printed after {t_nav - t_launch:.2f} s; page load -> first frame {t_first - t_nav:.2f} s)")
     print(f"  slider change -> new overlay painted ({len(lat)} changes): median {statistics.median(lat):.0f} ms, "
           f"p95 {_pct(lat, 0.95):.0f} ms, min {min(lat):.0f} ms, max {max(lat):.0f} ms")
     if srv:

@@ -43,8 +43,9 @@ pytestmark = [
                        reason="the bundled sample is missing (uavtune samples --regenerate)"),
 ]
 
-#: counts background pictures decoded by the page (viser loads them through blob URLs and
-#: revokes each URL once the texture is installed); the time is taken a frame later
+#: counts background pictures shown by the page (viser loads them through blob URLs and revokes
+#: each URL once the texture is installed); the time is taken two animation frames later, when
+#: the frame that draws the new texture has been produced
 HOOKS = """
 (() => {
   window.__bg = [];
@@ -52,7 +53,7 @@ HOOKS = """
   const create = URL.createObjectURL.bind(URL), revoke = URL.revokeObjectURL.bind(URL);
   URL.createObjectURL = (o) => { const u = create(o); if (o && o.type === "image/jpeg") urls.add(u); return u; };
   URL.revokeObjectURL = (u) => {
-    if (urls.has(u)) { urls.delete(u); requestAnimationFrame(() => window.__bg.push(performance.now())); }
+    if (urls.has(u)) { urls.delete(u); requestAnimationFrame(() => requestAnimationFrame(() => window.__bg.push(performance.now()))); }
     return revoke(u);
   };
 })();
