@@ -775,7 +775,9 @@ SAMPLE_DESCRIPTION = ("Synthetic formation: four quadcopters (0.45 m motor to mo
 def sample_json(spec: FormationSpec = SAMPLE_SPEC) -> dict:
     return {"name": SAMPLE_NAME, "description": SAMPLE_DESCRIPTION, "pipeline": "neighbours",
             "source": VIDEO_NAME, "camera": "camera.json", "telemetry": "telemetry.csv", "truth": "truth.csv",
-            "observer": "observer.csv", "object_width_m": spec.object_width_m, "spec": spec.to_dict()}
+            "observer": "observer.csv", "object_width_m": spec.object_width_m,
+            "params": {"object_width_m": spec.object_width_m},     # applied under presets and --set
+            "spec": spec.to_dict()}
 
 
 def write_sample(out_dir=None) -> Path:

@@ -1148,7 +1148,8 @@ class ClientApp:
         # history for the plot
         for key, res in (("A", res_a), ("B", res_b)):
             if res is not None:
-                sp = getattr(res, "speed_mps", None)
+                self._plot_label = res.primary()[0] if hasattr(res, "primary") else "speed (m/s)"
+                sp = res.primary()[1] if hasattr(res, "primary") else getattr(res, "speed_mps", None)
                 self.hist[key][i] = float("nan") if sp is None else float(sp)
 
         # playback GUI
@@ -1203,6 +1204,12 @@ class ClientApp:
                       row("points", g("n_points", "d")),
                       row("yaw rate (deg/s)", g("yaw_rate_dps", ".1f"), "yaw_rate_dps", ".1f"),
                       row("altitude (m)", g("altitude_m", ".1f"), "altitude_m", ".1f")]
+        elif hasattr(a, "readouts"):     # a family that says which numbers matter
+            ra = a.readouts()
+            rb = b.readouts() if b is not None and hasattr(b, "readouts") else {}
+            for name in ra:
+                cells = [_fmt_scalar(ra[name])] + ([_fmt_scalar(rb.get(name))] if b is not None else [])
+                lines.append(f"| {name} | " + " | ".join(cells) + " |")
         else:                            # any other result family: its scalar fields
             for name in _scalar_fields(a):
                 lines.append(row(name, lambda r, n=name: _fmt_scalar(getattr(r, n, None))))
@@ -1233,16 +1240,18 @@ class ClientApp:
         if len(xs) > PLOT_MAX_POINTS:
             xs = xs[-PLOT_MAX_POINTS:]
         nan = float("nan")
-        series_names = ["A"] + (["B"] if compare else []) + (["truth"] if self.truth else [])
+        label = getattr(self, "_plot_label", "speed (m/s)")
+        has_truth = bool(self.truth) and label.startswith("speed")       # the truth files give ground speed
+        series_names = ["A"] + (["B"] if compare else []) + (["truth"] if has_truth else [])
         data = [np.array(xs, np.float64), np.array([self.hist["A"].get(x, nan) for x in xs])]
         if compare:
             data.append(np.array([self.hist["B"].get(x, nan) for x in xs]))
-        if self.truth:
+        if has_truth:
             data.append(np.array([self.truth.get(x, {}).get("speed_mps", nan) for x in xs]))
         if len(xs) < 2:
             data = [np.array([0.0, 1.0])] + [np.array([nan, nan]) for _ in data[1:]]
         colors = {"A": "#2f6fdc", "B": "#e0602c", "truth": "#2a9d4b"}
-        key = tuple(series_names)
+        key = tuple(series_names) + (label,)
         with self._gui_lock:
             if self.g_plot is None or key != self._plot_series:
                 if self.g_plot is not None:
@@ -1252,9 +1261,9 @@ class ClientApp:
                     if n == "truth":
                         series.append(uplot.Series(label="truth (m/s)", stroke=colors[n], width=1, dash=[5, 4]))
                     else:
-                        series.append(uplot.Series(label=f"{n} (m/s)", stroke=colors[n], width=2))
+                        series.append(uplot.Series(label=f"{n}: {label}", stroke=colors[n], width=2))
                 with self.g_readouts_folder:
-                    self.g_plot = self.gui.add_uplot(tuple(data), tuple(series), title="speed over the frames seen",
+                    self.g_plot = self.gui.add_uplot(tuple(data), tuple(series), title=f"{label} over the frames seen",
                                                      scales={"x": uplot.Scale(time=False, auto=True),
                                                              "y": uplot.Scale(auto=True)},
                                                      aspect=1.6)
@@ -1283,6 +1292,8 @@ def _scalar_fields(res: Any) -> list[str]:
 def _fmt_scalar(v: Any) -> str:
     if v is None:
         return "—"
+    if isinstance(v, str):
+        return v
     if isinstance(v, (bool, np.bool_)):
         return "yes" if v else "no"
     if isinstance(v, (int, np.integer)):

@@ -167,7 +167,9 @@ def build_session(inp: Inputs) -> Session:
         raise UserError(f"{inp.preset}: preset is for pipeline {preset.pipeline!r}, not {name!r}")
     ps = cls.param_set()
     try:
-        params = ps.resolve(preset.params if preset else {})
+        # a sample may bring parameters of its scene (e.g. the airframe width): under the preset
+        sample_params = sample[1].get("params", {}) if sample and sample[1].get("pipeline") == name else {}
+        params = ps.resolve(sample_params, preset.params if preset else {}, where="sample.json")
         params.update(ps.parse_overrides(inp.overrides))
         for key, flag in FILE_OPTIONS.items():
             val = inp.files.get(key)
