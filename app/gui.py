@@ -428,6 +428,17 @@ class ClientApp:
             self.g_save = gui.add_button("Save to presets/", icon=Icon.DEVICE_FLOPPY)
             self.g_download = gui.add_button("Download preset", icon=Icon.DOWNLOAD)
             self.g_preset_info = gui.add_markdown("")
+        with gui.add_folder("Recording", order=90, expand_by_default=False):
+            self.g_rec_quality = gui.add_slider("JPEG quality", 10, 100, 1, 75,
+                                                hint="quality of the frames in the recording")
+            self.g_rec_every = gui.add_slider("Image every N frames", 1, 30, 1, 1,
+                                              hint="log the frame image every Nth frame (overlays and metrics every frame)")
+            self.g_rec_button = gui.add_button("Record to Rerun", icon=Icon.VIDEO,
+                                               hint="the whole source with the parameters being edited; "
+                                                    "offered for download when done (open with `uavtune view`)")
+            self.g_rec_progress = gui.add_progress_bar(0.0, visible=False)
+            self.g_rec_info = gui.add_markdown("")
+        self._recording = False
         self._wire()
 
     def _sample_options(self) -> list[str]:
@@ -736,6 +747,7 @@ class ClientApp:
         g.g_load.on_click(lambda e: self._load_preset_file())
         g.g_save.on_click(lambda e: self._save_preset())
         g.g_download.on_click(lambda e: self._download_preset(e.client))
+        g.g_rec_button.on_click(lambda e: self._start_recording(e.client))
 
         @g.g_preset_upload.on_upload
         def _(e):
@@ -865,6 +877,63 @@ class ClientApp:
             return
         (client or self.client).send_file_download(name, text.encode("utf-8"), save_immediately=True)
         self.g_preset_info.content = f"downloaded set {which} as `{name}`"
+
+    # -- recording -------------------------------------------------------------------------
+    def _start_recording(self, client) -> None:
+        """Record the current source with the set being edited, in a thread of its own.
+
+        The recording opens its own session (its own decoder: OpenCV captures are not shared
+        between threads) and a fresh pipeline, so the GUI keeps working meanwhile. The file is
+        written to the server's private upload folder and sent to the browser as a download."""
+        if self._recording:
+            self.notify("recording", "a recording is already running in this tab")
+            return
+        d = self.worker.read(_snapshot)
+        pipe, params, _, which = self._current_preset()
+        self._recording = True
+        self.g_rec_button.disabled = True
+        self.g_rec_progress.value = 0.0
+        self.g_rec_progress.visible = True
+        self.g_rec_info.content = f"recording set {which} of `{pipe}` ..."
+
+        def run() -> None:
+            from .record import record_session
+            try:
+                sess = build_session(d.inputs())
+                stem = Path(str(sess.inputs.source or "source")).stem.replace(":", "_") or "recording"
+                out = Path(self.bench.upload_dir) / f"{stem}-{pipe}.rrd"
+                last = [0.0]
+
+                def progress(done: int, total: int) -> None:
+                    now = time.monotonic()
+                    if now - last[0] > 0.25 or done >= total:
+                        last[0] = now
+                        self.g_rec_progress.value = float(min(100.0, 100.0 * done / max(1, total)))
+
+                summary = record_session(sess, out, params=params, progress=progress,
+                                         jpeg_quality=int(self.g_rec_quality.value),
+                                         image_every=int(self.g_rec_every.value))
+                sess.source.close()
+                data = Path(summary.path).read_bytes()
+                self.g_rec_info.content = (f"recorded {summary.frames} frames ({summary.estimates} with "
+                                           f"an estimate), {len(data) / 1e6:.1f} MB: `{out.name}` sent to the browser")
+                (client or self.client).send_file_download(out.name, data, save_immediately=True)
+                try:
+                    out.unlink()
+                except OSError:
+                    pass
+            except UserError as err:
+                self.g_rec_info.content = f"**cannot record:** {err}"
+                self.notify("cannot record", str(err), error=True)
+            except Exception as err:  # a bug: say so, keep the GUI alive
+                traceback.print_exception(type(err), err, err.__traceback__, file=sys.stderr)
+                self.g_rec_info.content = f"**recording failed:** {type(err).__name__}: {err}"
+            finally:
+                self._recording = False
+                self.g_rec_button.disabled = False
+                self.g_rec_progress.visible = False
+
+        threading.Thread(target=run, name="uavtune-record", daemon=True).start()
 
     def _show_play(self, playing: bool) -> None:
         from viser import Icon

@@ -206,6 +206,17 @@ def test_workbench_in_chromium(server, tmp_path):
             pr = load_preset(got)
             assert pr.pipeline == "groundspeed.corners" and pr.params["max_corners"] == start + 50
 
+            # 4b. record the flight to Rerun from the GUI; the download carries the parameters used
+            from app.record import read_preset
+            page.get_by_text("Recording", exact=True).click()
+            with page.expect_download(timeout=90000) as dl:
+                page.get_by_role("button", name="Record to Rerun").click()
+            rrd = tmp_path / dl.value.suggested_filename
+            dl.value.save_as(rrd)
+            assert rrd.suffix == ".rrd" and rrd.stat().st_size > 100_000
+            pr = read_preset(rrd)
+            assert pr.pipeline == "groundspeed.corners" and pr.params["max_corners"] == start + 50
+
             # 5. switch the pipeline
             n0 = n_pictures(page)
             choose(page, "Pipeline", "groundspeed.edges")
@@ -222,4 +233,4 @@ def test_workbench_in_chromium(server, tmp_path):
                 saved.unlink()
     assert proc.poll() is None, "the server died"
     assert first_frame_s < 20
-    assert time.monotonic() - t_test < 60
+    assert time.monotonic() - t_test < 120
