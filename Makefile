@@ -3,7 +3,6 @@
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
-export RERUN_ANALYTICS := 0
 
 .PHONY: venv demo test bench clean
 
