@@ -967,6 +967,12 @@ class ClientApp:
         World axes: X = image right, Y = image up (forward), Z up; the camera at (0, 0, h)
         looks down (OpenCV camera axes: x right, y down, z forward -> rotation of 180 deg
         about X)."""
+        if hasattr(res, "tracks"):              # neighbours: a forward camera and the UAVs it sees
+            self._update_scene_forward(frame, res)
+            return
+        for hdl in getattr(self, "_nb_handles", []):
+            hdl.remove()
+        self._nb_handles = []
         sess = self.sess
         cam = sess.camera.for_size(frame.image.shape[1], frame.image.shape[0])
         h = getattr(res, "altitude_m", None) or sess.context().altitude_for(frame) or d.altitude or 40.0
@@ -1018,6 +1024,48 @@ class ClientApp:
             self.client.camera.up_direction = (0.0, 0.0, 1.0)
             self.client.camera.position = (-1.0 * h, -2.2 * h, 1.6 * h)
             self.client.camera.look_at = (0.0, 0.0, 0.35 * h)
+
+    def _update_scene_forward(self, frame, res) -> None:
+        """Neighbours in 3D: the observer's forward camera at the origin and every tracked UAV at
+        its relative position (seeds/002 §4.3 body frame X forward, Y left, Z up, shown in the
+        scene's axes X right, Y forward, Z up), labelled with its track id and range; the grid is
+        the horizontal plane through the observer, 5 m cells."""
+        import viser.transforms as vtf
+        sc = self.scene
+        sess = self.sess
+        cam = sess.camera.for_size(frame.image.shape[1], frame.image.shape[0])
+        W, H = cam.width, cam.height
+        small = cv2.resize(frame.image, (320, max(1, int(320 * H / W))), interpolation=cv2.INTER_AREA)
+        R = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])   # scene from camera axes
+        self.s_frustum = sc.add_camera_frustum("/uav/camera", fov=2.0 * math.atan2(H / 2.0, cam.fy), aspect=W / H,
+                                               scale=1.5, image=cv2.cvtColor(small, cv2.COLOR_BGR2RGB),
+                                               format="jpeg", jpeg_quality=70,
+                                               wxyz=tuple(vtf.SO3.from_matrix(R).wxyz), position=(0.0, 0.0, 0.0),
+                                               color=(40, 110, 200), thickness=0.03)
+        for h in getattr(self, "_nb_handles", []):
+            h.remove()
+        self._nb_handles = []
+        if self.s_foot is not None:
+            self.s_foot.remove()
+            self.s_foot = None
+        seen = [t for t in res.tracks if t.seen]
+        if seen:
+            pts = np.array([[-t.xyz_m[1], t.xyz_m[0], t.xyz_m[2]] for t in seen], np.float32)
+            self._nb_handles.append(sc.add_point_cloud("/uav/neighbours", pts, colors=(230, 80, 40), point_size=0.6,
+                                                       point_shape="circle"))
+            for t, p in zip(seen, pts):
+                self._nb_handles.append(sc.add_label(f"/uav/neighbour_{t.track_id}",
+                                                     f"#{t.track_id} {t.range_m:.1f} m",
+                                                     position=tuple(float(v) for v in p + [0, 0, 0.6])))
+        self.s_label = sc.add_label("/uav/velocity_label", f"{len(seen)} UAV(s) in view", position=(0.0, 0.0, 1.5))
+        if self._scene_key != "forward":
+            self._scene_key = "forward"
+            self.s_grid.remove()
+            self.s_grid = sc.add_grid("/uav/ground", width=60.0, height=60.0, cell_size=5.0, section_size=25.0,
+                                      plane="xy", plane_color=(120, 140, 110), plane_opacity=0.2, position=(0.0, 20.0, 0.0))
+            self.client.camera.up_direction = (0.0, 0.0, 1.0)
+            self.client.camera.position = (-12.0, -14.0, 10.0)
+            self.client.camera.look_at = (0.0, 12.0, 0.0)
 
     # -- the worker ----------------------------------------------------------------------------
     def _poll(self, d: Desired, now: float) -> tuple[bool, float | None]:
