@@ -769,14 +769,17 @@ SAMPLE_SPEC = FormationSpec(width=640, height=480, fps=30.0, n_frames=180, hfov_
                             range_m=(5.0, 22.0), above_m=(-2.0, 2.0), seed=11)
 SAMPLE_DESCRIPTION = ("Synthetic formation: four quadcopters (0.45 m motor to motor, 10-inch rotors) 5-22 m ahead "
                       "of a camera UAV, crossing each other over sky and farmland; barrel distortion, motion blur, "
-                      "noise; exact truth boxes and 3-D positions (6 s, 30 fps). Needs --model F.onnx.")
+                      "noise; exact truth boxes and 3-D positions (6 s, 30 fps). Runs on the project's own detector "
+                      "(samples/uav_detector.onnx) unless --model is given.")
 
 
 def sample_json(spec: FormationSpec = SAMPLE_SPEC) -> dict:
     return {"name": SAMPLE_NAME, "description": SAMPLE_DESCRIPTION, "pipeline": "neighbours",
             "source": VIDEO_NAME, "camera": "camera.json", "telemetry": "telemetry.csv", "truth": "truth.csv",
             "observer": "observer.csv", "object_width_m": spec.object_width_m,
-            "params": {"object_width_m": spec.object_width_m},     # applied under presets and --set
+            # applied under presets and --set: the airframe's width, and the confidence at which the
+            # shipped detector keeps precision >= 0.8 on real held-out videos (benchmarks/detector_eval.py)
+            "params": {"object_width_m": spec.object_width_m, "confidence": 0.5},
             "spec": spec.to_dict()}
 
 

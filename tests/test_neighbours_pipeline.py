@@ -10,6 +10,8 @@ import math
 from pathlib import Path
 
 import cv2
+import os
+
 import numpy as np
 import pytest
 
@@ -52,7 +54,11 @@ def test_registered_with_its_parameters():
     assert ps.by_name["tracker"].choices == ("kalman", "seed")
 
 
-def test_no_model_is_a_clear_error(tmp_path, capsys):
+def test_no_model_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    # the shipped default model (samples/uav_detector.onnx) is used when no model is given;
+    # without it, a one-line error says what to pass
+    import pipelines.neighbours.pipeline as npl
+    monkeypatch.setattr(npl, "DEFAULT_MODEL", str(tmp_path / "missing.onnx"))
     with pytest.raises(InputError) as e:
         Neighbours({})
     assert str(e.value) == NO_MODEL and "\n" not in NO_MODEL and "--model" in NO_MODEL
@@ -260,3 +266,15 @@ def test_bundled_formation_sample():
         assert a["range_m"] == pytest.approx(b["range_m"], rel=1e-8)
     from app.samples import list_samples
     assert "formation" in [s["name"] for s in list_samples()]
+
+
+def test_shipped_default_model_is_used_without_model(tmp_path):
+    import pipelines.neighbours.pipeline as npl
+    if not os.path.isfile(npl.DEFAULT_MODEL):
+        pytest.skip("the shipped model samples/uav_detector.onnx is missing")
+    out = tmp_path / "n.csv"
+    assert main(["run", "sample:formation", "--csv", str(out), "--quiet"]) == 0
+    import csv as _csv
+    rows = list(_csv.DictReader(open(out)))
+    assert len(rows) > 50                         # UAVs found and tracked with the default model
+    assert all(float(r["range_m"]) > 0 for r in rows)

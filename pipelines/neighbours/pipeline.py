@@ -6,10 +6,11 @@ ByteTrack's two-stage association), each UAV's position in the observer's body f
 (``geometry.py``, §4.3: X forward, Y left, Z up, metres) and the leader-follower command
 (``follower.py``, §5.2).
 
-The model: parameter ``model`` (``--model F.onnx`` or a preset). Without one the pipeline refuses
-to start ("no model: pass --model F.onnx"): the project's own UAV model is a later issue. For tests
-and benchmarks, ``Context.extra["detector"]`` may hold any callable ``image_bgr -> Detections``
-(e.g. truth boxes of a generated scene); it is used only when no model is given.
+The model: parameter ``model`` (``--model F.onnx`` or a preset). Without one, for tests and
+benchmarks, ``Context.extra["detector"]`` may hold any callable ``image_bgr -> Detections`` (e.g.
+truth boxes of a generated scene); otherwise the project's own UAV detector ``samples/uav_detector.onnx``
+(trained by ``python -m app.train_detector``, issue 7; one class, so ``classes`` may stay empty) is
+used. Only when that file is missing too does the pipeline refuse to start ("no model: pass --model").
 
 Thresholds: boxes scoring below ``confidence`` are dropped, except that the Kalman tracker also
 receives boxes down to ``low_confidence`` for its second association stage (they continue tracks
@@ -42,6 +43,8 @@ from .follower import Follower, FollowerCommand, image_offset
 from .geometry import relative_position
 from .tracking import make_tracker
 
+DEFAULT_MODEL = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                             "samples", "uav_detector.onnx")
 NO_MODEL = "no model: pass --model F.onnx (a YOLO-family ONNX detector; e.g. YOLOX-nano with --set classes=4)"
 
 
@@ -224,7 +227,12 @@ class Neighbours(Pipeline):
         else:
             inj = (self.context.extra or {}).get("detector")
             if inj is None:
-                raise InputError(NO_MODEL)
+                if not os.path.isfile(DEFAULT_MODEL):
+                    raise InputError(NO_MODEL)
+                self.detector = load_detector(DEFAULT_MODEL, int(p["threads"]), int(p["input_size"]))
+                self.detector.check_classes(self._classes)
+                self._injected = None
+                return
             self.detector = None
             self._injected = inj
 

@@ -1,0 +1,486 @@
+"""Train the project's own tiny UAV detector and export it as ONNX (issue 7).
+
+    python -m app.train_detector --out samples/uav_detector.onnx [--minutes N] [--seed S] [--steps K]
+
+Needs the ``train`` extra (``pip install -e .[train]``: torch 2.13, CPU). Nothing else in the project
+imports this module's torch code; the app and the tests run without torch.
+
+Model: a fully convolutional, anchor-free, single-class detector at ONE stride (8) over a fixed
+320x256 input (a 40x32 grid, N = 1280 cells). Backbone of plain 3x3 conv-BN-ReLU blocks down to
+stride 32, a light FPN back to stride 8, and a CenterNet-style head: a centre heat map (sigmoid,
+penalty-reduced focal loss on Gaussian targets) and, per cell, the centre offset from the cell centre
+and log width/height (in stride units, L1 loss weighted by the heat map, plus a GIoU term). The ONNX
+graph decodes to the YOLOv8 layout ``[1, 4+nc, N]`` = cx, cy, w, h (input pixels), score, cells in
+row-major order; a 3x3 max-pool peak test (CenterNet's "NMS") zeroes non-peak scores, the loader's
+NMS does the rest. Pre-processing is recorded in the ONNX metadata key ``uavtune`` (letterbox centred,
+pad 114, BGR, scale 1/255, input [320, 256], strides [8], names ["uav"]), so no sidecar is needed.
+
+Data (all deterministic from ``--seed``):
+
+* generated scenes from ``app.formation`` rendered at 320x256: random background (sky, terrain,
+  mixed), camera pitch, field of view, 1-5 quadcopters at 1.3-40 m (about 5 px to a third of the
+  frame), motion blur, noise; plus bird-like dark blobs and streaks as unlabelled distractors;
+* frames of the CC0 Svanstrom videos V_DRONE_001, V_DRONE_010, V_DRONE_030 (``--real``; labels
+  MATLAB 1-based top-left -> continuous edges x-1, y-1); V_DRONE_002, V_DRONE_013, V_DRONE_060 and
+  V_BIRD_001 are held out for ``benchmarks/detector_eval.py`` and never read here.
+
+Training runs on ``--crop`` windows (192x160 by default, mostly around a target) for speed; the
+network is fully convolutional, the export takes the full 320x256 frame. Augmentation per sample: random scale 0.6-1.5 and shift (letterbox grey 114 outside the image),
+horizontal flip, exposure gain/gamma, colour cast, Gaussian blur, Gaussian noise.
+
+Reproducibility: every random choice comes from ``--seed``; torch runs single-process with fixed
+threads and deterministic algorithms, so the same ``--seed`` and ``--steps`` give the same weights on
+the same machine/torch build. ``--minutes`` is a safety cap: when the time runs out training stops early
+(then the result depends on the machine's speed; the log says so).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from multiprocessing import Pool
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+IN_W, IN_H = 320, 256
+STRIDE = 8
+GW, GH = IN_W // STRIDE, IN_H // STRIDE
+PAD = 114
+DRONES_DIR = ROOT.parent / "shared" / "data" / "drones" / "svanstrom"
+TRAIN_VIDEOS = ("V_DRONE_001", "V_DRONE_010", "V_DRONE_030")
+HELDOUT_VIDEOS = ("V_DRONE_002", "V_DRONE_013", "V_DRONE_060", "V_BIRD_001")
+METADATA = {"layout": "yolov8", "input_size": [IN_W, IN_H], "resize": "letterbox", "pad": "center",
+            "pad_value": float(PAD), "channels": "bgr", "scale": 1.0 / 255.0, "strides": [STRIDE],
+            "names": ["uav"]}
+
+
+# -- data -----------------------------------------------------------------------------------------------
+def scene_spec(seed: int, k: int):
+    """A random formation scene (scene k of the data set seeded by ``seed``)."""
+    from app.formation import FormationSpec
+    r = np.random.default_rng([seed, k, 101])
+    bg = str(r.choice(["sky", "terrain", "mixed", "mixed"]))
+    pitch = {"sky": r.uniform(-15, -3), "terrain": r.uniform(8, 25), "mixed": r.uniform(-4, 8)}[bg]
+    near = float(np.exp(r.uniform(math.log(1.3), math.log(12.0))))
+    far = float(min(40.0, near * np.exp(r.uniform(math.log(1.5), math.log(8.0)))))
+    above = {"sky": (0.5, 4.0), "terrain": (-10.0, -2.0), "mixed": (-3.0, 3.0)}[bg]
+    return FormationSpec(width=IN_W, height=IN_H, fps=30.0, n_frames=90, hfov_deg=float(r.uniform(50, 90)),
+                         dist=(float(r.uniform(-0.12, 0.0)), 0.01, 0.0, 0.0, 0.0),
+                         pitch_deg=float(pitch), wobble_deg=float(r.uniform(0, 4)),
+                         n_drones=int(r.integers(1, 6)), pattern=str(r.choice(["formation", "crossing"])),
+                         range_m=(near, far), above_m=above, lateral_fill=float(r.uniform(0.5, 0.95)),
+                         motion_m=float(r.uniform(0.3, 2.0)), arm_m=float(r.uniform(0.25, 0.6)),
+                         prop_radius_m=float(r.uniform(0.06, 0.15)), tilt_deg=float(r.uniform(0, 20)),
+                         background=bg, blur_exposure=float(r.uniform(0, 0.9)),
+                         blur_subframes=3, noise_sigma=float(r.uniform(0.5, 6.0)),
+                         texture_mpp=float(r.uniform(0.15, 0.5)), seed=int(r.integers(0, 2**31 - 1)))
+
+
+def add_distractors(img: np.ndarray, rng: np.random.Generator) -> None:
+    """Bird-like blobs, streaks and specks (unlabelled: the detector must learn to ignore them)."""
+    H, W = img.shape[:2]
+    for _ in range(int(rng.integers(0, 4))):
+        c = (int(rng.integers(0, W)), int(rng.integers(0, H)))
+        col = tuple(int(v) for v in rng.uniform(0, 90, 3)) if rng.random() < 0.7 else \
+            tuple(int(v) for v in rng.uniform(150, 255, 3))
+        kind = rng.random()
+        s = float(np.exp(rng.uniform(math.log(1.5), math.log(12))))
+        if kind < 0.4:          # bird: two wing arcs
+            ang = float(rng.uniform(-30, 30))
+            cv2.ellipse(img, c, (max(1, int(s)), max(1, int(s * 0.4))), ang, 180, 360, col, max(1, int(s / 4)),
+                        cv2.LINE_AA)
+            cv2.ellipse(img, (c[0] + int(2 * s), c[1]), (max(1, int(s)), max(1, int(s * 0.4))), -ang, 180, 360,
+                        col, max(1, int(s / 4)), cv2.LINE_AA)
+        elif kind < 0.75:       # blob
+            cv2.ellipse(img, c, (max(1, int(s)), max(1, int(s * rng.uniform(0.3, 1.0)))),
+                        float(rng.uniform(0, 180)), 0, 360, col, -1, cv2.LINE_AA)
+        else:                   # streak (wire, branch)
+            d = rng.normal(size=2)
+            d = d / (np.linalg.norm(d) + 1e-9) * s * 4
+            cv2.line(img, c, (int(c[0] + d[0]), int(c[1] + d[1])), col, max(1, int(rng.integers(1, 3))),
+                     cv2.LINE_AA)
+
+
+def render_scene(args) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    seed, k, frames = args
+    from app.formation import FormationRenderer, truth_rows
+    spec = scene_spec(seed, k)
+    ren = FormationRenderer(spec)
+    r = np.random.default_rng([seed, k, 202])
+    idx = sorted(r.choice(spec.n_frames, size=frames, replace=False).tolist())
+    imgs, boxes = [], []
+    for i in idx:
+        img = ren.render(i)
+        rows = truth_rows(ren.scene, i)
+        b = [[row["x1"] + 0.5, row["y1"] + 0.5, row["x2"] + 0.5, row["y2"] + 0.5] for row in rows
+             if row.get("x1") is not None and row["occluded"] < 0.7]
+        add_distractors(img, r)
+        imgs.append(img)
+        boxes.append(np.asarray(b, np.float32).reshape(-1, 4))
+    return imgs, boxes
+
+
+def generated_set(seed: int, n_scenes: int, frames: int, workers: int = 2, log=print):
+    t = time.time()
+    jobs = [(seed, k, frames) for k in range(n_scenes)]
+    imgs, boxes = [], []
+    with Pool(workers) as pool:
+        for j, (im, bx) in enumerate(pool.imap(render_scene, jobs, chunksize=2)):
+            imgs += im
+            boxes += bx
+            if (j + 1) % 25 == 0 or j + 1 == n_scenes:
+                log(f"  generated {j + 1}/{n_scenes} scenes ({len(imgs)} frames, {time.time() - t:.0f} s)")
+    return imgs, boxes
+
+
+def read_labels(path: Path) -> list[np.ndarray]:
+    out = []
+    for line in path.read_text().splitlines()[1:]:
+        f = line.split(",")
+        if len(f) < 5 or f[1] == "":
+            out.append(np.zeros((0, 4), np.float32))
+        else:
+            x, y, w, h = (float(v) for v in f[1:5])
+            out.append(np.asarray([[x - 1, y - 1, x - 1 + w, y - 1 + h]], np.float32))   # continuous edges
+    return out
+
+
+def read_video(path: Path) -> list[np.ndarray]:
+    cap = cv2.VideoCapture(str(path))
+    frames = []
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        frames.append(f)
+    cap.release()
+    return frames
+
+
+def real_set(videos=TRAIN_VIDEOS, every: int = 2, data_dir: Path = DRONES_DIR):
+    """Frames of the training CC0 videos at the network size (640x512 -> 320x256), boxes scaled."""
+    imgs, boxes = [], []
+    for v in videos:
+        fr = read_video(data_dir / "videos" / f"{v}.mp4")
+        lab = read_labels(data_dir / "labels" / f"{v}.csv")
+        for i in range(0, len(fr), every):
+            h, w = fr[i].shape[:2]
+            s = min(IN_W / w, IN_H / h)
+            img = cv2.resize(fr[i], (int(round(w * s)), int(round(h * s))), interpolation=cv2.INTER_AREA)
+            canvas = np.full((IN_H, IN_W, 3), PAD, np.uint8)
+            ox, oy = (IN_W - img.shape[1]) // 2, (IN_H - img.shape[0]) // 2
+            canvas[oy:oy + img.shape[0], ox:ox + img.shape[1]] = img
+            b = lab[i].copy() * s if i < len(lab) else np.zeros((0, 4), np.float32)
+            b[:, [0, 2]] += ox
+            b[:, [1, 3]] += oy
+            imgs.append(canvas)
+            boxes.append(b.astype(np.float32))
+    return imgs, boxes
+
+
+def augment(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    H, W = img.shape[:2]
+    s = float(np.exp(rng.uniform(math.log(0.6), math.log(1.5))))
+    tx = rng.uniform(-0.25, 0.25) * W + (1 - s) * W / 2
+    ty = rng.uniform(-0.25, 0.25) * H + (1 - s) * H / 2
+    flip = rng.random() < 0.5
+    a = -s if flip else s
+    M = np.array([[a, 0, tx + (W * s if flip else 0)], [0, s, ty]], np.float32)
+    out = cv2.warpAffine(img, M, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                         borderValue=(PAD, PAD, PAD))
+    b = boxes.copy()
+    if len(b):
+        xs = b[:, [0, 2]] * a + M[0, 2]
+        b[:, 0], b[:, 2] = xs.min(1), xs.max(1)
+        b[:, [1, 3]] = b[:, [1, 3]] * s + ty
+        b[:, [0, 2]] = b[:, [0, 2]].clip(0, W)
+        b[:, [1, 3]] = b[:, [1, 3]].clip(0, H)
+        wh = b[:, 2:] - b[:, :2]
+        b = b[(wh[:, 0] >= 2.5) & (wh[:, 1] >= 2.0)]
+    x = out.astype(np.float32)
+    if rng.random() < 0.3:
+        k = float(rng.uniform(0.4, 1.3))
+        x = cv2.GaussianBlur(x, (0, 0), k)
+    gain = float(np.exp(rng.uniform(-0.45, 0.35)))
+    gamma = float(np.exp(rng.uniform(-0.3, 0.3)))
+    cast = rng.uniform(0.9, 1.1, 3).astype(np.float32)
+    x = 255.0 * np.power(np.clip(x * (gain / 255.0), 0, 1), gamma) * cast
+    if rng.random() < 0.5:
+        x += rng.normal(0, rng.uniform(1, 8), x.shape).astype(np.float32)
+    if rng.random() < 0.15:
+        x = np.repeat(x.mean(2, keepdims=True), 3, 2)
+    return np.clip(x, 0, 255).astype(np.uint8), b
+
+
+def crop(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, cw: int, ch: int, p_target: float = 0.8):
+    """A cw x ch training crop (origin on the stride grid), around a target with probability p_target."""
+    H, W = img.shape[:2]
+    if len(boxes) and rng.random() < p_target:
+        b = boxes[int(rng.integers(len(boxes)))]
+        cx, cy = (b[0] + b[2]) / 2, (b[1] + b[3]) / 2
+        x0 = int(np.clip(cx - rng.uniform(0.15, 0.85) * cw, 0, W - cw))
+        y0 = int(np.clip(cy - rng.uniform(0.15, 0.85) * ch, 0, H - ch))
+    else:
+        x0, y0 = int(rng.integers(0, W - cw + 1)), int(rng.integers(0, H - ch + 1))
+    x0, y0 = x0 // STRIDE * STRIDE, y0 // STRIDE * STRIDE
+    out = img[y0:y0 + ch, x0:x0 + cw]
+    b = boxes.copy()
+    if len(b):
+        b[:, [0, 2]] = (b[:, [0, 2]] - x0).clip(0, cw)
+        b[:, [1, 3]] = (b[:, [1, 3]] - y0).clip(0, ch)
+        full = boxes[:, 2:] - boxes[:, :2]
+        wh = b[:, 2:] - b[:, :2]
+        keep = (wh[:, 0] >= 2.5) & (wh[:, 1] >= 2.0) & (wh[:, 0] * wh[:, 1] >= 0.4 * full[:, 0] * full[:, 1])
+        b = b[keep]
+    return out, b
+
+
+def targets(boxes: np.ndarray, GH: int = GH, GW: int = GW):
+    """Heat map (GH, GW), regression targets (4, GH, GW): offset of the centre from the cell centre
+    and log size (stride units), regression weight (GH, GW)."""
+    hm = np.zeros((GH, GW), np.float32)
+    reg = np.zeros((4, GH, GW), np.float32)
+    wt = np.zeros((GH, GW), np.float32)
+    gy, gx = np.mgrid[0:GH, 0:GW].astype(np.float32)
+    cxs, cys = (gx + 0.5), (gy + 0.5)
+    # large boxes first so that small ones own their cells
+    order = np.argsort(-(boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])) if len(boxes) else []
+    for j in order:
+        x1, y1, x2, y2 = boxes[j] / STRIDE
+        cx, cy, w, h = (x1 + x2) / 2, (y1 + y2) / 2, max(x2 - x1, 0.2), max(y2 - y1, 0.2)
+        sx, sy = max(0.5, w / 6), max(0.5, h / 6)
+        g = np.exp(-((cxs - cx) ** 2 / (2 * sx * sx) + (cys - cy) ** 2 / (2 * sy * sy)))
+        pi, pj = min(GH - 1, max(0, int(cy))), min(GW - 1, max(0, int(cx)))
+        g[pi, pj] = 1.0
+        hm = np.maximum(hm, g)
+        m = (g >= 0.3) & (g >= wt)
+        reg[0][m] = (cx - cxs)[m]
+        reg[1][m] = (cy - cys)[m]
+        reg[2][m] = math.log(w)
+        reg[3][m] = math.log(h)
+        wt[m] = g[m]
+    return hm, reg, wt
+
+
+# -- model (torch) ------------------------------------------------------------------------------------------
+def build_model():
+    import torch
+    from torch import nn
+
+    def cbr(i, o, s=1, k=3):
+        return nn.Sequential(nn.Conv2d(i, o, k, s, k // 2, bias=False), nn.BatchNorm2d(o), nn.ReLU(inplace=True))
+
+    class TinyUAV(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.s4 = nn.Sequential(cbr(3, 16, 2), cbr(16, 24, 2))
+            self.s8 = nn.Sequential(cbr(24, 40, 2), cbr(40, 40))
+            self.s16 = nn.Sequential(cbr(40, 64, 2), cbr(64, 64))
+            self.s32 = nn.Sequential(cbr(64, 96, 2), cbr(96, 96))
+            self.l32 = cbr(96, 48, k=1)
+            self.l16 = cbr(64, 48, k=1)
+            self.f16 = cbr(48, 48)
+            self.l8 = cbr(40, 32, k=1)
+            self.r16 = cbr(48, 32, k=1)
+            self.f8 = cbr(32, 32)
+            self.head = cbr(32, 32)
+            self.hm = nn.Conv2d(32, 1, 1)
+            self.reg = nn.Conv2d(32, 4, 1)
+            nn.init.constant_(self.hm.bias, -4.6)
+            self.up = nn.Upsample(scale_factor=2, mode="nearest")
+
+        def forward(self, x):
+            c8 = self.s8(self.s4(x))
+            c16 = self.s16(c8)
+            c32 = self.s32(c16)
+            p16 = self.f16(self.l16(c16) + self.up(self.l32(c32)))
+            p8 = self.f8(self.l8(c8) + self.up(self.r16(p16)))
+            h = self.head(p8)
+            return self.hm(h), self.reg(h)
+
+    class Export(nn.Module):
+        """Decoded YOLOv8 layout [1, 5, N]: cx, cy, w, h (input pixels), score (3x3 peaks only)."""
+
+        def __init__(self, net):
+            super().__init__()
+            self.net = net
+            gy, gx = torch.meshgrid(torch.arange(GH, dtype=torch.float32), torch.arange(GW, dtype=torch.float32),
+                                    indexing="ij")
+            self.register_buffer("gx", (gx + 0.5).reshape(1, 1, GH, GW))
+            self.register_buffer("gy", (gy + 0.5).reshape(1, 1, GH, GW))
+
+        def forward(self, x):
+            hm, reg = self.net(x)
+            s = torch.sigmoid(hm)
+            peak = (s == torch.nn.functional.max_pool2d(s, 3, 1, 1)).to(s.dtype)
+            s = s * peak
+            cx = (self.gx + reg[:, 0:1]) * STRIDE
+            cy = (self.gy + reg[:, 1:2]) * STRIDE
+            w = torch.exp(reg[:, 2:3].clamp(-6, 6)) * STRIDE
+            h = torch.exp(reg[:, 3:4].clamp(-6, 6)) * STRIDE
+            return torch.cat([cx, cy, w, h, s], 1).reshape(1, 5, GH * GW)
+
+    return TinyUAV(), Export
+
+
+def losses(hm_logit, reg, t_hm, t_reg, t_wt):
+    import torch
+    p = torch.sigmoid(hm_logit[:, 0]).clamp(1e-4, 1 - 1e-4)
+    pos = (t_hm >= 1.0).float()
+    neg = 1.0 - pos
+    npos = pos.sum().clamp(min=1.0)
+    lp = -(torch.log(p) * (1 - p) ** 2 * pos).sum()
+    ln = -(torch.log(1 - p) * p ** 2 * (1 - t_hm) ** 4 * neg).sum()
+    l_hm = (lp + ln) / npos
+    w = t_wt
+    wsum = w.sum().clamp(min=1.0)
+    l1 = ((reg - t_reg).abs().sum(1) * w).sum() / wsum
+    # GIoU on the weighted cells (boxes in cell units relative to the cell centre)
+    def box(r):
+        return r[:, 0] - torch.exp(r[:, 2]) / 2, r[:, 1] - torch.exp(r[:, 3]) / 2, \
+            r[:, 0] + torch.exp(r[:, 2]) / 2, r[:, 1] + torch.exp(r[:, 3]) / 2
+    r = reg.clamp(-6, 6)
+    a, b = box(r), box(t_reg)
+    ix = (torch.min(a[2], b[2]) - torch.max(a[0], b[0])).clamp(min=0)
+    iy = (torch.min(a[3], b[3]) - torch.max(a[1], b[1])).clamp(min=0)
+    inter = ix * iy
+    ua = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    iou = inter / ua.clamp(min=1e-6)
+    ex = (torch.max(a[2], b[2]) - torch.min(a[0], b[0])) * (torch.max(a[3], b[3]) - torch.min(a[1], b[1]))
+    giou = iou - (ex - ua) / ex.clamp(min=1e-6)
+    l_giou = ((1 - giou) * w).sum() / wsum
+    return l_hm + 0.5 * l1 + 2.0 * l_giou, (l_hm.item(), l1.item(), l_giou.item())
+
+
+def export_onnx(net, Export, out: Path, note: str) -> None:
+    import onnx
+    import torch
+    net.eval()
+    ex = Export(net).eval()
+    x = torch.zeros(1, 3, IN_H, IN_W)
+    tmp = out.with_suffix(".tmp.onnx")
+    torch.onnx.export(ex, (x,), str(tmp), input_names=["images"], output_names=["output0"], opset_version=17,
+                      dynamo=False, do_constant_folding=True)
+    m = onnx.load(str(tmp))
+    md = dict(METADATA, note=note)
+    del m.metadata_props[:]
+    for k, v in (("uavtune", json.dumps(md)), ("description", "uavtune tiny UAV detector (app/train_detector.py)")):
+        p = m.metadata_props.add()
+        p.key, p.value = k, v
+    m.producer_name = "uavtune.train_detector"
+    m.producer_version = ""
+    onnx.save(m, str(out))
+    tmp.unlink(missing_ok=True)
+
+
+# -- training -------------------------------------------------------------------------------------------------
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m app.train_detector", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=str(ROOT / "samples" / "uav_detector.onnx"))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--steps", type=int, default=2000, help="optimizer steps (the schedule; reproducible)")
+    ap.add_argument("--minutes", type=float, default=25.0, help="wall-time cap for the whole run (stops early)")
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--scenes", type=int, default=200, help="generated scenes (frames each: --frames)")
+    ap.add_argument("--frames", type=int, default=6)
+    ap.add_argument("--real", type=float, default=0.3, help="share of real CC0 training frames per batch (0 = none)")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--lr", type=float, default=4e-3)
+    ap.add_argument("--crop", type=int, nargs=2, default=(192, 160), metavar=("W", "H"),
+                    help="training crop (multiples of 32; the export takes the full 320x256)")
+    ap.add_argument("--target-crop", type=float, default=0.8, help="share of crops centred near a target")
+    a = ap.parse_args(argv)
+    t0 = time.time()
+    deadline = t0 + a.minutes * 60
+
+    def log(msg):
+        print(f"[{time.time() - t0:7.1f}s] {msg}", flush=True)
+
+    try:
+        import torch
+    except ImportError:
+        print("torch is not installed: pip install -e '.[train]'", file=sys.stderr)
+        return 2
+    torch.manual_seed(a.seed)
+    torch.set_num_threads(a.threads)
+    torch.use_deterministic_algorithms(True)
+
+    log(f"rendering {a.scenes} generated scenes x {a.frames} frames at {IN_W}x{IN_H} (seed {a.seed})")
+    g_imgs, g_boxes = generated_set(a.seed, a.scenes, a.frames, workers=a.threads, log=log)
+    r_imgs, r_boxes = ([], [])
+    if a.real > 0:
+        r_imgs, r_boxes = real_set()
+        log(f"real CC0 training frames: {len(r_imgs)} from {', '.join(TRAIN_VIDEOS)}")
+    net, Export = build_model()
+    nparam = sum(p.numel() for p in net.parameters())
+    log(f"model: {nparam} parameters")
+    opt = torch.optim.AdamW(net.parameters(), lr=a.lr, weight_decay=5e-4)
+    warm = min(200, a.steps // 10)
+
+    def lr_at(i):
+        if i < warm:
+            return a.lr * (i + 1) / warm
+        return a.lr * 0.5 * (1 + math.cos(math.pi * (i - warm) / max(1, a.steps - warm))) + 1e-5
+
+    rng = np.random.default_rng([a.seed, 303])
+    net.train()
+    done = a.steps
+    tl = time.time()
+    hist = []
+    for step in range(a.steps):
+        if time.time() > deadline:
+            done = step
+            log(f"time cap of {a.minutes} min reached at step {step}/{a.steps}: stopping early "
+                f"(not reproducible across machines)")
+            break
+        xs, hms, regs, wts = [], [], [], []
+        for _ in range(a.batch):
+            if r_imgs and rng.random() < a.real:
+                j = int(rng.integers(len(r_imgs)))
+                img, bx = r_imgs[j], r_boxes[j]
+            else:
+                j = int(rng.integers(len(g_imgs)))
+                img, bx = g_imgs[j], g_boxes[j]
+            im, b = augment(img, bx, rng)
+            im, b = crop(im, b, rng, a.crop[0], a.crop[1], a.target_crop)
+            hm, reg, wt = targets(b, a.crop[1] // STRIDE, a.crop[0] // STRIDE)
+            xs.append(im.transpose(2, 0, 1))
+            hms.append(hm)
+            regs.append(reg)
+            wts.append(wt)
+        x = torch.from_numpy(np.stack(xs)).float() / 255.0
+        t_hm, t_reg, t_wt = (torch.from_numpy(np.stack(v)) for v in (hms, regs, wts))
+        for gpar in opt.param_groups:
+            gpar["lr"] = lr_at(step)
+        hm_logit, reg = net(x)
+        loss, parts = losses(hm_logit, reg, t_hm, t_reg, t_wt)
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
+        opt.step()
+        hist.append((loss.item(),) + parts)
+        if (step + 1) % 50 == 0 or step == 0:
+            h = np.mean(hist[-50:], axis=0)
+            rate = (step + 1) / max(1e-9, time.time() - tl)
+            eta = (a.steps - step - 1) / max(rate, 1e-9)
+            log(f"step {step + 1}/{a.steps} loss {h[0]:.3f} (heat {h[1]:.3f} L1 {h[2]:.3f} giou {h[3]:.3f}) "
+                f"lr {lr_at(step):.2e} {rate:.2f} it/s eta {eta / 60:.1f} min")
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    note = (f"uavtune tiny UAV detector: python -m app.train_detector --seed {a.seed} --steps {a.steps} "
+            f"--scenes {a.scenes} --frames {a.frames} --real {a.real} --batch {a.batch} --lr {a.lr} "
+            f"--crop {a.crop[0]} {a.crop[1]}; "
+            f"trained {done} steps in {(time.time() - t0) / 60:.1f} min; torch {torch.__version__}")
+    export_onnx(net, Export, out, note)
+    log(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB); {note}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
