@@ -27,14 +27,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-GREEN = (60, 200, 60)
-RED = (40, 40, 235)
+from .overlay import BLACK, CYAN, GREEN, RED, WHITE, YELLOW  # the palette shared by all overlays
+
 MAGENTA = (220, 60, 220)
-WHITE = (255, 255, 255)
-CYAN = (230, 220, 0)
-YELLOW = (0, 220, 240)
 AMBER = (0, 190, 255)
-BLACK = (0, 0, 0)
 _SHIFT = 4
 _ONE = 1 << _SHIFT
 
