@@ -1,25 +1,11 @@
 """CSV rows of results (DESIGN.md's columns). One writer per result family."""
 from __future__ import annotations
 
-import csv
-import io
-import math
-from typing import Any, Callable, Iterable
+from typing import Any, Callable
+
+from .csvnum import num as _num
 
 GROUNDSPEED_COLUMNS = ["frame", "t_s", "vx_mps", "vy_mps", "speed_mps", "heading_deg", "quality", "n_points"]
-
-
-def _num(x: Any, digits: int = 6) -> str:
-    if x is None:
-        return ""
-    if isinstance(x, (bool,)):
-        return "1" if x else "0"
-    if isinstance(x, int):
-        return str(x)
-    x = float(x)
-    if not math.isfinite(x):
-        return ""
-    return f"{x:.{digits}f}".rstrip("0").rstrip(".") if "." in f"{x:.{digits}f}" else f"{x:.{digits}f}"
 
 
 def groundspeed_rows(res) -> list[list[str]]:
@@ -29,6 +15,7 @@ def groundspeed_rows(res) -> list[list[str]]:
 
 from .neighbours_io import NEIGHBOURS_COLUMNS, neighbours_rows  # noqa: E402
 from .runway_io import RUNWAY_COLUMNS, runway_rows  # noqa: E402
+
 
 #: pipeline-name prefix -> (columns, rows-of-a-result)
 WRITERS: dict[str, tuple[list[str], Callable[[Any], list[list[str]]]]] = {

@@ -560,6 +560,14 @@ class ClientApp:
                 fn(event)
             return cb
 
+        def bind(handle, attr: str, cast=lambda v: v) -> None:
+            """A control that sets one field of the desired state (newest value wins)."""
+            @user
+            def cb(e):
+                v = cast(e.target.value)
+                self.request(lambda d: setattr(d, attr, v))
+            handle.on_update(cb)
+
         # source
         @g.g_sample.on_update
         @user
@@ -658,30 +666,14 @@ class ClientApp:
             self.request(edit)
             self._show_play(False)
 
-        @g.g_frame.on_update
-        @user
-        def _(e):
-            v = int(e.target.value)
-            self.request(lambda d: setattr(d, "frame", v))
+        bind(g.g_frame, "frame", int)
 
-        @g.g_speed.on_update
-        @user
-        def _(e):
-            v = e.target.value
-            self.request(lambda d: setattr(d, "speed", v))
+        bind(g.g_speed, "speed")
 
         # display
-        @g.g_view.on_update
-        @user
-        def _(e):
-            v = e.target.value
-            self.request(lambda d: setattr(d, "view", v))
+        bind(g.g_view, "view")
 
-        @g.g_viewport.on_update
-        @user
-        def _(e):
-            v = e.target.value
-            self.request(lambda d: setattr(d, "viewport", v))
+        bind(g.g_viewport, "viewport")
 
         for key, h in g.g_style.items():
             def make(key=key):
@@ -699,23 +691,11 @@ class ClientApp:
             self.request(lambda d: d.style.__setitem__("arrow_px_per_mps", v))
 
         # compare
-        @g.g_compare.on_update
-        @user
-        def _(e):
-            v = bool(e.target.value)
-            self.request(lambda d: setattr(d, "compare", v))
+        bind(g.g_compare, "compare", bool)
 
-        @g.g_layout.on_update
-        @user
-        def _(e):
-            v = e.target.value
-            self.request(lambda d: setattr(d, "layout", v))
+        bind(g.g_layout, "layout")
 
-        @g.g_wipe.on_update
-        @user
-        def _(e):
-            v = float(e.target.value)
-            self.request(lambda d: setattr(d, "wipe", v))
+        bind(g.g_wipe, "wipe", float)
 
         @g.g_editing.on_update
         @user

@@ -7,24 +7,12 @@ written: a row is an observation of that frame. A frame without a UAV writes no 
 """
 from __future__ import annotations
 
-import math
 from typing import Any
+
+from .csvnum import num as _num
 
 NEIGHBOURS_COLUMNS = ["frame", "t_s", "track_id", "x_m", "y_m", "z_m", "range_m", "confidence",
                       "u_px", "v_px", "w_px", "h_px"]
-
-
-def _num(x: Any, digits: int = 6) -> str:
-    """A number as csvout writes them (empty when missing or not finite, trailing zeros cut).
-    Kept here rather than imported so that app.csvout can import this module."""
-    if x is None:
-        return ""
-    x = float(x)
-    if not math.isfinite(x):
-        return ""
-    s = f"{x:.{digits}f}"
-    s = s.rstrip("0").rstrip(".") if "." in s else s
-    return "0" if s in ("-0", "") else s
 
 
 def neighbours_rows(result: Any) -> list[list[str]]:
@@ -35,3 +23,17 @@ def neighbours_rows(result: Any) -> list[list[str]]:
                      _num(tr.range_m, 4), _num(tr.confidence, 4), _num(tr.u_px, 3), _num(tr.v_px, 3),
                      _num(tr.w_px, 3), _num(tr.h_px, 3)])
     return rows
+
+
+def read_drone_labels(path) -> dict[int, list[float] | None]:
+    """The real drone videos' labels (``../shared/data/drones``: ``frame,x,y,w,h``, frame and
+    x/y MATLAB 1-based, empty = no target) as {frame (1-based): [x1, y1, x2, y2] or None} in
+    0-based continuous pixel edges. Label ``i`` belongs to decoded frame ``i - 1`` (0-based)."""
+    import csv
+    out: dict[int, list[float] | None] = {}
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            k = int(r["frame"])
+            out[k] = None if r["x"] == "" else [float(r["x"]) - 1, float(r["y"]) - 1,
+                                                 float(r["x"]) - 1 + float(r["w"]), float(r["y"]) - 1 + float(r["h"])]
+    return out

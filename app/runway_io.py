@@ -31,6 +31,7 @@ from pipelines.runway.geometry import RunwaySpec, outline_problem
 
 from .errors import UserError
 from .loaders import register_loader
+from .csvnum import num as _num
 
 RUNWAY_COLUMNS = ["frame", "t_s", "h00", "h01", "h02", "h10", "h11", "h12", "h20", "h21", "h22",
                   "n_matches", "n_inliers", "mse", "ok"]
@@ -122,19 +123,6 @@ def load_runway(path: str) -> RunwaySpec:
 
 register_loader("reference", load_reference)
 register_loader("runway", load_runway)
-
-
-def _num(x: Any, digits: int = 6) -> str:
-    """A number for the CSV: fixed point without trailing zeros, empty for None / non-finite."""
-    if x is None:
-        return ""
-    x = float(x)
-    if not math.isfinite(x):
-        return ""
-    t = f"{x:.{digits}f}"
-    if "." in t:
-        t = t.rstrip("0").rstrip(".")
-    return "0" if t in ("-0", "") else t
 
 
 def _sig(x: float) -> str:

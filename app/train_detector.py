@@ -140,15 +140,11 @@ def generated_set(seed: int, n_scenes: int, frames: int, workers: int = 2, log=p
 
 
 def read_labels(path: Path) -> list[np.ndarray]:
-    out = []
-    for line in path.read_text().splitlines()[1:]:
-        f = line.split(",")
-        if len(f) < 5 or f[1] == "":
-            out.append(np.zeros((0, 4), np.float32))
-        else:
-            x, y, w, h = (float(v) for v in f[1:5])
-            out.append(np.asarray([[x - 1, y - 1, x - 1 + w, y - 1 + h]], np.float32))   # continuous edges
-    return out
+    """Boxes per decoded frame (index 0 = label frame 1), (k, 4) float32 continuous edges."""
+    from .neighbours_io import read_drone_labels
+    lab = read_drone_labels(path)
+    return [np.zeros((0, 4), np.float32) if lab[k] is None else np.asarray([lab[k]], np.float32)
+            for k in sorted(lab)]
 
 
 def read_video(path: Path) -> list[np.ndarray]:

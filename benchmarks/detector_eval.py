@@ -19,7 +19,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
 import sys
@@ -37,6 +36,7 @@ from pipelines.neighbours import Neighbours  # noqa: E402
 from pipelines.neighbours.detector import Detector, iou_matrix  # noqa: E402
 
 from app.formation import FormationRenderer, FormationSpec, truth_rows  # noqa: E402
+from app.neighbours_io import read_drone_labels  # noqa: E402
 
 DRONES = ROOT.parent / "shared" / "data" / "drones" / "svanstrom"
 YOLOX = ROOT.parent / "shared" / "data" / "models" / "yolox_nano" / "yolox_nano.onnx"
@@ -126,16 +126,6 @@ def eval_generated(det: Detector, quick: bool, step: int = 5) -> dict:
     return out
 
 
-def read_labels(path: Path) -> dict[int, list[float] | None]:
-    out = {}
-    with open(path, newline="") as f:
-        for r in csv.DictReader(f):
-            k = int(r["frame"])
-            out[k] = None if r["x"] == "" else [float(r["x"]) - 1, float(r["y"]) - 1,
-                                                 float(r["x"]) - 1 + float(r["w"]), float(r["y"]) - 1 + float(r["h"])]
-    return out
-
-
 def pr_at(records, thr_conf: float):
     """records: list of (scores, hit flags, n_truth) per frame -> tp, fp, fn."""
     tp = fp = n = 0
@@ -151,7 +141,7 @@ def eval_real(models: dict[str, tuple[Detector, list | None]], every: int, quick
     res = {m: {} for m in models}
     pooled = {m: [] for m in models}
     for v in HELDOUT:
-        labels = read_labels(DRONES / "labels" / f"{v}.csv")
+        labels = read_drone_labels(DRONES / "labels" / f"{v}.csv")
         cap = cv2.VideoCapture(str(DRONES / "videos" / f"{v}.mp4"))
         recs = {m: [] for m in models}
         i = -1

@@ -30,7 +30,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
 import math
@@ -51,6 +50,7 @@ from pipelines.neighbours.geometry import relative_position  # noqa: E402
 from pipelines.neighbours.tracking import make_tracker  # noqa: E402
 
 from app.formation import FormationRenderer, FormationScene, FormationSpec, truth_rows  # noqa: E402
+from app.neighbours_io import read_drone_labels  # noqa: E402
 
 UAV_LIKE = [4, 14, 33]            # COCO aeroplane, bird, kite
 
@@ -268,22 +268,12 @@ def id_switches(frames_dets, fps: float, kind: str, **over) -> dict:
 
 
 # -- 4. real videos ---------------------------------------------------------------------------------------
-def read_labels(path: Path) -> dict[int, list[float] | None]:
-    out = {}
-    with open(path, newline="") as f:
-        for r in csv.DictReader(f):
-            k = int(r["frame"])
-            out[k] = None if r["x"] == "" else [float(r["x"]) - 1, float(r["y"]) - 1,
-                                                 float(r["x"]) - 1 + float(r["w"]), float(r["y"]) - 1 + float(r["h"])]
-    return out
-
-
 def real_videos(drones: Path, yolox: Path, conf: float, quick: bool) -> dict:
     det = Detector(yolox, threads=2)
     res = {}
     videos = sorted((drones / "videos").glob("*.mp4"))
     for v in videos:
-        labels = read_labels(drones / "labels" / (v.stem + ".csv"))
+        labels = read_drone_labels(drones / "labels" / (v.stem + ".csv"))
         cap = cv2.VideoCapture(str(v))
         dets = []
         while True:
