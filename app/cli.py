@@ -27,9 +27,9 @@ def _parser() -> argparse.ArgumentParser:
     _inputs(rn, source=True)
     rn.add_argument("--csv", metavar="OUT", help="write one row per processed frame (per track for neighbours)")
     rn.add_argument("--rrd", metavar="OUT", help="record to a Rerun file")
-    rn.add_argument("--rrd-jpeg-quality", type=int, default=75, metavar="Q",
-                    help="JPEG quality of the frames in the recording (1-100, default 75)")
-    rn.add_argument("--rrd-image-every", type=int, default=1, metavar="N",
+    rn.add_argument("--rrd-jpeg-quality", type=int, metavar="Q",
+                    help="JPEG quality of the frames in the recording (1-100; default: the recorder's, 75)")
+    rn.add_argument("--rrd-image-every", type=int, metavar="N",
                     help="log the frame image every Nth frame only (overlays and metrics every frame)")
     rn.add_argument("--rrd-video", choices=["auto", "jpeg", "reference"], default="auto",
                     help="video sources: reference the video file when Rerun decodes its codec (auto), "
@@ -98,12 +98,10 @@ def cmd_run(a) -> int:
             from .record import Recorder
         except ImportError:
             raise UserError("--rrd: recording is not available in this build") from None
-        if not 1 <= a.rrd_jpeg_quality <= 100:
-            raise UserError(f"--rrd-jpeg-quality {a.rrd_jpeg_quality}: expected 1..100")
-        if a.rrd_image_every < 1:
-            raise UserError(f"--rrd-image-every {a.rrd_image_every}: expected an integer >= 1")
-        recorder = Recorder(sess, rrd_path, jpeg_quality=a.rrd_jpeg_quality, image_every=a.rrd_image_every,
-                            video=a.rrd_video)
+        # the recorder owns its defaults and checks the values (one-line errors)
+        opts = {k: v for k, v in (("jpeg_quality", a.rrd_jpeg_quality), ("image_every", a.rrd_image_every))
+                if v is not None}
+        recorder = Recorder(sess, rrd_path, video=a.rrd_video, **opts)
 
     tmp = None
     out = None

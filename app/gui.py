@@ -429,7 +429,8 @@ class ClientApp:
             self.g_download = gui.add_button("Download preset", icon=Icon.DOWNLOAD)
             self.g_preset_info = gui.add_markdown("")
         with gui.add_folder("Recording", order=90, expand_by_default=False):
-            self.g_rec_quality = gui.add_slider("JPEG quality", 10, 100, 1, 75,
+            from .record import DEFAULT_JPEG_QUALITY
+            self.g_rec_quality = gui.add_slider("JPEG quality", 10, 100, 1, DEFAULT_JPEG_QUALITY,
                                                 hint="quality of the frames in the recording")
             self.g_rec_every = gui.add_slider("Image every N frames", 1, 30, 1, 1,
                                               hint="log the frame image every Nth frame (overlays and metrics every frame)")
@@ -955,7 +956,7 @@ class ClientApp:
         self._nb_handles = []
         sess = self.sess
         cam = sess.camera.for_size(frame.image.shape[1], frame.image.shape[0])
-        h = getattr(res, "altitude_m", None) or sess.context().altitude_for(frame) or d.altitude or 40.0
+        h = getattr(res, "altitude_m", None) or pipelines.Context(altitude_m=sess.altitude).altitude_for(frame) or d.altitude or 40.0
         W, H = cam.width, cam.height
         fov_v = 2.0 * math.atan2(H / 2.0, cam.fy)
         small = cv2.resize(frame.image, (320, max(1, int(320 * H / W))), interpolation=cv2.INTER_AREA)

@@ -58,8 +58,15 @@ class Session:
         """The pipeline's context; file parameters (a runway reference image, ...) are loaded
         by app.loaders and passed in ``extra``."""
         from .loaders import load_file_params
-        extra = load_file_params(self.pipeline_cls.param_set(), self.params if params is None else params)
-        return Context(camera=self.camera, altitude_m=self.altitude, extra=extra)
+        params = self.params if params is None else params
+        ps = self.pipeline_cls.param_set()
+        # loaded once per set of file paths: the GUI makes a pipeline on every parameter change
+        key = tuple((p.name, params.get(p.name)) for p in ps.params if p.kind == "file")
+        cache = self.__dict__.setdefault("_extra_cache", {})
+        if key not in cache:
+            cache.clear()
+            cache[key] = load_file_params(ps, params)
+        return Context(camera=self.camera, altitude_m=self.altitude, extra=dict(cache[key]))
 
     def make_pipeline(self, params: dict[str, Any] | None = None) -> Pipeline:
         params = dict(self.params if params is None else params)
