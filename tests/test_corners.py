@@ -8,7 +8,7 @@ import pytest
 import pipelines
 from pipelines.base import Context, Frame, Telemetry
 from pipelines.camera import CameraModel, level_from_camera
-from pipelines.groundspeed.corners import _lsq_similarity
+from pipelines.groundspeed.common import lsq_similarity as _lsq_similarity
 
 W, H = 640, 360
 

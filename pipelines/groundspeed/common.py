@@ -73,3 +73,17 @@ def quality_0_255(valid: int, total: int) -> int:
     if total <= 0:
         return 0
     return int(round(255.0 * min(1.0, valid / total)))
+
+
+def lsq_similarity(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Least-squares similarity b ~ [[p, -q], [q, p]] a + t (rotation + uniform scale), as a 2x3 matrix."""
+    ma, mb = a.mean(0), b.mean(0)
+    a0, b0 = a - ma, b - mb
+    den = float((a0 * a0).sum())
+    if den <= 0.0:
+        pp, qq = 1.0, 0.0
+    else:
+        pp = float((a0 * b0).sum()) / den
+        qq = float((a0[:, 0] * b0[:, 1] - a0[:, 1] * b0[:, 0]).sum()) / den
+    R = np.array([[pp, -qq], [qq, pp]])
+    return np.column_stack((R, mb - R @ ma))

@@ -41,7 +41,7 @@ import numpy as np
 from ..base import Frame, Pipeline, StageTimer, register
 from ..camera import CameraModel, level_from_camera
 from ..params import Param
-from .common import GroundSpeedResult, quality_0_255, velocity_from_translation
+from .common import GroundSpeedResult, lsq_similarity as _lsq_similarity, quality_0_255, velocity_from_translation
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -467,18 +467,3 @@ def ransac_rigid(a: np.ndarray, b: np.ndarray, tol: float, *, rotation: bool = T
         if mask.sum() < k + 1:
             return None, mask
     return M, mask
-
-
-def _lsq_similarity(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Least-squares similarity b ~ s R a + t (Umeyama without reflection), as a 2x3 matrix."""
-    a = np.asarray(a, np.float64)
-    b = np.asarray(b, np.float64)
-    ma, mb = a.mean(0), b.mean(0)
-    A, B = a - ma, b - mb
-    # closed form for 2-D similarity: [c -s; s c]
-    den = (A * A).sum()
-    c = ((A * B).sum()) / den
-    sn = (A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0]).sum() / den
-    M = np.array([[c, -sn, 0.0], [sn, c, 0.0]])
-    M[:, 2] = mb - M[:, :2] @ ma
-    return M

@@ -87,7 +87,7 @@ import numpy as np
 from ..base import Context, Frame, Pipeline, StageTimer, register
 from ..camera import CameraModel, level_from_camera
 from ..params import Param
-from .common import GroundSpeedResult, quality_0_255, velocity_from_translation
+from .common import GroundSpeedResult, lsq_similarity as _lsq_similarity, quality_0_255, velocity_from_translation
 
 HIST_METHODS = ("correl", "chisqr", "intersect", "bhattacharyya", "hellinger")
 _CV_METHOD = {"correl": cv2.HISTCMP_CORREL, "chisqr": cv2.HISTCMP_CHISQR_ALT,
@@ -552,17 +552,3 @@ def _refit(u0: np.ndarray, u1: np.ndarray, inl: np.ndarray, tol: float) -> tuple
     if inl.sum() < 2:
         return None, inl
     return _lsq_similarity(u0[inl], u1[inl]), inl
-
-
-def _lsq_similarity(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Least-squares similarity b = [[p, -q], [q, p]] a + t (2x3)."""
-    ma, mb = a.mean(0), b.mean(0)
-    a0, b0 = a - ma, b - mb
-    den = float((a0 * a0).sum())
-    if den <= 0.0:
-        pp, qq = 1.0, 0.0
-    else:
-        pp = float((a0 * b0).sum()) / den
-        qq = float((a0[:, 0] * b0[:, 1] - a0[:, 1] * b0[:, 0]).sum()) / den
-    R = np.array([[pp, -qq], [qq, pp]])
-    return np.column_stack((R, mb - R @ ma))
