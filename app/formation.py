@@ -97,6 +97,7 @@ class FormationSpec:
     arm_m: float = 0.45                  # motor-to-motor diagonal D (F450: 0.45 m)
     prop_radius_m: float = 0.127         # 10-inch rotors
     frame_type: str = "mixed"            # x | plus | mixed
+    guard: str = "none"                  # none | ring: a circular guard ring around the rotors (seeds/002 §4.3)
     yaw_spread_deg: float = 180.0        # neighbour yaw = heading + U(-spread, spread)
     tilt_deg: float = 8.0                # neighbour roll/pitch wobble
     # image
@@ -128,7 +129,10 @@ class FormationSpec:
 
     @property
     def object_width_m(self) -> float:
-        """The nominal width L: tip-to-tip span D + 2 r."""
+        """The nominal width L: tip-to-tip span D + 2 r of the open airframe; with ``guard="ring"``
+        the ring's outer diameter (which hides every other part's extent)."""
+        if self.guard == "ring":
+            return 2.0 * ring_radius(self.arm_m, self.prop_radius_m)
         return self.arm_m + 2.0 * self.prop_radius_m
 
     def validate(self) -> None:
@@ -144,6 +148,8 @@ class FormationSpec:
             raise bad(f"background={self.background!r}: expected sky, terrain or mixed")
         if self.frame_type not in ("x", "plus", "mixed"):
             raise bad(f"frame_type={self.frame_type!r}: expected x, plus or mixed")
+        if self.guard not in ("none", "ring"):
+            raise bad(f"guard={self.guard!r}: expected none or ring")
         if not (0 < self.range_m[0] <= self.range_m[1]):
             raise bad(f"range_m={self.range_m}: expected 0 < near <= far")
         if self.n_drones < 0 or self.blur_subframes < 1:
@@ -209,6 +215,14 @@ def _circle(centre, radius, n=40, z_axis=np.array([0.0, 0.0, 1.0])) -> np.ndarra
     return np.column_stack((np.cos(a) * radius, np.sin(a) * radius, np.zeros(n))) + np.asarray(centre, np.float64)
 
 
+RING_SEGMENTS = 48
+
+
+def ring_radius(D: float, r: float) -> float:
+    """Outer radius of the guard ring: just outside the rotor tips (D / 2 + r + 0.03 D)."""
+    return D / 2.0 + r + 0.03 * D
+
+
 _PALETTE = [(30, 30, 32), (225, 225, 225), (40, 40, 200), (40, 190, 230), (120, 120, 124), (170, 90, 30),
             (30, 120, 235), (60, 140, 60), (200, 200, 90)]
 
@@ -223,6 +237,7 @@ class Airframe:
     canopy: tuple
     props: tuple
     prop_alpha: float
+    guard: str = "none"
     parts: list = field(default_factory=list)
 
     def build(self) -> "Airframe":
@@ -243,6 +258,16 @@ class Airframe:
         for sy in (-1, 1):
             P.append(Part("box", _box((0, sy * 0.11 * D, -0.12 * D), (0.012 * D, 0.012 * D, 0.075 * D)), self.arms))
             P.append(Part("box", _box((0, sy * 0.11 * D, -0.2 * D), (0.19 * D, 0.014 * D, 0.012 * D)), self.arms))
+        if self.guard == "ring":
+            # the round airframe of seeds/002 §4.3 ("relatively round shape": the box width hardly
+            # depends on the yaw): a ring of RING_SEGMENTS straight segments whose outer faces touch
+            # the circle of radius R (corners at R / cos(pi / n): the extent varies by 0.2 % with yaw)
+            R, t, hz = ring_radius(D, r), 0.012 * D, 0.02 * D
+            half_len = R * math.tan(math.pi / RING_SEGMENTS)
+            for k in range(RING_SEGMENTS):
+                a = 2 * math.pi * k / RING_SEGMENTS
+                Rk = _rz(a)
+                P.append(Part("box", _box(Rk @ np.array([R - t, 0.0, 0.085 * D]), (t, half_len, hz), Rk), self.arms))
         self.parts = P
         return self
 
@@ -258,7 +283,7 @@ def random_airframe(spec: FormationSpec, rng: np.random.Generator) -> Airframe:
     dark = rng.random() < 0.6
     props = (28, 28, 30) if dark else (200, 200, 205)
     return Airframe(spec.arm_m, spec.prop_radius_m, ft, body, arms, canopy, props,
-                    float(rng.uniform(0.35, 0.6))).build()
+                    float(rng.uniform(0.35, 0.6)), spec.guard).build()
 
 
 # -- scene motion ------------------------------------------------------------------------------------------

@@ -623,7 +623,9 @@ class Recorder:
             raise UserError(f"arrow_seconds = {arrow_seconds!r}: expected a number > 0")
         rr = _rr()
         self.session = session
-        self.params = dict(session.params if params is None else params)
+        from .session import with_default_files
+        # what the pipeline runs with, the app's default files included (e.g. the default detector)
+        self.params = with_default_files(session.pipeline_name, dict(session.params if params is None else params))
         self.jpeg_quality = int(jpeg_quality)
         self.image_every = int(image_every)
         self.arrow_seconds = float(arrow_seconds)

@@ -25,6 +25,24 @@ DEFAULT_SAMPLE = "nadir"
 FILE_OPTIONS = {"reference": "--reference", "runway": "--runway", "model": "--model"}
 
 
+#: Files the app supplies when a pipeline's file parameter is left empty: pipelines/ knows no paths
+#: (DESIGN.md: no file formats there). ``neighbours`` runs the project's own detector, trained by
+#: app/train_detector.py and shipped in samples/ (issue 7); ``--model`` / a preset override it.
+DEFAULT_FILES: dict[tuple[str, str], Path] = {
+    ("neighbours", "model"): Path(__file__).resolve().parent.parent / "samples" / "uav_detector.onnx",
+}
+
+
+def with_default_files(pipeline_name: str, params: dict[str, Any]) -> dict[str, Any]:
+    """``params`` with the app's default files filled in where the parameter is empty and the
+    file exists (a missing default leaves it empty: the pipeline then says what to pass)."""
+    out = dict(params)
+    for (name, key), path in DEFAULT_FILES.items():
+        if name == pipeline_name and not out.get(key) and path.is_file():
+            out[key] = str(path)
+    return out
+
+
 @dataclass
 class Inputs:
     source: str | None = None
@@ -69,7 +87,7 @@ class Session:
         return Context(camera=self.camera, altitude_m=self.altitude, extra=dict(cache[key]))
 
     def make_pipeline(self, params: dict[str, Any] | None = None) -> Pipeline:
-        params = dict(self.params if params is None else params)
+        params = with_default_files(self.pipeline_name, dict(self.params if params is None else params))
         try:
             return self.pipeline_cls(params, self.context(params))
         except (ParamError, InputError) as e:

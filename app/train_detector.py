@@ -180,7 +180,8 @@ def real_set(videos=TRAIN_VIDEOS, every: int = 2, data_dir: Path = DRONES_DIR):
     return imgs, boxes
 
 
-def augment(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def augment(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator,
+            min_wh: tuple[float, float] = (1.5, 1.0)) -> tuple[np.ndarray, np.ndarray]:
     H, W = img.shape[:2]
     s = float(np.exp(rng.uniform(math.log(0.6), math.log(1.5))))
     tx = rng.uniform(-0.25, 0.25) * W + (1 - s) * W / 2
@@ -198,7 +199,7 @@ def augment(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator) -> tup
         b[:, [0, 2]] = b[:, [0, 2]].clip(0, W)
         b[:, [1, 3]] = b[:, [1, 3]].clip(0, H)
         wh = b[:, 2:] - b[:, :2]
-        b = b[(wh[:, 0] >= 2.5) & (wh[:, 1] >= 2.0)]
+        b = b[(wh[:, 0] >= min_wh[0]) & (wh[:, 1] >= min_wh[1])]
     x = out.astype(np.float32)
     if rng.random() < 0.3:
         k = float(rng.uniform(0.4, 1.3))
@@ -214,7 +215,8 @@ def augment(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator) -> tup
     return np.clip(x, 0, 255).astype(np.uint8), b
 
 
-def crop(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, cw: int, ch: int, p_target: float = 0.8):
+def crop(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, cw: int, ch: int, p_target: float = 0.8,
+         min_wh: tuple[float, float] = (1.5, 1.0)):
     """A cw x ch training crop (origin on the stride grid), around a target with probability p_target."""
     H, W = img.shape[:2]
     if len(boxes) and rng.random() < p_target:
@@ -232,7 +234,7 @@ def crop(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, cw: int, 
         b[:, [1, 3]] = (b[:, [1, 3]] - y0).clip(0, ch)
         full = boxes[:, 2:] - boxes[:, :2]
         wh = b[:, 2:] - b[:, :2]
-        keep = (wh[:, 0] >= 2.5) & (wh[:, 1] >= 2.0) & (wh[:, 0] * wh[:, 1] >= 0.4 * full[:, 0] * full[:, 1])
+        keep = (wh[:, 0] >= min_wh[0]) & (wh[:, 1] >= min_wh[1]) & (wh[:, 0] * wh[:, 1] >= 0.4 * full[:, 0] * full[:, 1])
         b = b[keep]
     return out, b
 
@@ -391,6 +393,9 @@ def main(argv=None) -> int:
     ap.add_argument("--crop", type=int, nargs=2, default=(192, 160), metavar=("W", "H"),
                     help="training crop (multiples of 32; the export takes the full 320x256)")
     ap.add_argument("--target-crop", type=float, default=0.8, help="share of crops centred near a target")
+    ap.add_argument("--min-box", type=float, nargs=2, default=(1.5, 1.0), metavar=("W", "H"),
+                    help="smallest labelled box kept after augmentation/cropping, in input pixels (smaller ones "
+                         "are dropped from the targets); small enough that far, flat drones are learned")
     a = ap.parse_args(argv)
     t0 = time.time()
     deadline = t0 + a.minutes * 60
@@ -443,8 +448,8 @@ def main(argv=None) -> int:
             else:
                 j = int(rng.integers(len(g_imgs)))
                 img, bx = g_imgs[j], g_boxes[j]
-            im, b = augment(img, bx, rng)
-            im, b = crop(im, b, rng, a.crop[0], a.crop[1], a.target_crop)
+            im, b = augment(img, bx, rng, a.min_box)
+            im, b = crop(im, b, rng, a.crop[0], a.crop[1], a.target_crop, a.min_box)
             hm, reg, wt = targets(b, a.crop[1] // STRIDE, a.crop[0] // STRIDE)
             xs.append(im.transpose(2, 0, 1))
             hms.append(hm)
@@ -471,7 +476,7 @@ def main(argv=None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     note = (f"uavtune tiny UAV detector: python -m app.train_detector --seed {a.seed} --steps {a.steps} "
             f"--scenes {a.scenes} --frames {a.frames} --real {a.real} --batch {a.batch} --lr {a.lr} "
-            f"--crop {a.crop[0]} {a.crop[1]}; "
+            f"--crop {a.crop[0]} {a.crop[1]} --min-box {a.min_box[0]:g} {a.min_box[1]:g}; "
             f"trained {done} steps in {(time.time() - t0) / 60:.1f} min; torch {torch.__version__}")
     export_onnx(net, Export, out, note)
     log(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB); {note}")

@@ -6,13 +6,19 @@
    localisation, follower), for FastestDet and YOLOX-nano at 1 and 2 onnxruntime threads, through
    the whole pipeline on a real 640x512 video (V_DRONE_001). Medians over frames after a warm-up.
    These machines are shared: compare numbers within one run.
-2. Ranging on generated formation scenes (app/formation.py, exact truth): with truth boxes, for
-   both ranging methods (``seed`` d = f L / l, ``angular``) and two widths L (the true apparent
-   width of the model at that pose, and the airframe's nominal tip-to-tip width D + 2 r that a user
-   would set); range error |d / d_true - 1| and direction error (angle between the estimated and the
-   true position). Only neighbours wholly in the image and not overlapped by a nearer one count.
-   Then with detections (YOLOX-nano and FastestDet, classes aeroplane/bird/kite, matched to truth
-   at IoU >= 0.3): recall and the same errors with the nominal width.
+2. Ranging on generated formation scenes (app/formation.py, exact truth), for two airframes: the
+   round one seeds/002 §4.3 assumes ("our UAVs have relatively round shape, their orientation has
+   minimal influence on the width of their bounding boxes": a quadcopter inside a guard ring,
+   ``guard="ring"``) and an open X / + quadcopter whose box width changes by about +-10 % with its
+   yaw (the neighbours' yaw is random over +-180 deg). With truth boxes, for both ranging methods
+   (``seed`` d = f L / l, ``angular``) and three widths L (the true apparent width of the model at
+   that pose; the nominal width a user would set: the ring's diameter, or the open frame's
+   tip-to-tip span D + 2 r; a calibrated L, the median apparent width over random poses from a
+   separate scene); range error |d / d_true - 1| and direction error (angle between the estimated
+   and the true position). Only neighbours wholly in the image and not overlapped by a nearer one
+   count. Then with detections (the project's own detector, samples/uav_detector.onnx, and
+   YOLOX-nano / FastestDet with classes aeroplane/bird/kite; matched to truth at IoU >= 0.3):
+   recall and the same errors with the calibrated width.
 3. ID switches of both trackers (``seed`` §4.2 and ``kalman``) on the generated scenes, fed (a) a
    simulated detector (truth boxes with jitter, misses, low-score stretches, duplicates and false
    positives; seeded) and (b) YOLOX-nano's detections. Tracks are matched to truth per frame
@@ -140,6 +146,8 @@ def calibrated_width(spec: FormationSpec) -> float:
 
 
 WIDTHS = ("true width", "nominal width", "calibrated width")
+#: the two airframes of section 2 (FormationSpec.guard)
+AIRFRAMES = {"round (guard ring, the seed's premise)": "ring", "open X / + frame": "none"}
 
 
 def ranging_truth(specs: dict[str, FormationSpec], L_cal: float) -> dict:
@@ -163,15 +171,15 @@ def ranging_truth(specs: dict[str, FormationSpec], L_cal: float) -> dict:
     return res
 
 
-def render_and_detect(specs, detectors: dict[str, Detector]):
-    """Per scene: truth rows per frame and each detector's detections (classes UAV_LIKE, conf 0.1)."""
+def render_and_detect(specs, detectors: dict[str, tuple[Detector, list | None]]):
+    """Per scene: truth rows per frame and each detector's detections (its classes, conf 0.1)."""
     out = {}
     for sname, spec in specs.items():
         r = FormationRenderer(spec)
         frames = []
         for i in range(spec.n_frames):
             fr, rows = r.frame(i)
-            dets = {m: d.detect(fr.image, confidence=0.1, classes=UAV_LIKE, nms_iou=0.45) for m, d in detectors.items()}
+            dets = {m: d.detect(fr.image, confidence=0.1, classes=cls, nms_iou=0.45) for m, (d, cls) in detectors.items()}
             frames.append((rows, dets))
         out[sname] = (spec, r.camera, frames)
     return out
@@ -333,54 +341,70 @@ def main(argv=None) -> int:
 
     specs = scenes(a.quick)
     print("\n## 2. ranging on generated scenes\n")
-    L_cal = calibrated_width(next(iter(specs.values())))
-    L_nom = next(iter(specs.values())).object_width_m
     print("With truth boxes (neighbours wholly in view, not overlapped). Median range error (p90) for "
           "d = f L / l (seed) and the angular width (angular), with L = the true apparent width at that pose, "
-          f"the nominal tip-to-tip width D + 2 r = {L_nom:.3f} m, and a calibrated L = {L_cal:.3f} m (the "
+          "the nominal width (ring: its diameter; open frame: tip-to-tip D + 2 r), and a calibrated L (the "
           "median apparent width of this airframe over random poses, from a separate scene); direction error "
-          "of the angular method:\n")
-    report["widths_m"] = {"nominal": L_nom, "calibrated": L_cal}
-    rt = ranging_truth(specs, L_cal)
-    report["ranging_truth"] = {s: {f"{k[0]}/{k[1]}": {"median_range_pct": med(v["range"]), "p90_range_pct": pct(v["range"], 90),
-                                                     "median_dir_deg": med(v["dir"]), "n": len(v["range"])}
-                                   for k, v in acc.items()} for s, acc in rt.items()}
-    KEYS = [(m, w) for w in WIDTHS for m in ("seed", "angular")]
-    print("| scene | n | " + " | ".join(f"{m}, {w.split()[0]} L" for m, w in KEYS) + " | direction (median / p90) |")
-    print("|---|---|" + "---|" * len(KEYS) + "---|")
-    allacc: dict = {}
-    for s, acc in rt.items():
-        cells = []
-        for key in KEYS:
-            v = acc[key]["range"]
-            allacc.setdefault(key, []).extend(v)
-            cells.append(f"{med(v):.2f} % (p90 {pct(v, 90):.1f})")
-        d = acc[("angular", "true width")]["dir"]
-        allacc.setdefault("dir", []).extend(d)
-        print(f"| {s} | {len(acc[('seed', 'true width')]['range'])} | " + " | ".join(cells) + f" | {med(d):.3f} / {pct(d, 90):.3f} deg |")
-    cells = [f"{med(allacc[k]):.2f} % (p90 {pct(allacc[k], 90):.1f})" for k in KEYS]
-    print(f"| **all** | {len(allacc['dir'])} | " + " | ".join(cells) + f" | {med(allacc['dir']):.3f} / {pct(allacc['dir'], 90):.3f} deg |")
-    report["ranging_truth_all"] = {f"{k[0]}/{k[1]}": med(v) for k, v in allacc.items() if k != "dir"}
-    report["direction_truth_all_deg"] = med(allacc["dir"])
+          "of the angular method.")
+    report["widths_m"], report["ranging_truth"], report["ranging_truth_all"] = {}, {}, {}
+    report["direction_truth_all_deg"] = {}
+    L_cals = {}
+    for airframe, guard in AIRFRAMES.items():
+        af_specs = {k: dataclasses.replace(v, guard=guard) for k, v in specs.items()}
+        L_cal = L_cals[airframe] = calibrated_width(next(iter(af_specs.values())))
+        L_nom = next(iter(af_specs.values())).object_width_m
+        print(f"\n### {airframe}: nominal L = {L_nom:.3f} m, calibrated L = {L_cal:.3f} m\n")
+        report["widths_m"][airframe] = {"nominal": L_nom, "calibrated": L_cal}
+        rt = ranging_truth(af_specs, L_cal)
+        report["ranging_truth"][airframe] = {
+            s: {f"{k[0]}/{k[1]}": {"median_range_pct": med(v["range"]), "p90_range_pct": pct(v["range"], 90),
+                                   "median_dir_deg": med(v["dir"]), "n": len(v["range"])} for k, v in acc.items()}
+            for s, acc in rt.items()}
+        KEYS = [(m, w) for w in WIDTHS for m in ("seed", "angular")]
+        print("| scene | n | " + " | ".join(f"{m}, {w.split()[0]} L" for m, w in KEYS) + " | direction (median / p90) |")
+        print("|---|---|" + "---|" * len(KEYS) + "---|")
+        allacc: dict = {}
+        for s, acc in rt.items():
+            cells = []
+            for key in KEYS:
+                v = acc[key]["range"]
+                allacc.setdefault(key, []).extend(v)
+                cells.append(f"{med(v):.2f} % (p90 {pct(v, 90):.1f})")
+            d = acc[("angular", "true width")]["dir"]
+            allacc.setdefault("dir", []).extend(d)
+            print(f"| {s} | {len(acc[('seed', 'true width')]['range'])} | " + " | ".join(cells) + f" | {med(d):.3f} / {pct(d, 90):.3f} deg |")
+        cells = [f"{med(allacc[k]):.2f} % (p90 {pct(allacc[k], 90):.1f})" for k in KEYS]
+        print(f"| **all** | {len(allacc['dir'])} | " + " | ".join(cells) + f" | {med(allacc['dir']):.3f} / {pct(allacc['dir'], 90):.3f} deg |")
+        report["ranging_truth_all"][airframe] = {f"{k[0]}/{k[1]}": med(v) for k, v in allacc.items() if k != "dir"}
+        report["direction_truth_all_deg"][airframe] = med(allacc["dir"])
 
     rendered = None
+    dets: dict = {}
+    own = ROOT / "samples" / "uav_detector.onnx"
+    if own.is_file():
+        dets["uav_detector (own)"] = (Detector(own, threads=2), None)
     if have_models:
-        print(f"\nWith detections (classes 4,14,33 = aeroplane, bird, kite; confidence 0.3; matched at IoU >= 0.3; "
-              f"angular, calibrated L = {L_cal:.3f} m):\n")
-        dets = {m: Detector(p, threads=2) for m, p in models.items()}
-        t0 = time.perf_counter()
-        rendered = render_and_detect(specs, dets)
-        rd = ranging_detections(rendered, L_cal)
+        dets.update({m: (Detector(p, threads=2), UAV_LIKE) for m, p in models.items()})
+    if dets:
+        print("\nWith detections (own detector: its one class; COCO models: classes 4,14,33 = aeroplane, bird, kite; "
+              "confidence 0.3; matched at IoU >= 0.3; angular, the calibrated L):\n")
         report["ranging_detections"] = {}
-        print("| detector | truth boxes | recall | detections | median range error | signed (median) | direction median |")
-        print("|---|---|---|---|---|---|---|")
-        for m, v in rd.items():
-            rec = 100.0 * v["hit"] / max(v["truth"], 1)
-            report["ranging_detections"][m] = {"recall_pct": rec, "median_range_pct": med(v["range"]),
-                                               "median_signed_pct": med(v["signed"]), "median_dir_deg": med(v["dir"]),
-                                               "matched": v["hit"], "truth": v["truth"], "detections": v["det"]}
-            print(f"| {m} | {v['truth']} | {rec:.1f} % | {v['det']} | {med(v['range']):.1f} % | {med(v['signed']):+.1f} % | "
-                  f"{med(v['dir']):.2f} deg |")
+        print("| airframe | detector | truth boxes | recall | detections | median range error | signed (median) | direction median |")
+        print("|---|---|---|---|---|---|---|---|")
+        t0 = time.perf_counter()
+        for airframe, guard in AIRFRAMES.items():
+            af_specs = {k: dataclasses.replace(v, guard=guard) for k, v in specs.items()}
+            rend = render_and_detect(af_specs, dets)
+            if guard == "none":
+                rendered = rend                  # the ID-switch section uses the open airframe
+            rd = ranging_detections(rend, L_cals[airframe])
+            for m, v in rd.items():
+                rec = 100.0 * v["hit"] / max(v["truth"], 1)
+                report["ranging_detections"][f"{airframe}/{m}"] = {
+                    "recall_pct": rec, "median_range_pct": med(v["range"]), "median_signed_pct": med(v["signed"]),
+                    "median_dir_deg": med(v["dir"]), "matched": v["hit"], "truth": v["truth"], "detections": v["det"]}
+                print(f"| {airframe} | {m} | {v['truth']} | {rec:.1f} % | {v['det']} | {med(v['range']):.1f} % | "
+                      f"{med(v['signed']):+.1f} % | {med(v['dir']):.2f} deg |")
         print(f"\n(rendering and detection: {time.perf_counter() - t0:.0f} s)")
 
     tp = TRACK_PARAMS
@@ -396,7 +420,9 @@ def main(argv=None) -> int:
         truth = [truth_rows(sc, i) for i in range(spec.n_frames)]
         sources = {"simulated": [(rows, simulated_detections(rows, rng)) for rows in truth]}
         if rendered is not None:
-            sources["YOLOX-nano"] = [(rows, d["YOLOX-nano"]) for rows, d in rendered[sname][2]]
+            for m in ("YOLOX-nano", "uav_detector (own)"):
+                if m in rendered[sname][2][0][1]:
+                    sources[m] = [(rows, d[m]) for rows, d in rendered[sname][2]]
         for src, fd in sources.items():
             for kind in ("seed", "kalman"):
                 r = id_switches(fd, spec.fps, kind)

@@ -21,7 +21,7 @@ sys.path.insert(0, str(ROOT))
 
 from pipelines.neighbours import Neighbours  # noqa: E402
 from pipelines.neighbours.detector import Detector, iou_matrix  # noqa: E402
-from pipelines.neighbours.pipeline import DEFAULT_MODEL  # noqa: E402
+from app.session import DEFAULT_FILES, Inputs, build_session  # noqa: E402
 
 MODEL = ROOT / "samples" / "uav_detector.onnx"
 
@@ -42,10 +42,14 @@ def test_shipped_model_is_small_and_loads_without_sidecar(det):
     assert det.pre.channels == "bgr" and det.pre.resize == "letterbox"
 
 
-def test_pipeline_uses_it_by_default():
-    assert Path(DEFAULT_MODEL) == MODEL
-    p = Neighbours({})
+def test_app_uses_it_by_default():
+    # the app (not pipelines/) supplies the default; the pipeline alone asks for a model
+    assert DEFAULT_FILES[("neighbours", "model")] == MODEL
+    p = build_session(Inputs(source="sample:formation")).make_pipeline()
     assert p.detector is not None and Path(p.detector.path) == MODEL
+    from pipelines.base import InputError
+    with pytest.raises(InputError, match="--model"):
+        Neighbours({})
 
 
 def _frames():

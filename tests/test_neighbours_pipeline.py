@@ -57,8 +57,8 @@ def test_registered_with_its_parameters():
 def test_no_model_is_a_clear_error(tmp_path, capsys, monkeypatch):
     # the shipped default model (samples/uav_detector.onnx) is used when no model is given;
     # without it, a one-line error says what to pass
-    import pipelines.neighbours.pipeline as npl
-    monkeypatch.setattr(npl, "DEFAULT_MODEL", str(tmp_path / "missing.onnx"))
+    import app.session as sess
+    monkeypatch.setitem(sess.DEFAULT_FILES, ("neighbours", "model"), tmp_path / "missing.onnx")
     with pytest.raises(InputError) as e:
         Neighbours({})
     assert str(e.value) == NO_MODEL and "\n" not in NO_MODEL and "--model" in NO_MODEL
@@ -174,6 +174,34 @@ def test_formation_truth_against_independent_geometry():
     assert np.median(angs) < 0.3
 
 
+def test_round_airframe_ranges_with_its_nominal_width_open_frames_do_not():
+    """seeds/002 §4.3 relies on a "relatively round" UAV whose box width hardly depends on its yaw.
+    With the guard ring, the nominal width (the ring's diameter, a fixed number) ranges truth boxes
+    to < 1 % at any yaw; the open X/+ frame's apparent width varies with yaw (the +-10 % that limits
+    fixed-width ranging for it), and the ring's diameter is the geometry's, not fitted."""
+    from app.formation import ring_radius
+    ring = dataclasses.replace(TINY, n_frames=40, guard="ring", yaw_spread_deg=180.0, seed=11)
+    assert ring.object_width_m == pytest.approx(2 * ring_radius(ring.arm_m, ring.prop_radius_m))
+    assert ring.object_width_m > ring.arm_m + 2 * ring.prop_radius_m       # it encloses the rotors
+    errs, widths = [], {"ring": [], "none": []}
+    for guard in ("ring", "none"):
+        spec = dataclasses.replace(ring, guard=guard)
+        r = FormationRenderer(spec)
+        for i in range(0, 40, 2):
+            for row in truth_rows(r.scene, i):
+                widths[guard].append(row["width_m"] / spec.object_width_m)
+                if guard == "ring" and row["in_frame"] and row["occluded"] <= 0:
+                    rp = relative_position(r.camera, row["u_px"], row["v_px"], row["w_px"], spec.object_width_m,
+                                           ranging="angular")
+                    errs.append(abs(rp.range_m / row["range_m"] - 1))
+    assert len(errs) >= 20 and np.median(errs) < 0.01 and max(errs) < 0.03
+    ring_w, open_w = np.array(widths["ring"]), np.array(widths["none"])
+    assert ring_w.min() > 0.97 and ring_w.max() < 1.01                   # tilt <= 8 deg: cos 8 = 0.990
+    assert open_w.max() / open_w.min() > 1.1                             # the open frame's width follows its yaw
+    with pytest.raises(ValueError, match="guard"):
+        FormationSpec(guard="cage").validate()
+
+
 def test_formation_renders_boxes_where_the_truth_says(tmp_path):
     spec = dataclasses.replace(TINY, noise_sigma=0.0, blur_exposure=0.0, n_drones=2, range_m=(5.0, 6.0))
     r = FormationRenderer(spec)
@@ -269,8 +297,8 @@ def test_bundled_formation_sample():
 
 
 def test_shipped_default_model_is_used_without_model(tmp_path):
-    import pipelines.neighbours.pipeline as npl
-    if not os.path.isfile(npl.DEFAULT_MODEL):
+    import app.session as sess
+    if not sess.DEFAULT_FILES[("neighbours", "model")].is_file():
         pytest.skip("the shipped model samples/uav_detector.onnx is missing")
     out = tmp_path / "n.csv"
     assert main(["run", "sample:formation", "--csv", str(out), "--quiet"]) == 0

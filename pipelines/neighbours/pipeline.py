@@ -43,8 +43,6 @@ from .follower import Follower, FollowerCommand, image_offset
 from .geometry import relative_position
 from .tracking import make_tracker
 
-DEFAULT_MODEL = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
-                             "samples", "uav_detector.onnx")
 NO_MODEL = "no model: pass --model F.onnx (a YOLO-family ONNX detector; e.g. YOLOX-nano with --set classes=4)"
 
 
@@ -225,14 +223,11 @@ class Neighbours(Pipeline):
             self.detector.check_classes(self._classes)
             self._injected = None
         else:
+            # the app supplies its default model as ``model`` (app/session.DEFAULT_FILES): the
+            # pipeline itself knows no file paths
             inj = (self.context.extra or {}).get("detector")
             if inj is None:
-                if not os.path.isfile(DEFAULT_MODEL):
-                    raise InputError(NO_MODEL)
-                self.detector = load_detector(DEFAULT_MODEL, int(p["threads"]), int(p["input_size"]))
-                self.detector.check_classes(self._classes)
-                self._injected = None
-                return
+                raise InputError(NO_MODEL)
             self.detector = None
             self._injected = inj
 
