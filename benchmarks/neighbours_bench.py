@@ -21,7 +21,7 @@
    recall and the same errors with the calibrated width.
 3. ID switches of both trackers (``seed`` §4.2 and ``kalman``) on the generated scenes, fed (a) a
    simulated detector (truth boxes with jitter, misses, low-score stretches, duplicates and false
-   positives; seeded) and (b) YOLOX-nano's detections. Tracks are matched to truth per frame
+   positives; seeded) and (b) the detections of YOLOX-nano and of the project's own detector (open airframe). Tracks are matched to truth per frame
    (Hungarian, IoU >= 0.3); an ID switch is a truth neighbour matched to another track id than the
    last time it was matched (CLEAR-MOT). Also: coverage (truth boxes matched by a track) and false
    track-frames (tracks matched to nothing).

@@ -4,9 +4,9 @@
     .venv/bin/python benchmarks/record_bench.py --quick    # ~1 min, shorter runs
 
 1. Overhead at 960x540: ``uavtune run SOURCE --csv`` with and without ``--rrd`` (in-process, via
-   app.cli.main), interleaved, ``--repeats`` runs each (default 3); median wall time, their ratio,
+   app.cli.main), interleaved, ``--repeats`` runs each (default 5); median wall time, their ratio,
    and the ratio of process CPU time (all threads), which is less sensitive to other load on the
-   machine. SOURCE is the bundled ``sample:nadir`` when present, else a synthetic 960x540 flight.
+   machine. SOURCE is the bundled nadir sample's flight made 20 s long (see ``_source_960``).
 2. Size: KB per frame of the recording (file size / frames) and of its JPEG frames, at JPEG
    quality 75, with every frame and with ``image_every=5``. For reference, the JPEG size at
    quality 75 of real aerial photos (../shared/data/aerial/brighton_beach, resized to 960x540)
@@ -41,17 +41,25 @@ from app.cli import main as cli_main  # noqa: E402
 
 
 def _source_960(work: Path, quick: bool) -> tuple[list[str], str]:
-    """CLI arguments for a 960x540 source, and its description."""
-    if (ROOT / "samples" / "nadir" / "sample.json").is_file():
-        return ["sample:nadir"], "sample:nadir (960x540, 150 frames, groundspeed.corners)"
+    """CLI arguments for a 960x540 source, and its description: the bundled nadir sample's own
+    flight (samples/nadir/flight.json: texture, blur, noise, yaw and climb) made 600 frames = 20 s
+    long (300 with --quick), rendered into the work folder once. The 5 s sample itself runs in
+    about a second, where start-up and the machine's noise weigh as much as the recording."""
     from app.synth import FlightSpec, write_flight
-    d = work / "flight960"
-    n = 90 if quick else 150
+    n = 300 if quick else 600
+    d = work / f"nadir960_{n}"
     if not (d / "flight.mp4").is_file():
-        write_flight(FlightSpec(width=960, height=540, n_frames=n, speed_mps=8.0, course_deg=30.0,
-                                noise_sigma=2.0, seed=7), d)
+        spec_file = ROOT / "samples" / "nadir" / "flight.json"
+        if spec_file.is_file():
+            raw = json.loads(spec_file.read_text())
+            spec = FlightSpec(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in raw.items()})
+        else:
+            spec = FlightSpec(width=960, height=540, speed_mps=8.0, course_deg=30.0, noise_sigma=2.0, seed=7)
+        import dataclasses
+        write_flight(dataclasses.replace(spec, n_frames=n), d)
     return ([str(d / "flight.mp4"), "--pipeline", "groundspeed.corners", "--camera", str(d / "camera.json"),
-             "--telemetry", str(d / "telemetry.csv")], f"synthetic 960x540 flight, {n} frames")
+             "--telemetry", str(d / "telemetry.csv")],
+            f"sample:nadir's flight made {n} frames long (960x540, groundspeed.corners)")
 
 
 def _timed(argv: list[str]) -> tuple[float, float]:
@@ -184,8 +192,8 @@ def bench_memory(work: Path, seconds: float) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="1 repeat, a 20 s long run")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--quick", action="store_true", help="2 repeats, 300 frames, a 20 s long run")
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--long-seconds", type=float, default=150.0, help="length of the 1080p run (default 150 s)")
     ap.add_argument("--work", default=os.path.join(tempfile.gettempdir(), "uavtune_record_bench"),
                     help="work folder (generated videos are kept and reused)")
@@ -196,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
     work.mkdir(parents=True, exist_ok=True)
     figures: dict = {"cpus": os.cpu_count(), "loadavg_start": os.getloadavg()}
     if "overhead" not in a.skip:
-        o = figures["overhead"] = bench_overhead(work, 1 if a.quick else a.repeats, a.quick)
+        o = figures["overhead"] = bench_overhead(work, 2 if a.quick else a.repeats, a.quick)
         print(f"[overhead] {o['source']}: without --rrd {o['plain_s']:.2f} s ({o['plain_ms_per_frame']:.1f} ms/frame), "
               f"with --rrd {o['rrd_s']:.2f} s ({o['rrd_ms_per_frame']:.1f} ms/frame): wall x{o['ratio_wall']:.3f} "
               f"(fastest runs x{o['ratio_wall_min']:.3f}), "

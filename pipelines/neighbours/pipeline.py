@@ -22,9 +22,16 @@ tracker is ``kalman`` (same ID switches as the seed filter on crossing scenes, a
 coverage since it keeps low-score boxes and predicts through misses) and ``min_hits`` is 2 (a
 one-frame false positive never becomes a UAV; the paper reports a UAV from its first box: 1).
 Positions use ``ranging="angular"`` (exact off axis and under distortion; the seed's d = f L / l is
-``ranging="seed"``). ``object_width_m`` is the width L the box is read against; for a quadcopter the
-visible width changes with its yaw (about +-10 % for an X frame), so the best L is its median
-apparent width rather than the tip-to-tip span.
+``ranging="seed"``). ``object_width_m`` is the width L the box is read against. §4.3 relies on a
+"relatively round" UAV whose box width does not depend on its orientation (a guard ring or round
+shroud: L = its diameter; the benchmark's truth-box ranging error is then 0.2 %). An open X / +
+quadcopter shows a width that changes with its yaw (about +-10 %) and the box alone cannot tell the
+yaw, so fixed-width ranging is good to about 4 % there; its best L is the median apparent width
+(about D * 0.9 + 2 r) rather than the tip-to-tip span D + 2 r.
+
+The model: ``model`` (a file). pipelines/ knows no default path; the app fills in the project's own
+detector when it is empty (app/session.DEFAULT_FILES), and a caller may inject one in
+``context.extra["detector"]`` (tests, benchmarks).
 """
 from __future__ import annotations
 
