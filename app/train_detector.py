@@ -19,7 +19,7 @@ Data (all deterministic from ``--seed``):
 
 * generated scenes from ``app.formation`` rendered at 320x256: random background (sky, terrain,
   mixed), camera pitch, field of view, 1-5 quadcopters at 1.3-40 m (about 5 px to a third of the
-  frame; open X / + frames, in a quarter of the scenes inside a guard ring, the round airframe of
+  frame; open X / + frames, with ``--ring-share`` some inside a guard ring, the round airframe of
   seeds/002 §4.3), motion blur, noise; plus bird-like dark blobs and streaks as unlabelled
   distractors;
 * frames of the CC0 Svanstrom videos V_DRONE_001, V_DRONE_010, V_DRONE_030 (``--real``; labels
@@ -29,6 +29,20 @@ Data (all deterministic from ``--seed``):
 Training runs on ``--crop`` windows (192x160 by default, mostly around a target) for speed; the
 network is fully convolutional, the export takes the full 320x256 frame. Augmentation per sample: random scale 0.6-1.5 and shift (letterbox grey 114 outside the image),
 horizontal flip, exposure gain/gamma, colour cast, Gaussian blur, Gaussian noise.
+
+Trials (benchmarks/detector_eval.py --every 2; "real" = best recall at precision >= 0.8 on the
+held-out CC0 videos, bird video included):
+
+| recipe | generated AP50 | real | note |
+|---|---|---|---|
+| the defaults (2000 steps, 200 scenes, min box 2.5 x 2) | 0.64 | 0.92 | shipped |
+| 6000 steps, 400 scenes, min box 1.5 x 1 | 0.77 | 0.06 | the real bird becomes a confident UAV |
+| 6000 steps, 400 scenes, min box 2.5 x 2, ring share 0.25 | 0.76 | 0.14 | same, and clutter on V_DRONE_013 |
+
+Longer training on the generated scenes raises their AP50 (terrain 0.28 -> 0.5-0.7) but the model
+then fires on the real bird and on ground clutter with scores above 0.8: the generated bird-like
+distractors are no substitute for real negatives, and the one real bird video is held out. The
+shipped model is the short schedule, which generalises to the real held-out videos.
 
 Reproducibility: every random choice comes from ``--seed``; torch runs single-process with fixed
 threads and deterministic algorithms, so the same ``--seed`` and ``--steps`` give the same weights on
@@ -43,7 +57,7 @@ import math
 import os
 import sys
 import time
-from multiprocessing import Pool
+import multiprocessing
 from pathlib import Path
 
 import cv2
@@ -63,8 +77,9 @@ METADATA = {"layout": "yolov8", "input_size": [IN_W, IN_H], "resize": "letterbox
 
 
 # -- data -----------------------------------------------------------------------------------------------
-def scene_spec(seed: int, k: int):
-    """A random formation scene (scene k of the data set seeded by ``seed``)."""
+def scene_spec(seed: int, k: int, ring_share: float = 0.0):
+    """A random formation scene (scene k of the data set seeded by ``seed``); a share ``ring_share``
+    of the scenes have guard-ring airframes (drawn last: 0 gives the same scenes as before it existed)."""
     from app.formation import FormationSpec
     r = np.random.default_rng([seed, k, 101])
     bg = str(r.choice(["sky", "terrain", "mixed", "mixed"]))
@@ -82,7 +97,7 @@ def scene_spec(seed: int, k: int):
                          background=bg, blur_exposure=float(r.uniform(0, 0.9)),
                          blur_subframes=3, noise_sigma=float(r.uniform(0.5, 6.0)),
                          texture_mpp=float(r.uniform(0.15, 0.5)), seed=int(r.integers(0, 2**31 - 1)),
-                         guard="ring" if r.random() < 0.25 else "none")
+                         guard="ring" if r.random() < ring_share else "none")
 
 
 def add_distractors(img: np.ndarray, rng: np.random.Generator) -> None:
@@ -111,9 +126,9 @@ def add_distractors(img: np.ndarray, rng: np.random.Generator) -> None:
 
 
 def render_scene(args) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    seed, k, frames = args
+    seed, k, frames, ring_share = args
     from app.formation import FormationRenderer, truth_rows
-    spec = scene_spec(seed, k)
+    spec = scene_spec(seed, k, ring_share)
     ren = FormationRenderer(spec)
     r = np.random.default_rng([seed, k, 202])
     idx = sorted(r.choice(spec.n_frames, size=frames, replace=False).tolist())
@@ -129,11 +144,13 @@ def render_scene(args) -> tuple[list[np.ndarray], list[np.ndarray]]:
     return imgs, boxes
 
 
-def generated_set(seed: int, n_scenes: int, frames: int, workers: int = 2, log=print):
+def generated_set(seed: int, n_scenes: int, frames: int, workers: int = 2, log=print, ring_share: float = 0.0):
     t = time.time()
-    jobs = [(seed, k, frames) for k in range(n_scenes)]
+    jobs = [(seed, k, frames, ring_share) for k in range(n_scenes)]
     imgs, boxes = [], []
-    with Pool(workers) as pool:
+    # spawn, not fork: a child forked after torch/OpenCV started their thread pools renders with
+    # broken pools (images that differ from run to run: training was not reproducible)
+    with multiprocessing.get_context("spawn").Pool(workers) as pool:
         for j, (im, bx) in enumerate(pool.imap(render_scene, jobs, chunksize=2)):
             imgs += im
             boxes += bx
@@ -385,10 +402,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m app.train_detector", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "samples" / "uav_detector.onnx"))
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--steps", type=int, default=6000, help="optimizer steps (the schedule; reproducible)")
+    ap.add_argument("--steps", type=int, default=2000, help="optimizer steps (the schedule; reproducible)")
     ap.add_argument("--minutes", type=float, default=45.0, help="wall-time cap for the whole run (stops early)")
     ap.add_argument("--batch", type=int, default=16)
-    ap.add_argument("--scenes", type=int, default=400, help="generated scenes (frames each: --frames)")
+    ap.add_argument("--scenes", type=int, default=200, help="generated scenes (frames each: --frames)")
     ap.add_argument("--frames", type=int, default=6)
     ap.add_argument("--real", type=float, default=0.3, help="share of real CC0 training frames per batch (0 = none)")
     ap.add_argument("--threads", type=int, default=2)
@@ -396,6 +413,8 @@ def main(argv=None) -> int:
     ap.add_argument("--crop", type=int, nargs=2, default=(192, 160), metavar=("W", "H"),
                     help="training crop (multiples of 32; the export takes the full 320x256)")
     ap.add_argument("--target-crop", type=float, default=0.8, help="share of crops centred near a target")
+    ap.add_argument("--ring-share", type=float, default=0.0,
+                    help="share of generated scenes with guard-ring airframes (0.25 with 6000 steps: see TRIALS)")
     ap.add_argument("--min-box", type=float, nargs=2, default=(2.5, 2.0), metavar=("W", "H"),
                     help="smallest labelled box kept after augmentation/cropping, in input pixels (smaller ones "
                          "are dropped from the targets). 1.5 x 1 raised the generated AP50 (0.64 -> 0.77) but "
@@ -418,7 +437,7 @@ def main(argv=None) -> int:
     torch.use_deterministic_algorithms(True)
 
     log(f"rendering {a.scenes} generated scenes x {a.frames} frames at {IN_W}x{IN_H} (seed {a.seed})")
-    g_imgs, g_boxes = generated_set(a.seed, a.scenes, a.frames, workers=a.threads, log=log)
+    g_imgs, g_boxes = generated_set(a.seed, a.scenes, a.frames, workers=a.threads, log=log, ring_share=a.ring_share)
     r_imgs, r_boxes = ([], [])
     if a.real > 0:
         r_imgs, r_boxes = real_set()
@@ -481,7 +500,7 @@ def main(argv=None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     note = (f"uavtune tiny UAV detector: python -m app.train_detector --seed {a.seed} --steps {a.steps} "
             f"--scenes {a.scenes} --frames {a.frames} --real {a.real} --batch {a.batch} --lr {a.lr} "
-            f"--crop {a.crop[0]} {a.crop[1]} --min-box {a.min_box[0]:g} {a.min_box[1]:g}; "
+            f"--crop {a.crop[0]} {a.crop[1]} --min-box {a.min_box[0]:g} {a.min_box[1]:g} --ring-share {a.ring_share:g}; "
             f"trained {done} steps in {(time.time() - t0) / 60:.1f} min; torch {torch.__version__}")
     export_onnx(net, Export, out, note)
     log(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB); {note}")

@@ -19,6 +19,13 @@ the browser test) and measures, in the page's own clock:
 Prints medians / p95 in ms and frames/s. Headless chromium without a GPU renders WebGL in
 software (SwiftShader), which costs tens of ms per frame at desktop window sizes; the window
 size is therefore part of the result (``--window``).
+
+``--trace`` also records a Chrome performance trace of the slider changes and prints where the
+browser's share goes: the time of one WebGL frame in the GPU process (SwiftShader) and how many
+frames are drawn per change. viser's client renders on demand but keeps drawing for 250 ms after
+every message it receives, and it handles incoming messages only at the start of a frame, so on
+software GL a change costs about: server + the frame being drawn when the picture arrives + the
+frame that handles it + the frame that draws the new texture.
 """
 from __future__ import annotations
 
@@ -148,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--window", default="1280x720", help="browser window WxH")
     ap.add_argument("--play-seconds", type=float, default=3.0, help="measured playback (inside the source)")
     ap.add_argument("--idle-ms", type=int, default=700, help="pause between two changes")
+    ap.add_argument("--trace", metavar="OUT.json", help="record a Chrome trace of the slider changes and "
+                    "print the software-WebGL frame time")
     a = ap.parse_args(argv)
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
@@ -182,6 +191,8 @@ def main(argv: list[str] | None = None) -> int:
             slider.focus()
             page.wait_for_timeout(a.idle_ms)
             lat = []
+            if a.trace:
+                browser.start_tracing(page=page, path=a.trace, categories=["devtools.timeline", "gpu"])
             t_lat0 = time.monotonic()
             for k in range(a.changes):
                 n = page.evaluate("window.__bg.length")
@@ -193,6 +204,8 @@ def main(argv: list[str] | None = None) -> int:
                 page.wait_for_timeout(a.idle_ms)
 
             srv = _server_ms(t_lat0, time.monotonic())
+            if a.trace:
+                browser.stop_tracing()
 
             # playback (the sample is 150 frames = 5 s at 30 fps: measure inside it)
             fps_1x = _play(page, "1x", a.play_seconds)
@@ -216,7 +229,25 @@ def main(argv: list[str] | None = None) -> int:
         print(f"    of which server (request received -> picture queued): median {statistics.median(srv):.0f} ms, "
               f"p95 {_pct(srv, 0.95):.0f} ms; the rest is transport, JPEG decode and software-WebGL frames")
     print(f"  playback displayed: {fps_1x:.1f} frames/s at 1x (source 30 fps), {fps_max:.1f} frames/s at max")
+    if a.trace:
+        gl, n_changes = _webgl_frames(a.trace)
+        if gl:
+            print(f"  browser (Chrome trace {a.trace}): one WebGL frame in the GPU process (SwiftShader) median "
+                  f"{statistics.median(gl):.1f} ms, p95 {_pct(gl, 0.95):.1f} ms; {len(gl) / max(1, n_changes):.1f} "
+                  f"frames drawn per change")
     return 0
+
+
+def _webgl_frames(path: str) -> tuple[list[float], int]:
+    """Durations (ms) of the GPU process's WebGL tasks (one per drawn frame) and the number of
+    key presses in a Chrome trace."""
+    import json
+    ev = json.loads(Path(path).read_text())
+    ev = ev["traceEvents"] if isinstance(ev, dict) else ev
+    gl = [e["dur"] / 1000 for e in ev if e.get("ph") == "X" and e.get("name") == "WebGL" and e.get("dur")]
+    keys = sum(1 for e in ev if e.get("name") == "EventDispatch"
+               and e.get("args", {}).get("data", {}).get("type") == "keydown")
+    return gl, keys
 
 
 if __name__ == "__main__":
