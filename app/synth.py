@@ -374,7 +374,9 @@ def _make_procedural(width: int, height: int, mpp: float, seed: int, X0: float, 
         q = px(p_m)
         return int(q[0]), int(q[1])
 
-    base = np.empty((height, width, 3), np.uint8)
+    # zeros, not empty: a few texels between the field polygons are never drawn (about 250 of 4M
+    # at some scales); left uninitialised they made the texture differ from run to run
+    base = np.zeros((height, width, 3), np.uint8)
     labels = np.zeros((height, width), np.uint16)
     amps: list[float] = []          # per label: relative amplitude of the noise
     stripes: list[tuple] = []       # (label, angle, period_m, contrast, phase, bbox in texels)
