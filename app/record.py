@@ -128,7 +128,6 @@ from .errors import UserError, check_output_path as _check_output_path
 APP_ID = "uavtune"
 DEFAULT_JPEG_QUALITY = 75
 DEFAULT_ARROW_SECONDS = 1.0
-ENCODER_NICE = 10                # the JPEG encoder thread's priority below the pipeline's (_lower_thread_priority)
 VIDEO_MODES = ("auto", "jpeg", "reference")
 
 #: fourccs (as OpenCV reports them) of codecs the Rerun viewer decodes from an MP4 AssetVideo
@@ -596,19 +595,6 @@ def _blueprint(family: Family):
         collapse_panels=True)
 
 
-def _lower_thread_priority(nice: int = ENCODER_NICE) -> None:
-    """Run the calling thread ``nice`` steps below the others (Linux: priorities are per thread).
-
-    The JPEG encoder then takes the CPU the pipeline and the decoder leave idle, instead of
-    taking turns with the pipeline's thread on a machine whose cores are all busy; the bounded
-    queue (``queue_size``) still stops it from falling behind. Elsewhere (no per-thread
-    priorities) it does nothing."""
-    try:
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
-    except (AttributeError, OSError):
-        pass
-
-
 class Recorder:
     """Streams one run into a ``.rrd`` file: ``log(frame, result)`` per frame, then ``close(ok)``.
 
@@ -691,8 +677,7 @@ class Recorder:
             self._discard()
             raise
         if threaded and self.image_mode == "jpeg":
-            self._encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="uavtune-jpeg",
-                                               initializer=_lower_thread_priority)
+            self._encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="uavtune-jpeg")
 
     # -- static part -----------------------------------------------------------------------------
     def _log_static(self, asset) -> None:
