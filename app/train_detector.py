@@ -35,24 +35,25 @@ held-out CC0 videos, the bird video V_BIRD_001 included; IoU 0.3):
 
 | recipe | generated AP50 | real | note |
 |---|---|---|---|
-| defaults (2000 steps, 200 scenes, min box 2.5 x 2), forked renders | 0.64 | 0.92 | shipped samples/uav_detector.onnx |
-| the same command again, forked renders | 0.66 | 0.00 | the bird: a confident UAV in every frame |
-| 6000 steps, 400 scenes, min box 1.5 x 1, forked renders | 0.77 | 0.06 | the bird again |
-| 6000 steps, 400 scenes, ring share 0.25, forked renders | 0.76 | 0.14 | the bird, and clutter on V_DRONE_013 |
-| defaults, spawned renders (reproducible) | 0.66 | 0.00 | the bird: 176 false alarms at confidence 0.3 |
+| defaults (2000 steps, 200 scenes, min box 2.5 x 2), nondeterministic renders | 0.64 | 0.92 | shipped samples/uav_detector.onnx |
+| the same command again, nondeterministic renders | 0.66 | 0.00 | the bird: a confident UAV in every frame |
+| 6000 steps, 400 scenes, min box 1.5 x 1, nondeterministic renders | 0.77 | 0.06 | the bird again |
+| 6000 steps, 400 scenes, ring share 0.25, nondeterministic renders | 0.76 | 0.14 | the bird, and clutter on V_DRONE_013 |
+| defaults after both fixes below (deterministic: two runs bit-identical) | 0.70 | 0.00 | the bird: 318 false alarms at 0.3 |
 
-Until the fix below, the scene renderers were forked after torch had started its thread pool and
-rendered differently from run to run, so no two runs saw the same images. What the trials show:
+Until the fixes below no two runs saw the same images: the ground texture held uninitialised
+memory (app/synth.py) and the scene renderers were forked after torch had started its thread pool. What the trials show:
 more training raises the generated AP50 (terrain 0.28 -> 0.5-0.7), and whether the held-out bird
 is rejected is luck of the run (one run of five), not a property of the recipe: the generated
 bird-like distractors are no substitute for real negatives. The shipped file is the lucky run;
-the command reproduces its generated AP50 and its real recall on the drone videos, not its
-rejection of the bird.
+the command reproduces its generated AP50 (0.70 vs 0.64) and its recall on the real drone videos
+at confidence 0.3 (0.91 vs 0.94), not the score gap that lets confidence 0.5 reject the bird.
 
-Reproducibility: every random choice comes from ``--seed``; the scenes are rendered in *spawned*
-worker processes (forked ones inherited broken thread pools and rendered differently each run);
-torch runs with fixed threads and deterministic algorithms, so the same command gives the same
-weights on the same machine and torch build (two full runs of the defaults: identical outputs). ``--minutes`` is a safety cap: when the time runs out training stops early
+Reproducibility: every random choice comes from ``--seed``; the procedural ground texture starts
+from zeros (app/synth.py), the scenes are rendered in *spawned* worker processes, and torch runs with
+fixed threads and deterministic algorithms, so the same command gives the same weights on the same
+machine and torch build (two full runs of the defaults, one on a quiet and one on a loaded machine:
+bit-identical weights). ``--minutes`` is a safety cap: when the time runs out training stops early
 (then the result depends on the machine's speed; the log says so).
 """
 from __future__ import annotations
