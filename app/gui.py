@@ -401,7 +401,8 @@ class ClientApp:
             self.g_style = {}
             for key, label in (("points", "Tracked points"), ("tails", "Track tails"), ("lost", "Lost points"),
                                ("arrow", "Velocity arrow"), ("regions", "Regions (edges)"),
-                               ("matches", "Matched pairs (edges)"), ("hud", "Text on image")):
+                               ("matches", "Matched pairs (edges)"), ("weak", "Untracked detections (neighbours)"),
+                               ("hud", "Text on image")):
                 self.g_style[key] = gui.add_checkbox(label, bool(st[key]))
             self.g_arrow = gui.add_slider("Arrow scale (px per m/s)", 0.0, 100.0, 1.0,
                                           float(st["arrow_px_per_mps"] or 0.0),

@@ -50,6 +50,7 @@ class Style:
     regions: bool = True
     matches: bool = True
     hud: bool = True
+    weak: bool = False                      # neighbours: detections no track took (grey, with their score)
     arrow_px_per_mps: float | None = None   # None: 2.5 % of the image height per m/s
     label: str = ""                         # e.g. "A" / "B" in a comparison
     side: str = "left"                      # where the arrow and the text go ("right": B of a wipe)

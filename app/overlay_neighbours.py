@@ -8,7 +8,7 @@ be registered there as ``"neighbours": draw_neighbours``. Pass a copy to keep th
   the leader is marked ``L``;
 * a UAV held after a miss (until ``lost_timeout_s``): a dashed, dimmed box labelled ``#id lost``;
 * detections no track took (below the threshold of a new track, beyond ``max_uavs``, merged
-  duplicates): thin grey boxes with their score;
+  duplicates): thin grey boxes with their score, when ``style.weak`` (off by default);
 * the leader-follower command (§5.2): an arrow from the principal point along the image-plane
   command (right, down), its length the thrust gain m times a quarter of the image height, and a
   readout of m, the body-frame velocity and the setpoint;
@@ -83,7 +83,10 @@ def draw_neighbours(image_bgr: np.ndarray, result: Any, style: Any = None) -> np
 
     det = getattr(result, "detections", None)
     ids = np.asarray(getattr(result, "det_track_ids", []), np.int64)
-    if det is not None and len(det):
+    # off by default: with the second association stage every box down to low_confidence (0.1)
+    # comes back, and on textured ground they bury the tracks (the GUI's Display folder turns them on)
+    weak = getattr(style, "weak", False) if style is not None else False
+    if weak and det is not None and len(det):
         for i, (b, s) in enumerate(zip(det.boxes, det.scores)):
             if i < len(ids) and ids[i] > 0:
                 continue

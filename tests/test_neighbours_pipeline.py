@@ -270,6 +270,14 @@ def test_overlay_draws_boxes_labels_and_arrow(tmp_path):
     assert (out[89:131, 139] != 80).any()
     # the follower readout is at the bottom
     assert (out[-12:] != 80).any()
+    # a detection no track took is drawn only when asked for (style.weak): here one above 0.3 stays
+    # untracked only if the tracker drops it, so draw a result with a made-up untracked box
+    from app.overlay import Style
+    res.detections = Detections(np.array([[200.0, 20.0, 240.0, 50.0]]), np.array([0.2]), np.array([0]))
+    res.det_track_ids = np.array([0])
+    hidden = draw_neighbours(img.copy(), res, Style(hud=False))
+    shown = draw_neighbours(img.copy(), res, Style(hud=False, weak=True))
+    assert (hidden[20:51, 200] == 80).all() and (shown[20:51, 200] != 80).any()
     # an empty result draws only the HUD
     from pipelines.neighbours import NeighboursResult
     out2 = draw_neighbours(img.copy(), NeighboursResult(frame=1, t_s=0.1, width=320, height=240))
