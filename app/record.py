@@ -124,6 +124,7 @@ import numpy as np
 from pipelines.camera import CameraModel, level_from_camera, yaw_matrix
 
 from .errors import UserError, check_output_path as _check_output_path
+from .session import with_default_files
 
 APP_ID = "uavtune"
 DEFAULT_JPEG_QUALITY = 75
@@ -623,7 +624,6 @@ class Recorder:
             raise UserError(f"arrow_seconds = {arrow_seconds!r}: expected a number > 0")
         rr = _rr()
         self.session = session
-        from .session import with_default_files
         # what the pipeline runs with, the app's default files included (e.g. the default detector)
         self.params = with_default_files(session.pipeline_name, dict(session.params if params is None else params))
         self.jpeg_quality = int(jpeg_quality)

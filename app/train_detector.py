@@ -42,7 +42,7 @@ held-out CC0 videos, the bird video V_BIRD_001 included; IoU 0.3):
 | defaults after both fixes below (deterministic: two runs bit-identical) | 0.70 | 0.00 | the bird: 318 false alarms at 0.3 |
 
 Until the fixes below no two runs saw the same images: the ground texture held uninitialised
-memory (app/synth.py) and the scene renderers were forked after torch had started its thread pool. What the trials show:
+memory (app/synth.py), whose content in forked renderers depended on what the parent had done. What the trials show:
 more training raises the generated AP50 (terrain 0.28 -> 0.5-0.7), and whether the held-out bird
 is rejected is luck of the run (one run of five), not a property of the recipe: the generated
 bird-like distractors are no substitute for real negatives. The shipped file is the lucky run;
@@ -75,6 +75,8 @@ IN_W, IN_H = 320, 256
 STRIDE = 8
 GW, GH = IN_W // STRIDE, IN_H // STRIDE
 PAD = 114
+#: smallest labelled box (w, h) kept after augmentation / cropping, in input pixels (``--min-box``)
+MIN_BOX = (2.5, 2.0)
 DRONES_DIR = ROOT.parent / "shared" / "data" / "drones" / "svanstrom"
 TRAIN_VIDEOS = ("V_DRONE_001", "V_DRONE_010", "V_DRONE_030")
 HELDOUT_VIDEOS = ("V_DRONE_002", "V_DRONE_013", "V_DRONE_060", "V_BIRD_001")
@@ -155,8 +157,10 @@ def generated_set(seed: int, n_scenes: int, frames: int, workers: int = 2, log=p
     t = time.time()
     jobs = [(seed, k, frames, ring_share) for k in range(n_scenes)]
     imgs, boxes = [], []
-    # spawn, not fork: a child forked after torch/OpenCV started their thread pools renders with
-    # broken pools (images that differ from run to run: training was not reproducible)
+    # spawn, not fork: each worker starts from a fresh interpreter instead of a copy of the parent's
+    # heap and of torch's and OpenCV's thread pools. (With fork the renders differed from run to run;
+    # the cause found was the uninitialised texture memory fixed in app/synth.py, which fork made
+    # depend on what the parent had allocated before. Spawn keeps the workers independent of it.)
     with multiprocessing.get_context("spawn").Pool(workers) as pool:
         for j, (im, bx) in enumerate(pool.imap(render_scene, jobs, chunksize=2)):
             imgs += im
@@ -208,7 +212,7 @@ def real_set(videos=TRAIN_VIDEOS, every: int = 2, data_dir: Path = DRONES_DIR):
 
 
 def augment(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator,
-            min_wh: tuple[float, float] = (2.5, 2.0)) -> tuple[np.ndarray, np.ndarray]:
+            min_wh: tuple[float, float] = MIN_BOX) -> tuple[np.ndarray, np.ndarray]:
     H, W = img.shape[:2]
     s = float(np.exp(rng.uniform(math.log(0.6), math.log(1.5))))
     tx = rng.uniform(-0.25, 0.25) * W + (1 - s) * W / 2
@@ -243,7 +247,7 @@ def augment(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator,
 
 
 def crop(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, cw: int, ch: int, p_target: float = 0.8,
-         min_wh: tuple[float, float] = (2.5, 2.0)):
+         min_wh: tuple[float, float] = MIN_BOX):
     """A cw x ch training crop (origin on the stride grid), around a target with probability p_target."""
     H, W = img.shape[:2]
     if len(boxes) and rng.random() < p_target:
@@ -421,8 +425,8 @@ def main(argv=None) -> int:
                     help="training crop (multiples of 32; the export takes the full 320x256)")
     ap.add_argument("--target-crop", type=float, default=0.8, help="share of crops centred near a target")
     ap.add_argument("--ring-share", type=float, default=0.0,
-                    help="share of generated scenes with guard-ring airframes (0.25 with 6000 steps: see TRIALS)")
-    ap.add_argument("--min-box", type=float, nargs=2, default=(2.5, 2.0), metavar=("W", "H"),
+                    help="share of generated scenes with guard-ring airframes (0.25 was tried: see the trials in this module's docstring)")
+    ap.add_argument("--min-box", type=float, nargs=2, default=MIN_BOX, metavar=("W", "H"),
                     help="smallest labelled box kept after augmentation/cropping, in input pixels (smaller ones "
                          "are dropped from the targets). 1.5 x 1 raised the generated AP50 (0.64 -> 0.77) but "
                          "taught the model that specks are drones: on the held-out real bird video every frame "

@@ -349,8 +349,9 @@ def main(argv=None) -> int:
     report["widths_m"], report["ranging_truth"], report["ranging_truth_all"] = {}, {}, {}
     report["direction_truth_all_deg"] = {}
     L_cals = {}
-    for airframe, guard in AIRFRAMES.items():
-        af_specs = {k: dataclasses.replace(v, guard=guard) for k, v in specs.items()}
+    by_airframe = {af: {k: dataclasses.replace(v, guard=guard) for k, v in specs.items()}
+                   for af, guard in AIRFRAMES.items()}
+    for airframe, af_specs in by_airframe.items():
         L_cal = L_cals[airframe] = calibrated_width(next(iter(af_specs.values())))
         L_nom = next(iter(af_specs.values())).object_width_m
         print(f"\n### {airframe}: nominal L = {L_nom:.3f} m, calibrated L = {L_cal:.3f} m\n")
@@ -392,10 +393,9 @@ def main(argv=None) -> int:
         print("| airframe | detector | truth boxes | recall | detections | median range error | signed (median) | direction median |")
         print("|---|---|---|---|---|---|---|---|")
         t0 = time.perf_counter()
-        for airframe, guard in AIRFRAMES.items():
-            af_specs = {k: dataclasses.replace(v, guard=guard) for k, v in specs.items()}
+        for airframe, af_specs in by_airframe.items():
             rend = render_and_detect(af_specs, dets)
-            if guard == "none":
+            if AIRFRAMES[airframe] == "none":
                 rendered = rend                  # the ID-switch section uses the open airframe
             rd = ranging_detections(rend, L_cals[airframe])
             for m, v in rd.items():

@@ -21,6 +21,7 @@ Rerun analytics: ``CI=1`` is set for everything this script starts (see app/reco
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import statistics
@@ -50,12 +51,8 @@ def _source_960(work: Path, quick: bool) -> tuple[list[str], str]:
     d = work / f"nadir960_{n}"
     if not (d / "flight.mp4").is_file():
         spec_file = ROOT / "samples" / "nadir" / "flight.json"
-        if spec_file.is_file():
-            raw = json.loads(spec_file.read_text())
-            spec = FlightSpec(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in raw.items()})
-        else:
-            spec = FlightSpec(width=960, height=540, speed_mps=8.0, course_deg=30.0, noise_sigma=2.0, seed=7)
-        import dataclasses
+        spec = (FlightSpec.from_dict(json.loads(spec_file.read_text())) if spec_file.is_file() else
+                FlightSpec(width=960, height=540, speed_mps=8.0, course_deg=30.0, noise_sigma=2.0, seed=7))
         write_flight(dataclasses.replace(spec, n_frames=n), d)
     return ([str(d / "flight.mp4"), "--pipeline", "groundspeed.corners", "--camera", str(d / "camera.json"),
              "--telemetry", str(d / "telemetry.csv")],
