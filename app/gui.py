@@ -938,20 +938,24 @@ class ClientApp:
         self.s_axes = sc.add_frame("/uav/axes", axes_length=5.0, axes_radius=0.15)
         self.s_frustum = None
         self.s_foot = None
-        self.s_arrow = None
+        self._arrow_handles: list = []
         self.s_label = None
         self._scene_key = None
 
-    def _update_scene(self, d: Desired, frame, res) -> None:
+    def _update_scene(self, d: Desired, frame, res, res_b=None) -> None:
         """Camera frustum at the altitude over the ground plane, the footprint of the frame on
-        the ground, and the velocity (1 s of travel) as an arrow in metres.
+        the ground, and the velocity as an arrow in metres (T s of travel); with ``res_b`` (A/B
+        compare) B's velocity too, in orange, at the same scale, and for neighbours B's UAVs.
 
         World axes: X = image right, Y = image up (forward), Z up; the camera at (0, 0, h)
         looks down (OpenCV camera axes: x right, y down, z forward -> rotation of 180 deg
         about X)."""
         if hasattr(res, "tracks"):              # neighbours: a forward camera and the UAVs it sees
-            self._update_scene_forward(frame, res)
+            self._update_scene_forward(frame, res, res_b)
             return
+        for hdl in self._arrow_handles:
+            hdl.remove()
+        self._arrow_handles = []
         for hdl in getattr(self, "_nb_handles", []):
             hdl.remove()
         self._nb_handles = []
@@ -973,24 +977,37 @@ class ClientApp:
                                                thickness=0.01 * h)
         self.s_foot = sc.add_image("/uav/footprint", rgb, render_width=float(gw), render_height=float(gh),
                                    format="jpeg", jpeg_quality=70, position=(ox, oy, 0.02))
-        vx, vy = getattr(res, "vx_mps", None), getattr(res, "vy_mps", None)
-        if vx is not None and vy is not None:
+        # velocity arrows: A, and B in compare mode (same time scale, so their lengths compare)
+        runs = [("A", res, (30, 90, 230))] + ([("B", res_b, (235, 130, 20))] if res_b is not None else [])
+        vels = [(k, getattr(r, "vx_mps", None), getattr(r, "vy_mps", None), c) for k, r, c in runs]
+        sp_max = max((math.hypot(vx, vy) for _, vx, vy, _ in vels if vx is not None and vy is not None), default=0.0)
+        # the arrow is the ground distance travelled in T seconds, T chosen so that the arrow
+        # is about a third of the footprint (1 s at 8 m/s is tiny beside a 60 m footprint)
+        T = next((t for t in (1, 2, 5, 10, 20, 50) if sp_max * t >= 0.25 * max(gw, gh)), 50) if sp_max > 0 else 1
+        z = 0.01 * h + 0.2
+        for hdl in self._arrow_handles:
+            hdl.remove()
+        self._arrow_handles = []
+        missing = []
+        for k, vx, vy, col in vels:
+            tag = f"{k}: " if res_b is not None else ""
+            if vx is None or vy is None:
+                missing.append(f"{tag}no estimate")
+                continue
             sp = math.hypot(vx, vy)
-            # the arrow is the ground distance travelled in T seconds, T chosen so that the arrow
-            # is about a third of the footprint (1 s at 8 m/s is tiny beside a 60 m footprint)
-            T = next((t for t in (1, 2, 5, 10, 20, 50) if sp * t >= 0.25 * max(gw, gh)), 50) if sp > 0 else 1
-            z = 0.01 * h + 0.2
             pts = np.array([[[0.0, 0.0, z], [vx * T, -vy * T, z]]], np.float32)
-            self.s_arrow = sc.add_arrows("/uav/velocity", pts, (30, 90, 230), shaft_radius=0.01 * h + 0.05,
-                                         head_radius=0.025 * h + 0.1, head_length=0.04 * h + 0.2)
-            self.s_label = sc.add_label("/uav/velocity_label",
-                                        f"{sp:.2f} m/s (arrow: {T:g} s of travel = {sp * T:.0f} m)",
-                                        position=(float(vx * T), float(-vy * T), 2 * z), anchor="bottom-left")
-        else:
-            if self.s_arrow is not None:
-                self.s_arrow.remove()
-                self.s_arrow = None
-            self.s_label = sc.add_label("/uav/velocity_label", "no estimate", position=(0.0, 0.0, 1.0))
+            suffix = "" if k == "A" else "_b"
+            self._arrow_handles.append(sc.add_arrows(f"/uav/velocity{suffix}", pts, col, shaft_radius=0.01 * h + 0.05,
+                                                     head_radius=0.025 * h + 0.1, head_length=0.04 * h + 0.2))
+            self._arrow_handles.append(sc.add_label(f"/uav/velocity_tip{suffix}",
+                                                    f"{tag}{sp:.2f} m/s (arrow: {T:g} s of travel = {sp * T:.0f} m)",
+                                                    position=(float(vx * T), float(-vy * T), 2 * z),
+                                                    anchor="bottom-left"))
+        if missing:
+            self.s_label = sc.add_label("/uav/velocity_label", ", ".join(missing), position=(0.0, 0.0, 1.0))
+        elif self.s_label is not None:
+            self.s_label.remove()
+            self.s_label = None
         key = (round(h, 1), W, H)
         if key != self._scene_key:
             self._scene_key = key
@@ -1007,11 +1024,12 @@ class ClientApp:
             self.client.camera.position = (-1.0 * h, -2.2 * h, 1.6 * h)
             self.client.camera.look_at = (0.0, 0.0, 0.35 * h)
 
-    def _update_scene_forward(self, frame, res) -> None:
+    def _update_scene_forward(self, frame, res, res_b=None) -> None:
         """Neighbours in 3D: the observer's forward camera at the origin and every tracked UAV at
         its relative position (seeds/002 §4.3 body frame X forward, Y left, Z up, shown in the
         scene's axes X right, Y forward, Z up), labelled with its track id and range; the grid is
-        the horizontal plane through the observer, 5 m cells."""
+        the horizontal plane through the observer, 5 m cells. With ``res_b`` (A/B compare) B's
+        UAVs too, in blue (A's are orange), labels prefixed A / B."""
         import viser.transforms as vtf
         sc = self.scene
         sess = self.sess
@@ -1030,16 +1048,23 @@ class ClientApp:
         if self.s_foot is not None:
             self.s_foot.remove()
             self.s_foot = None
-        seen = [t for t in res.tracks if t.seen]
-        if seen:
+        runs = [("A", res, (230, 80, 40))] + ([("B", res_b, (40, 170, 230))] if res_b is not None else [])
+        counts = []
+        for k, r, col in runs:
+            seen = [t for t in r.tracks if t.seen]
+            tag = f"{k} " if res_b is not None else ""
+            counts.append(f"{tag}{len(seen)}")
+            if not seen:
+                continue
+            suffix = "" if k == "A" else "_b"
             pts = np.array([[-t.xyz_m[1], t.xyz_m[0], t.xyz_m[2]] for t in seen], np.float32)
-            self._nb_handles.append(sc.add_point_cloud("/uav/neighbours", pts, colors=(230, 80, 40), point_size=0.6,
+            self._nb_handles.append(sc.add_point_cloud(f"/uav/neighbours{suffix}", pts, colors=col, point_size=0.6,
                                                        point_shape="circle"))
             for t, p in zip(seen, pts):
-                self._nb_handles.append(sc.add_label(f"/uav/neighbour_{t.track_id}",
-                                                     f"#{t.track_id} {t.range_m:.1f} m",
-                                                     position=tuple(float(v) for v in p + [0, 0, 0.6])))
-        self.s_label = sc.add_label("/uav/velocity_label", f"{len(seen)} UAV(s) in view", position=(0.0, 0.0, 1.5))
+                self._nb_handles.append(sc.add_label(f"/uav/neighbour{suffix}_{t.track_id}",
+                                                     f"{tag}#{t.track_id} {t.range_m:.1f} m",
+                                                     position=tuple(float(v) for v in p + [0, 0, 0.6 if k == "A" else -0.6])))
+        self.s_label = sc.add_label("/uav/velocity_label", f"{', '.join(counts)} UAV(s) in view", position=(0.0, 0.0, 1.5))
         if self._scene_key != "forward":
             self._scene_key = "forward"
             self.s_grid.remove()
@@ -1230,7 +1255,7 @@ class ClientApp:
                 self.scene.set_global_visibility(True)
                 self.s_root.visible = True
                 self._scene_key = None
-            self._update_scene(d, frame, res_a)
+            self._update_scene(d, frame, res_a, res_b)
         self._viewport_shown = d.viewport
         t_send = (time.perf_counter() - t1) * 1e3
         if _DEBUG:

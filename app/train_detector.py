@@ -72,7 +72,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 IN_W, IN_H = 320, 256
-STRIDE = 8
+STRIDE = 8                 # the default output stride (``--stride``; 4 is the finer alternative)
 GW, GH = IN_W // STRIDE, IN_H // STRIDE
 PAD = 114
 #: smallest labelled box (w, h) kept after augmentation / cropping, in input pixels (``--min-box``)
@@ -270,7 +270,7 @@ def crop(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, cw: int, 
     return out, b
 
 
-def targets(boxes: np.ndarray, GH: int = GH, GW: int = GW):
+def targets(boxes: np.ndarray, GH: int = GH, GW: int = GW, stride: int = STRIDE):
     """Heat map (GH, GW), regression targets (4, GH, GW): offset of the centre from the cell centre
     and log size (stride units), regression weight (GH, GW)."""
     hm = np.zeros((GH, GW), np.float32)
@@ -281,7 +281,7 @@ def targets(boxes: np.ndarray, GH: int = GH, GW: int = GW):
     # large boxes first so that small ones own their cells
     order = np.argsort(-(boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])) if len(boxes) else []
     for j in order:
-        x1, y1, x2, y2 = boxes[j] / STRIDE
+        x1, y1, x2, y2 = boxes[j] / stride
         cx, cy, w, h = (x1 + x2) / 2, (y1 + y2) / 2, max(x2 - x1, 0.2), max(y2 - y1, 0.2)
         sx, sy = max(0.5, w / 6), max(0.5, h / 6)
         g = np.exp(-((cxs - cx) ** 2 / (2 * sx * sx) + (cys - cy) ** 2 / (2 * sy * sy)))
@@ -298,7 +298,9 @@ def targets(boxes: np.ndarray, GH: int = GH, GW: int = GW):
 
 
 # -- model (torch) ------------------------------------------------------------------------------------------
-def build_model():
+def build_model(stride: int = STRIDE):
+    """(network, Export class) for output stride 8 or 4 (the stride-4 head adds one FPN level on the
+    stride-4 features: finer centre offsets for boxes of a few pixels)."""
     import torch
     from torch import nn
 
@@ -318,19 +320,28 @@ def build_model():
             self.l8 = cbr(40, 32, k=1)
             self.r16 = cbr(48, 32, k=1)
             self.f8 = cbr(32, 32)
-            self.head = cbr(32, 32)
-            self.hm = nn.Conv2d(32, 1, 1)
-            self.reg = nn.Conv2d(32, 4, 1)
+            ch = 32
+            if stride == 4:
+                self.l4 = cbr(24, 24, k=1)
+                self.r8 = cbr(32, 24, k=1)
+                self.f4 = cbr(24, 24)
+                ch = 24
+            self.head = cbr(ch, ch)
+            self.hm = nn.Conv2d(ch, 1, 1)
+            self.reg = nn.Conv2d(ch, 4, 1)
             nn.init.constant_(self.hm.bias, -4.6)
             self.up = nn.Upsample(scale_factor=2, mode="nearest")
 
         def forward(self, x):
-            c8 = self.s8(self.s4(x))
+            c4 = self.s4(x)
+            c8 = self.s8(c4)
             c16 = self.s16(c8)
             c32 = self.s32(c16)
             p16 = self.f16(self.l16(c16) + self.up(self.l32(c32)))
-            p8 = self.f8(self.l8(c8) + self.up(self.r16(p16)))
-            h = self.head(p8)
+            p = self.f8(self.l8(c8) + self.up(self.r16(p16)))
+            if stride == 4:
+                p = self.f4(self.l4(c4) + self.up(self.r8(p)))
+            h = self.head(p)
             return self.hm(h), self.reg(h)
 
     class Export(nn.Module):
@@ -339,21 +350,23 @@ def build_model():
         def __init__(self, net):
             super().__init__()
             self.net = net
-            gy, gx = torch.meshgrid(torch.arange(GH, dtype=torch.float32), torch.arange(GW, dtype=torch.float32),
+            gh, gw = IN_H // stride, IN_W // stride
+            self.n = gh * gw
+            gy, gx = torch.meshgrid(torch.arange(gh, dtype=torch.float32), torch.arange(gw, dtype=torch.float32),
                                     indexing="ij")
-            self.register_buffer("gx", (gx + 0.5).reshape(1, 1, GH, GW))
-            self.register_buffer("gy", (gy + 0.5).reshape(1, 1, GH, GW))
+            self.register_buffer("gx", (gx + 0.5).reshape(1, 1, gh, gw))
+            self.register_buffer("gy", (gy + 0.5).reshape(1, 1, gh, gw))
 
         def forward(self, x):
             hm, reg = self.net(x)
             s = torch.sigmoid(hm)
             peak = (s == torch.nn.functional.max_pool2d(s, 3, 1, 1)).to(s.dtype)
             s = s * peak
-            cx = (self.gx + reg[:, 0:1]) * STRIDE
-            cy = (self.gy + reg[:, 1:2]) * STRIDE
-            w = torch.exp(reg[:, 2:3].clamp(-6, 6)) * STRIDE
-            h = torch.exp(reg[:, 3:4].clamp(-6, 6)) * STRIDE
-            return torch.cat([cx, cy, w, h, s], 1).reshape(1, 5, GH * GW)
+            cx = (self.gx + reg[:, 0:1]) * stride
+            cy = (self.gy + reg[:, 1:2]) * stride
+            w = torch.exp(reg[:, 2:3].clamp(-6, 6)) * stride
+            h = torch.exp(reg[:, 3:4].clamp(-6, 6)) * stride
+            return torch.cat([cx, cy, w, h, s], 1).reshape(1, 5, self.n)
 
     return TinyUAV(), Export
 
@@ -387,7 +400,7 @@ def losses(hm_logit, reg, t_hm, t_reg, t_wt):
     return l_hm + 0.5 * l1 + 2.0 * l_giou, (l_hm.item(), l1.item(), l_giou.item())
 
 
-def export_onnx(net, Export, out: Path, note: str) -> None:
+def export_onnx(net, Export, out: Path, note: str, stride: int = STRIDE) -> None:
     import onnx
     import torch
     net.eval()
@@ -397,7 +410,7 @@ def export_onnx(net, Export, out: Path, note: str) -> None:
     torch.onnx.export(ex, (x,), str(tmp), input_names=["images"], output_names=["output0"], opset_version=17,
                       dynamo=False, do_constant_folding=True)
     m = onnx.load(str(tmp))
-    md = dict(METADATA, note=note)
+    md = dict(METADATA, strides=[stride], note=note)
     del m.metadata_props[:]
     for k, v in (("uavtune", json.dumps(md)), ("description", "uavtune tiny UAV detector (app/train_detector.py)")):
         p = m.metadata_props.add()
@@ -421,6 +434,8 @@ def main(argv=None) -> int:
     ap.add_argument("--real", type=float, default=0.3, help="share of real CC0 training frames per batch (0 = none)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--lr", type=float, default=4e-3)
+    ap.add_argument("--stride", type=int, choices=[4, 8], default=STRIDE,
+                    help="output stride: 8 (a 40x32 grid) or 4 (80x64: finer offsets for boxes of a few pixels)")
     ap.add_argument("--crop", type=int, nargs=2, default=(192, 160), metavar=("W", "H"),
                     help="training crop (multiples of 32; the export takes the full 320x256)")
     ap.add_argument("--target-crop", type=float, default=0.8, help="share of crops centred near a target")
@@ -453,7 +468,7 @@ def main(argv=None) -> int:
     if a.real > 0:
         r_imgs, r_boxes = real_set()
         log(f"real CC0 training frames: {len(r_imgs)} from {', '.join(TRAIN_VIDEOS)}")
-    net, Export = build_model()
+    net, Export = build_model(a.stride)
     nparam = sum(p.numel() for p in net.parameters())
     log(f"model: {nparam} parameters")
     opt = torch.optim.AdamW(net.parameters(), lr=a.lr, weight_decay=5e-4)
@@ -485,7 +500,7 @@ def main(argv=None) -> int:
                 img, bx = g_imgs[j], g_boxes[j]
             im, b = augment(img, bx, rng, a.min_box)
             im, b = crop(im, b, rng, a.crop[0], a.crop[1], a.target_crop, a.min_box)
-            hm, reg, wt = targets(b, a.crop[1] // STRIDE, a.crop[0] // STRIDE)
+            hm, reg, wt = targets(b, a.crop[1] // a.stride, a.crop[0] // a.stride, a.stride)
             xs.append(im.transpose(2, 0, 1))
             hms.append(hm)
             regs.append(reg)
@@ -511,9 +526,9 @@ def main(argv=None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     note = (f"uavtune tiny UAV detector: python -m app.train_detector --seed {a.seed} --steps {a.steps} "
             f"--scenes {a.scenes} --frames {a.frames} --real {a.real} --batch {a.batch} --lr {a.lr} "
-            f"--crop {a.crop[0]} {a.crop[1]} --min-box {a.min_box[0]:g} {a.min_box[1]:g} --ring-share {a.ring_share:g}; "
+            f"--crop {a.crop[0]} {a.crop[1]} --stride {a.stride} --min-box {a.min_box[0]:g} {a.min_box[1]:g} --ring-share {a.ring_share:g}; "
             f"trained {done} steps in {(time.time() - t0) / 60:.1f} min; torch {torch.__version__}")
-    export_onnx(net, Export, out, note)
+    export_onnx(net, Export, out, note, a.stride)
     log(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB); {note}")
     return 0
 

@@ -542,3 +542,40 @@ def test_readouts_of_a_family_without_its_own():
 
     assert _scalar_fields(R()) == ["n_inliers", "mse", "ok"]
     assert [_fmt_scalar(v) for v in (None, True, 3, 2.34567)] == ["—", "yes", "3", "2.346"]
+
+
+def test_3d_view_shows_both_velocities_in_compare_mode(bench):
+    """In the 3D viewport with A/B compare, A's and B's velocity arrows are drawn at one time
+    scale T: arrow = (vx T, -vy T) in metres for each set (the readouts' own estimates)."""
+    c, app = _connect(bench, 4)
+    app.g_copy.on_click.call_args[0][0](SimpleNamespace(client=c))
+    app.g_editing.value = "B"
+    _callback(app.g_editing)(SimpleNamespace(client=c, target=SimpleNamespace(value="B")))
+    _callback(app.g_param["max_corners"])(SimpleNamespace(client=c, target=SimpleNamespace(value=40)))
+    _callback(app.g_frame)(SimpleNamespace(client=c, target=SimpleNamespace(value=6)))
+    assert app.worker.wait_idle(30) and app.errors == []
+    c.scene.add_arrows.reset_mock()
+    _callback(app.g_viewport)(SimpleNamespace(client=c, target=SimpleNamespace(value="3D scene")))
+    assert app.worker.wait_idle(30) and app.errors == []
+    arrows = {call.args[0]: np.asarray(call.args[1]) for call in c.scene.add_arrows.call_args_list}
+    assert set(arrows) == {"/uav/velocity", "/uav/velocity_b"}
+    # the same frame and parameters, computed independently of the GUI (after a seek the GUI runs
+    # a fresh pipeline on the previous and the current frame)
+    ps = pipelines.get_pipeline("groundspeed.corners").param_set()
+    pa, pb = (ps.resolve(app.worker.read(lambda d: dict(getattr(d, k)))) for k in ("params", "params_b"))
+    assert pb["max_corners"] == 40 and pa["max_corners"] != 40
+    est = {}
+    for key, p in (("/uav/velocity", pa), ("/uav/velocity_b", pb)):
+        pipe = app.sess.make_pipeline(p)
+        for i in (5, 6):
+            r = pipe.step(app.cache(i))
+        assert r.ok
+        est[key] = (r.vx_mps, r.vy_mps)
+    Ts = set()
+    for key, (vx, vy) in est.items():
+        a = arrows[key].reshape(2, 3)
+        d = a[1] - a[0]
+        T = min((1, 2, 5, 10, 20, 50), key=lambda t: abs(d[0] - vx * t))
+        Ts.add(T)
+        assert d[0] == pytest.approx(vx * T, rel=1e-5) and d[1] == pytest.approx(-vy * T, rel=1e-5, abs=1e-5)
+    assert len(Ts) == 1                          # one scale for both arrows
