@@ -1002,7 +1002,8 @@ class ClientApp:
             self._arrow_handles.append(sc.add_label(f"/uav/velocity_tip{suffix}",
                                                     f"{tag}{sp:.2f} m/s (arrow: {T:g} s of travel = {sp * T:.0f} m)",
                                                     position=(float(vx * T), float(-vy * T), 2 * z),
-                                                    anchor="bottom-left"))
+                                                    # B's label below the tip: equal arrows keep both readable
+                                                    anchor="bottom-left" if k == "A" else "top-left"))
         if missing:
             self.s_label = sc.add_label("/uav/velocity_label", ", ".join(missing), position=(0.0, 0.0, 1.0))
         elif self.s_label is not None:
