@@ -7,6 +7,9 @@
    app.cli.main), interleaved, ``--repeats`` runs each (default 5); median wall time, their ratio,
    and the ratio of process CPU time (all threads), which is less sensitive to other load on the
    machine. SOURCE is the bundled nadir sample's flight made 20 s long (see ``_source_960``).
+1b. The same overhead for a video Rerun decodes: that flight transcoded once to VP9 in MP4 (kept in
+   the work folder), which ``--rrd`` references as ``AssetVideo`` instead of encoding JPEG frames:
+   the case of an H.264 / H.265 MP4 straight from a drone's camera.
 2. Size: KB per frame of the recording (file size / frames) and of its JPEG frames, at JPEG
    quality 75, with every frame and with ``image_every=5``. For reference, the JPEG size at
    quality 75 of real aerial photos (../shared/data/aerial/brighton_beach, resized to 960x540)
@@ -59,6 +62,39 @@ def _source_960(work: Path, quick: bool) -> tuple[list[str], str]:
             f"sample:nadir's flight made {n} frames long (960x540, groundspeed.corners)")
 
 
+def _source_vp9(work: Path, quick: bool) -> tuple[list[str], str]:
+    """The same flight transcoded to VP9 in MP4 (a codec Rerun decodes, so ``--rrd`` references the
+    video instead of encoding JPEG frames: the case of an H.264/H.265 MP4 straight from a drone).
+    OpenCV's VP9 encoder is slow (~0.4 s per 960x540 frame here): made once, kept in the work folder."""
+    import shutil
+    src, _ = _source_960(work, quick)
+    d0 = Path(src[0]).parent
+    d = work / (d0.name + "_vp9")
+    if not (d / "flight.mp4").is_file():
+        d.mkdir(parents=True, exist_ok=True)
+        cap = cv2.VideoCapture(str(d0 / "flight.mp4"))
+        fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
+        tmp = d / "flight.tmp.mp4"
+        wr = None
+        while True:
+            ok, f = cap.read()
+            if not ok:
+                break
+            if wr is None:
+                wr = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"VP90"), fps, (f.shape[1], f.shape[0]))
+                if not wr.isOpened():
+                    raise SystemExit("this OpenCV cannot write VP9 (VP90) into MP4")
+            wr.write(f)
+        cap.release()
+        wr.release()
+        for name in ("camera.json", "telemetry.csv"):
+            shutil.copy(d0 / name, d / name)
+        tmp.replace(d / "flight.mp4")
+    return ([str(d / "flight.mp4"), "--pipeline", "groundspeed.corners", "--camera", str(d / "camera.json"),
+             "--telemetry", str(d / "telemetry.csv")],
+            f"the same flight as VP9 in MP4 (referenced as AssetVideo, no JPEG)")
+
+
 def _timed(argv: list[str]) -> tuple[float, float]:
     w, c = time.perf_counter(), time.process_time()
     rc = cli_main(argv)
@@ -67,8 +103,8 @@ def _timed(argv: list[str]) -> tuple[float, float]:
     return time.perf_counter() - w, time.process_time() - c
 
 
-def bench_overhead(work: Path, repeats: int, quick: bool) -> dict:
-    src, desc = _source_960(work, quick)
+def bench_overhead(work: Path, repeats: int, quick: bool, video: bool = False) -> dict:
+    src, desc = (_source_vp9 if video else _source_960)(work, quick)
     base = ["run", *src, "--csv", str(work / "o.csv"), "--quiet"]
     rrd = work / "o.rrd"
     _timed(base)                                         # warm-up (imports, caches)
@@ -194,7 +230,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--long-seconds", type=float, default=150.0, help="length of the 1080p run (default 150 s)")
     ap.add_argument("--work", default=os.path.join(tempfile.gettempdir(), "uavtune_record_bench"),
                     help="work folder (generated videos are kept and reused)")
-    ap.add_argument("--skip", action="append", default=[], choices=["overhead", "size", "memory"])
+    ap.add_argument("--skip", action="append", default=[], choices=["overhead", "video", "size", "memory"],
+                    help="leave a part out (video: the referenced-VP9 overhead; its first run transcodes for minutes)")
     ap.add_argument("--json", metavar="OUT", help="also write the figures as JSON")
     a = ap.parse_args(argv)
     work = Path(a.work)
@@ -207,6 +244,11 @@ def main(argv: list[str] | None = None) -> int:
               f"(fastest runs x{o['ratio_wall_min']:.3f}), "
               f"CPU x{o['ratio_cpu']:.3f} (median of {o['repeats']}; runs {o['all_plain_s']} / {o['all_rrd_s']})",
               flush=True)
+    if "video" not in a.skip:
+        o = figures["overhead_video"] = bench_overhead(work, 2 if a.quick else a.repeats, a.quick, video=True)
+        print(f"[overhead] {o['source']}: without --rrd {o['plain_s']:.2f} s, with --rrd {o['rrd_s']:.2f} s: "
+              f"wall x{o['ratio_wall']:.3f} (fastest runs x{o['ratio_wall_min']:.3f}), CPU x{o['ratio_cpu']:.3f}; "
+              f"{o['rrd_kb_per_frame']:.1f} KB/frame (the video file itself included)", flush=True)
     if "size" not in a.skip:
         s = figures["size"] = bench_size(work, a.quick)
         for k in ("every1", "every5"):
