@@ -49,7 +49,12 @@ Per scene (stride 4 vs stride 8): sky 1.00 / 1.00, horizon 0.51 / 0.45, terrain 
 0.30 / 0.11, near 0.91 / 1.00. What keeps the generated AP50 near 0.7 is localisation, not
 finding: at IoU 0.3 the same detections give horizon 0.68, terrain 0.81, far 0.69 (0.94 at IoU
 0.1): the boxes of small, flat (edge-on) UAVs are off by a pixel or two of height at the network's
-320x256, which costs half the IoU of a box 3-6 px tall.
+320x256, which costs half the IoU of a box 3-6 px tall. The error is a bias of the size, not
+noise (median predicted / true size of matched boxes, width and height): terrain 1.28 / 1.29, far
+1.38 / 1.21, horizon 0.93 / 1.06, sky 1.05 / 1.02, near (up to a third of the frame) 0.78 / 0.96:
+small boxes come out too large and large ones too narrow, i.e. the log-size regression is pulled
+towards the middle of the sizes. That is where the next gain is (a size loss that weighs small
+boxes more, or a second stride for the large ones), with the bird check on every trial.
 
 Until the fixes below no two runs saw the same images: the ground texture held uninitialised
 memory (app/synth.py), whose content in forked renderers depended on what the parent had done. What the trials show:
