@@ -44,6 +44,7 @@ held-out CC0 videos, the bird video V_BIRD_001 included; IoU 0.3):
 | **defaults: stride 4** (deterministic: three runs, identical weights) | **0.71** | **0.85** | shipped since session 3 |
 | stride 4, ``--target-crop 0.6`` (more crops of background only) | 0.70 | 0.00 | the bird again; fewer false alarms on terrain |
 | stride 4, crop origins on a 4-px grid instead of 8 (``CROP_GRID``) | 0.74 | 0.00 | the bird again (201 false alarms at 0.3) |
+| stride 4, ``--l1 2`` (4x the weight of offsets and log sizes) | 0.68 | 0.00 | far 0.10; size bias of far boxes unchanged (1.32 / 1.46) |
 
 Per scene (stride 4 vs stride 8): sky 1.00 / 1.00, horizon 0.51 / 0.45, terrain 0.48 / 0.28, far
 0.30 / 0.11, near 0.91 / 1.00. What keeps the generated AP50 near 0.7 is localisation, not
@@ -59,7 +60,7 @@ boxes more, or a second stride for the large ones), with the bird check on every
 Until the fixes below no two runs saw the same images: the ground texture held uninitialised
 memory (app/synth.py), whose content in forked renderers depended on what the parent had done. What the trials show:
 more training raises the generated AP50 (terrain 0.28 -> 0.5-0.7), and whether the held-out bird
-is rejected is luck of the recipe (two of eight), not something a knob controls: the generated
+is rejected is luck of the recipe (two of nine), not something a knob controls: the generated
 bird-like distractors are no substitute for real negatives. The defaults were chosen among these
 trials by the held-out videos themselves (there is no other real bird footage to choose by), so
 their 0.85 is an optimistic figure for unseen footage with birds. The shipped file is what the default
@@ -393,7 +394,7 @@ def build_model(stride: int = STRIDE):
     return TinyUAV(), Export
 
 
-def losses(hm_logit, reg, t_hm, t_reg, t_wt):
+def losses(hm_logit, reg, t_hm, t_reg, t_wt, w_l1: float = 0.5):
     import torch
     p = torch.sigmoid(hm_logit[:, 0]).clamp(1e-4, 1 - 1e-4)
     pos = (t_hm >= 1.0).float()
@@ -419,7 +420,7 @@ def losses(hm_logit, reg, t_hm, t_reg, t_wt):
     ex = (torch.max(a[2], b[2]) - torch.min(a[0], b[0])) * (torch.max(a[3], b[3]) - torch.min(a[1], b[1]))
     giou = iou - (ex - ua) / ex.clamp(min=1e-6)
     l_giou = ((1 - giou) * w).sum() / wsum
-    return l_hm + 0.5 * l1 + 2.0 * l_giou, (l_hm.item(), l1.item(), l_giou.item())
+    return l_hm + w_l1 * l1 + 2.0 * l_giou, (l_hm.item(), l1.item(), l_giou.item())
 
 
 def export_onnx(net, Export, out: Path, note: str, stride: int = STRIDE) -> None:
@@ -456,6 +457,8 @@ def main(argv=None) -> int:
     ap.add_argument("--real", type=float, default=0.3, help="share of real CC0 training frames per batch (0 = none)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--lr", type=float, default=4e-3)
+    ap.add_argument("--l1", type=float, default=0.5,
+                    help="weight of the L1 loss on centre offsets and log sizes (the GIoU term weighs 2)")
     ap.add_argument("--stride", type=int, choices=[4, 8], default=STRIDE,
                     help="output stride: 4 (an 80x64 grid, the default: finer offsets for boxes of a few pixels) or 8 (40x32)")
     ap.add_argument("--crop", type=int, nargs=2, default=(192, 160), metavar=("W", "H"),
@@ -532,7 +535,7 @@ def main(argv=None) -> int:
         for gpar in opt.param_groups:
             gpar["lr"] = lr_at(step)
         hm_logit, reg = net(x)
-        loss, parts = losses(hm_logit, reg, t_hm, t_reg, t_wt)
+        loss, parts = losses(hm_logit, reg, t_hm, t_reg, t_wt, a.l1)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
@@ -548,7 +551,8 @@ def main(argv=None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     note = (f"uavtune tiny UAV detector: python -m app.train_detector --seed {a.seed} --steps {a.steps} "
             f"--scenes {a.scenes} --frames {a.frames} --real {a.real} --batch {a.batch} --lr {a.lr} "
-            f"--crop {a.crop[0]} {a.crop[1]} --target-crop {a.target_crop:g} --stride {a.stride} --min-box {a.min_box[0]:g} {a.min_box[1]:g} --ring-share {a.ring_share:g}; "
+            f"--crop {a.crop[0]} {a.crop[1]} --target-crop {a.target_crop:g} --stride {a.stride} --min-box {a.min_box[0]:g} {a.min_box[1]:g} --ring-share {a.ring_share:g}"
+            + (f" --l1 {a.l1:g}" if a.l1 != 0.5 else "") + "; "
             f"trained {done} steps; torch {torch.__version__}")   # no wall time: a rerun gives the same bytes
     export_onnx(net, Export, out, note, a.stride)
     log(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB) after {(time.time() - t0) / 60:.1f} min; {note}")
