@@ -2,7 +2,8 @@
 
     .venv/bin/python benchmarks/detector_eval.py [--model samples/uav_detector.onnx] [--quick] [--json OUT]
 
-1. AP50 (VOC all-point) on generated held-out scenes: app/formation.py at 640x480 with seeds and
+1. AP50 (VOC all-point) on generated held-out scenes (also AP at IoU 0.3 and the median size ratio of
+   matched boxes, which tell finding from localising): app/formation.py at 640x480 with seeds and
    settings the training never draws (training scenes are 320x256 with seeds from
    ``scene_spec(seed, k)``); truth boxes in the image, less than half covered by a nearer neighbour
    and at least 6 x 4 px count; smaller or occluded ones are "ignore" (a detection on them is
@@ -99,11 +100,16 @@ def match_frame(det_boxes, det_scores, truth, ignore, thr):
 
 
 def eval_generated(det: Detector, quick: bool, step: int = 5) -> dict:
+    """Per scene and over all: AP50, AP at IoU 0.3 (finding vs localising), and the size bias: the
+    median predicted / true width and height of the truth boxes' best detection (score >= 0.2,
+    IoU >= 0.3)."""
     out = {}
-    all_s, all_h, all_n = [], [], 0
+    acc: dict[float, list] = {0.5: [[], [], 0], 0.3: [[], [], 0]}
+    ratios_all: list = []
     for name, spec in heldout_scenes(quick).items():
         ren = FormationRenderer(spec)
-        S, Hh, N = [], [], 0
+        sc: dict[float, list] = {0.5: [[], [], 0], 0.3: [[], [], 0]}
+        ratios = []
         for i in range(0, spec.n_frames, step):
             img = ren.render(i)
             good, ign = [], []
@@ -113,16 +119,35 @@ def eval_generated(det: Detector, quick: bool, step: int = 5) -> dict:
                 b = [q["x1"], q["y1"], q["x2"], q["y2"]]
                 (good if (q["occluded"] < 0.5 and b[2] - b[0] >= 6 and b[3] - b[1] >= 4) else ign).append(b)
             d = det.detect(img, confidence=0.01, nms_iou=0.45)
-            h, c = match_frame(d.boxes, d.scores, np.asarray(good).reshape(-1, 4), np.asarray(ign).reshape(-1, 4), 0.5)
-            S.append(d.scores[c])
-            Hh.append(h[c])
-            N += len(good)
-        s, h = np.concatenate(S), np.concatenate(Hh)
-        out[name] = {"AP50": average_precision(s, h, N), "truth": N}
-        all_s.append(s)
-        all_h.append(h)
-        all_n += N
-    out["all"] = {"AP50": average_precision(np.concatenate(all_s), np.concatenate(all_h), all_n), "truth": all_n}
+            G, I = np.asarray(good).reshape(-1, 4), np.asarray(ign).reshape(-1, 4)
+            for thr, v in sc.items():
+                h, c = match_frame(d.boxes, d.scores, G, I, thr)
+                v[0].append(d.scores[c])
+                v[1].append(h[c])
+                v[2] += len(G)
+            conf = d.scores >= 0.2
+            if len(G) and conf.any():
+                B = d.boxes[conf]
+                m = iou_matrix(G, B)
+                for g in np.flatnonzero(m.max(1) >= 0.3):
+                    b = B[int(np.argmax(m[g]))]
+                    ratios.append(((b[2] - b[0]) / (G[g, 2] - G[g, 0]), (b[3] - b[1]) / (G[g, 3] - G[g, 1])))
+        row = {"truth": sc[0.5][2]}
+        for thr, v in sc.items():
+            s_, h_ = np.concatenate(v[0]), np.concatenate(v[1])
+            row["AP50" if thr == 0.5 else "AP30"] = average_precision(s_, h_, v[2])
+            acc[thr][0].append(s_)
+            acc[thr][1].append(h_)
+            acc[thr][2] += v[2]
+        r = np.asarray(ratios).reshape(-1, 2)
+        row["size_ratio_wh"] = [float(x) for x in np.median(r, 0)] if len(r) else [float("nan")] * 2
+        ratios_all += ratios
+        out[name] = row
+    r = np.asarray(ratios_all).reshape(-1, 2)
+    out["all"] = {"AP50": average_precision(np.concatenate(acc[0.5][0]), np.concatenate(acc[0.5][1]), acc[0.5][2]),
+                  "AP30": average_precision(np.concatenate(acc[0.3][0]), np.concatenate(acc[0.3][1]), acc[0.3][2]),
+                  "truth": acc[0.5][2],
+                  "size_ratio_wh": [float(x) for x in np.median(r, 0)] if len(r) else [float("nan")] * 2}
     return out
 
 
@@ -221,9 +246,11 @@ def main(argv=None) -> int:
     out = {"model": a.model}
     t = time.time()
     out["generated"] = g = eval_generated(det, a.quick)
-    print(f"\n1. generated held-out scenes ({time.time() - t:.0f} s): AP50")
+    print(f"\n1. generated held-out scenes ({time.time() - t:.0f} s): AP50; AP at IoU 0.3; size bias = median "
+          f"predicted / true width, height of matched boxes")
     for k, v in g.items():
-        print(f"   {k:26s} AP50 {v['AP50']:.3f}  ({v['truth']} truth boxes)")
+        w, h = v["size_ratio_wh"]
+        print(f"   {k:26s} AP50 {v['AP50']:.3f}  ({v['truth']} truth boxes)   AP30 {v['AP30']:.3f}   size x{w:.2f} / x{h:.2f}")
     t = time.time()
     models = {"uav_detector": (det, None)}
     if YOLOX.is_file():
