@@ -44,7 +44,8 @@ Decisions (for the README):
 - **3D view.** Camera frustum (with the frame on it) at the altitude over a ground grid, the
   frame's footprint on the ground (principal point below the camera, nadir assumption), and the
   velocity as an arrow in metres: the ground distance travelled in T s, T picked from 1, 2, 5,
-  10 ... so the arrow is visible beside the footprint; the label says T. Set A only.
+  10 ... so the arrow is visible beside the footprint; the label says T. In compare mode B's
+  arrow too (orange, the same T, so the lengths compare), and for neighbours B's UAVs (blue).
 - **Sources without --pipeline.** ``uavtune serve video.mp4`` opens it with
   ``groundspeed.corners`` (switchable); a sample brings its own pipeline, camera, telemetry and
   ground truth (shown in the readouts and the plot).
