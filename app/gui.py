@@ -89,7 +89,8 @@ from . import overlay
 from .errors import UserError
 from .gui_core import (FrameCache, LatestWorker, PathPolicy, Runner, control_specs, freeze, letterbox,
                        safe_name, side_by_side, value_from_control, wipe)
-from .session import DEFAULT_SAMPLE, Inputs, Session, build_session, sample_info
+from .session import (DEFAULT_SAMPLE, Inputs, Session, app_defaults, build_session, sample_info,
+                      with_default_file_params)
 
 SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x", "max")
 VIEWPORTS = ("2D frame", "3D scene")
@@ -544,7 +545,7 @@ class ClientApp:
 
     def _on_reset(self, event) -> None:
         cls = self._param_cls
-        defaults = cls.param_set().defaults()
+        defaults = app_defaults(cls.name)          # the declared ones, with the default model's
 
         def edit(d: Desired) -> None:
             if d.pipeline == cls.name:
@@ -776,7 +777,7 @@ class ClientApp:
     def _switch_pipeline(self, name: str, params: dict[str, Any] | None = None,
                          params_b: dict[str, Any] | None = None) -> None:
         cls = pipelines.get_pipeline(name)
-        defaults = cls.param_set().defaults()
+        defaults = app_defaults(name)
         a = dict(params if params is not None else defaults)
         b = dict(params_b if params_b is not None else a)
 
@@ -796,11 +797,11 @@ class ClientApp:
 
     def _apply_preset(self, pr, label: str) -> None:
         cls = pipelines.get_pipeline(pr.pipeline)
-        values = cls.param_set().resolve(pr.params)
+        values = with_default_file_params(pr.pipeline, cls.param_set().resolve(pr.params), explicit=pr.params)
         d = self.worker.read(_snapshot)
         if pr.pipeline != d.pipeline:
             if d.editing == "B":
-                self._switch_pipeline(pr.pipeline, params=cls.param_set().defaults(), params_b=values)
+                self._switch_pipeline(pr.pipeline, params=app_defaults(pr.pipeline), params_b=values)
             else:
                 self._switch_pipeline(pr.pipeline, params=values, params_b=values)
         else:

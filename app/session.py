@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterable, Iterator
 
 import pipelines
 from pipelines.base import Context, Frame, InputError, Pipeline
@@ -31,6 +31,35 @@ FILE_OPTIONS = {"reference": "--reference", "runway": "--runway", "model": "--mo
 DEFAULT_FILES: dict[tuple[str, str], Path] = {
     ("neighbours", "model"): Path(__file__).resolve().parent.parent / "samples" / "uav_detector.onnx",
 }
+
+
+#: Parameters that go with a default file, applied when that file is the one used and the
+#: parameter was not given (sample, preset, --set): the shipped detector's scores are its own, and
+#: at the declared confidence 0.3 (which suits COCO exports such as YOLOX-nano) it also boxes trees
+#: and fields in real video; 0.5 keeps its precision >= 0.8 on held-out real videos
+#: (benchmarks/detector_eval.py: recall 0.79, precision 0.82 at 0.5).
+DEFAULT_FILE_PARAMS: dict[tuple[str, str], dict[str, Any]] = {
+    ("neighbours", "model"): {"confidence": 0.5},
+}
+
+
+def with_default_file_params(pipeline_name: str, params: dict[str, Any],
+                             explicit: Iterable[str] = ()) -> dict[str, Any]:
+    """``params`` with DEFAULT_FILE_PARAMS applied where the default file will be used (its
+    parameter is empty and the file exists), except for the names in ``explicit``."""
+    out = dict(params)
+    explicit = set(explicit)
+    for (name, key), extra in DEFAULT_FILE_PARAMS.items():
+        path = DEFAULT_FILES.get((name, key))
+        if name == pipeline_name and not out.get(key) and path is not None and path.is_file():
+            out.update({k: v for k, v in extra.items() if k not in explicit})
+    return out
+
+
+def app_defaults(pipeline_name: str) -> dict[str, Any]:
+    """The declared defaults of a pipeline as the app runs it (with DEFAULT_FILE_PARAMS): what a
+    pipeline switch or "Reset to defaults" in the GUI sets."""
+    return with_default_file_params(pipeline_name, pipelines.get_pipeline(pipeline_name).param_set().defaults())
 
 
 def with_default_files(pipeline_name: str, params: dict[str, Any]) -> dict[str, Any]:
@@ -195,7 +224,8 @@ def build_session(inp: Inputs) -> Session:
         # a sample may bring parameters of its scene (e.g. the airframe width): under the preset
         sample_params = sample[1].get("params", {}) if sample and sample[1].get("pipeline") == name else {}
         params = ps.resolve(sample_params, preset.params if preset else {}, where="sample.json")
-        params.update(ps.parse_overrides(inp.overrides))
+        overrides = ps.parse_overrides(inp.overrides)
+        params.update(overrides)
         for key, flag in FILE_OPTIONS.items():
             val = inp.files.get(key)
             if val is None:
@@ -213,6 +243,8 @@ def build_session(inp: Inputs) -> Session:
         val = params.get(key) if key in ps.by_name else None
         if val and not Path(val).is_file():
             raise UserError(f"{val}: {key} file not found")
+    params = with_default_file_params(name, params, explicit=set(sample_params) | set(overrides)
+                                      | set(preset.params if preset else ()))
 
     # source
     source = open_source(source_spec if not sample else str(sample[0] / sample[1]["source"]), fps=inp.fps)

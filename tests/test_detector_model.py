@@ -102,3 +102,31 @@ def test_training_code_exports_the_same_layout(tmp_path):
         assert d.strides == (stride,)
         md = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
         assert json.loads(md["uavtune"])["input_size"] == METADATA["input_size"]
+
+
+def test_the_default_model_runs_at_its_own_confidence(tmp_path):
+    """With the shipped detector the app uses confidence 0.5 (the declared 0.3 suits COCO models);
+    a model, --set or a preset that says otherwise wins."""
+    from app.session import app_defaults
+    from app.presets import preset_to_json
+    video = ROOT / "samples" / "formation" / "formation.mp4"
+    declared = Neighbours.param_set().defaults()["confidence"]
+    assert declared == pytest.approx(0.3)
+    s = build_session(Inputs(source=str(video), pipeline="neighbours"))
+    assert s.params["confidence"] == pytest.approx(0.5) and s.make_pipeline().params["confidence"] == pytest.approx(0.5)
+    yolox = ROOT.parent / "shared" / "data" / "models" / "yolox_nano" / "yolox_nano.onnx"
+    other = yolox if yolox.is_file() else MODEL         # any file given with --model counts as "not the default"
+    s = build_session(Inputs(source=str(video), pipeline="neighbours", files={"model": str(other)}))
+    assert s.params["confidence"] == pytest.approx(declared)
+    s = build_session(Inputs(source=str(video), pipeline="neighbours", overrides=["confidence=0.2"]))
+    assert s.params["confidence"] == pytest.approx(0.2)
+    pr = tmp_path / "p.json"
+    pr.write_text(preset_to_json("neighbours", {"confidence": 0.35}, "mine"))
+    assert build_session(Inputs(source=str(video), preset=str(pr))).params["confidence"] == pytest.approx(0.35)
+    assert app_defaults("neighbours")["confidence"] == pytest.approx(0.5)
+    assert app_defaults("groundspeed.corners") == pipelines_defaults("groundspeed.corners")
+
+
+def pipelines_defaults(name):
+    import pipelines
+    return pipelines.get_pipeline(name).param_set().defaults()
