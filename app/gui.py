@@ -952,12 +952,12 @@ class ClientApp:
         World axes: X = image right, Y = image up (forward), Z up; the camera at (0, 0, h)
         looks down (OpenCV camera axes: x right, y down, z forward -> rotation of 180 deg
         about X)."""
-        if hasattr(res, "tracks"):              # neighbours: a forward camera and the UAVs it sees
-            self._update_scene_forward(frame, res, res_b)
-            return
         for hdl in self._arrow_handles:
             hdl.remove()
         self._arrow_handles = []
+        if hasattr(res, "tracks"):              # neighbours: a forward camera and the UAVs it sees
+            self._update_scene_forward(frame, res, res_b)
+            return
         for hdl in getattr(self, "_nb_handles", []):
             hdl.remove()
         self._nb_handles = []
@@ -987,9 +987,6 @@ class ClientApp:
         # is about a third of the footprint (1 s at 8 m/s is tiny beside a 60 m footprint)
         T = next((t for t in (1, 2, 5, 10, 20, 50) if sp_max * t >= 0.25 * max(gw, gh)), 50) if sp_max > 0 else 1
         z = 0.01 * h + 0.2
-        for hdl in self._arrow_handles:
-            hdl.remove()
-        self._arrow_handles = []
         missing = []
         for k, vx, vy, col in vels:
             tag = f"{k}: " if res_b is not None else ""
