@@ -168,6 +168,11 @@ def cmd_params(a) -> int:
         raise UserError(str(e)) from None
     print(f"{cls.name}: {cls.title}\n")
     print(cls.param_set().table())
+    from .session import DEFAULT_FILE_PARAMS, DEFAULT_FILES
+    for (name, key), extra in DEFAULT_FILE_PARAMS.items():
+        if name == cls.name:
+            print(f"\nWith the app's default {key} ({DEFAULT_FILES[(name, key)].name}, used when no {key} is given): "
+                  + ", ".join(f"{k} = {v}" for k, v in extra.items()) + " unless a preset or --set says otherwise.")
     return 0
 
 
