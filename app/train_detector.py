@@ -459,6 +459,8 @@ def main(argv=None) -> int:
     ap.add_argument("--real", type=float, default=0.3, help="share of real CC0 training frames per batch (0 = none)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--lr", type=float, default=4e-3)
+    ap.add_argument("--real-distractors", type=float, default=0.0,
+                    help="share of real training frames that get generated bird-like distractors drawn in")
     ap.add_argument("--l1", type=float, default=0.5,
                     help="weight of the L1 loss on centre offsets and log sizes (the GIoU term weighs 2)")
     ap.add_argument("--stride", type=int, choices=[4, 8], default=STRIDE,
@@ -522,6 +524,11 @@ def main(argv=None) -> int:
             if r_imgs and rng.random() < a.real:
                 j = int(rng.integers(len(r_imgs)))
                 img, bx = r_imgs[j], r_boxes[j]
+                # generated distractors on real frames too: there the only dark thing in the sky was
+                # always the drone (0 = off, and then no random number is drawn: older recipes repeat)
+                if a.real_distractors > 0 and rng.random() < a.real_distractors:
+                    img = img.copy()
+                    add_distractors(img, rng)
             else:
                 j = int(rng.integers(len(g_imgs)))
                 img, bx = g_imgs[j], g_boxes[j]
@@ -554,7 +561,8 @@ def main(argv=None) -> int:
     note = (f"uavtune tiny UAV detector: python -m app.train_detector --seed {a.seed} --steps {a.steps} "
             f"--scenes {a.scenes} --frames {a.frames} --real {a.real} --batch {a.batch} --lr {a.lr} "
             f"--crop {a.crop[0]} {a.crop[1]} --target-crop {a.target_crop:g} --stride {a.stride} --min-box {a.min_box[0]:g} {a.min_box[1]:g} --ring-share {a.ring_share:g}"
-            + (f" --l1 {a.l1:g}" if a.l1 != 0.5 else "") + "; "
+            + (f" --l1 {a.l1:g}" if a.l1 != 0.5 else "")
+            + (f" --real-distractors {a.real_distractors:g}" if a.real_distractors else "") + "; "
             f"trained {done} steps; torch {torch.__version__}")   # no wall time: a rerun gives the same bytes
     export_onnx(net, Export, out, note, a.stride)
     log(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB) after {(time.time() - t0) / 60:.1f} min; {note}")
