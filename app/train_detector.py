@@ -46,6 +46,7 @@ held-out CC0 videos, the bird video V_BIRD_001 included; IoU 0.3):
 | stride 4, crop origins on a 4-px grid instead of 8 (``CROP_GRID``) | 0.74 | 0.00 | the bird again (201 false alarms at 0.3) |
 | stride 4, ``--l1 2`` (4x the weight of offsets and log sizes) | 0.68 | 0.00 | far 0.10; size bias of far boxes unchanged (1.32 / 1.46) |
 | stride 4, ``--steps 6000 --scenes 400`` (19 min) | **0.87** | 0.34 | terrain 0.85, horizon 0.69, far 0.45 (AP at IoU 0.3: 0.96); the bird at up to 0.7 |
+| the same, ``--real-distractors 0.5`` (distractors drawn on real frames too) | 0.83 | 0.13 | the bird at up to 0.75: drawn blobs on real sky do not teach it |
 
 Per scene (stride 4 vs stride 8): sky 1.00 / 1.00, horizon 0.51 / 0.45, terrain 0.48 / 0.28, far
 0.30 / 0.11, near 0.91 / 1.00. What keeps the generated AP50 near 0.7 is localisation, not
@@ -56,13 +57,14 @@ noise (median predicted / true size of matched boxes, width and height): terrain
 1.38 / 1.21, horizon 0.93 / 1.06, sky 1.05 / 1.02, near (up to a third of the frame) 0.78 / 0.96:
 small boxes come out too large and large ones too narrow, i.e. the log-size regression is pulled
 towards the middle of the sizes. Longer training removes most of it (6000 steps, 400 scenes:
-terrain 1.05 / 1.12, generated AP50 0.87), and loses the real bird again; the next step is real
-negatives (bird and clutter footage that is not the evaluation's) with the longer schedule.
+terrain 1.05 / 1.12, generated AP50 0.87), and loses the real bird again (drawing the generated
+distractors on the real frames as well did not help: 0.13); the next step is real negatives (bird
+and clutter footage that is not the evaluation's) with the longer schedule.
 
 Until the fixes below no two runs saw the same images: the ground texture held uninitialised
 memory (app/synth.py), whose content in forked renderers depended on what the parent had done. What the trials show:
 more training raises the generated AP50 (terrain 0.28 -> 0.5-0.7), and whether the held-out bird
-is rejected is luck of the recipe (two of ten), not something a knob controls: the generated
+is rejected is luck of the recipe (two of eleven), not something a knob controls: the generated
 bird-like distractors are no substitute for real negatives. The defaults were chosen among these
 trials by the held-out videos themselves (there is no other real bird footage to choose by), so
 their 0.85 is an optimistic figure for unseen footage with birds. The shipped file is what the default
