@@ -980,29 +980,27 @@ class ClientApp:
         self.s_foot = sc.add_image("/uav/footprint", rgb, render_width=float(gw), render_height=float(gh),
                                    format="jpeg", jpeg_quality=70, position=(ox, oy, 0.02))
         # velocity arrows: A, and B in compare mode (same time scale, so their lengths compare)
-        runs = [("A", res, (30, 90, 230))] + ([("B", res_b, (235, 130, 20))] if res_b is not None else [])
-        vels = [(k, getattr(r, "vx_mps", None), getattr(r, "vy_mps", None), c) for k, r, c in runs]
-        sp_max = max((math.hypot(vx, vy) for _, vx, vy, _ in vels if vx is not None and vy is not None), default=0.0)
+        vels = [(tag, suffix, getattr(r, "vx_mps", None), getattr(r, "vy_mps", None), c)
+                for tag, suffix, r, c in _ab_runs(res, res_b, (30, 90, 230), (235, 130, 20))]
+        sp_max = max((math.hypot(vx, vy) for _, _, vx, vy, _ in vels if vx is not None and vy is not None), default=0.0)
         # the arrow is the ground distance travelled in T seconds, T chosen so that the arrow
         # is about a third of the footprint (1 s at 8 m/s is tiny beside a 60 m footprint)
         T = next((t for t in (1, 2, 5, 10, 20, 50) if sp_max * t >= 0.25 * max(gw, gh)), 50) if sp_max > 0 else 1
         z = 0.01 * h + 0.2
         missing = []
-        for k, vx, vy, col in vels:
-            tag = f"{k}: " if res_b is not None else ""
+        for tag, suffix, vx, vy, col in vels:
             if vx is None or vy is None:
                 missing.append(f"{tag}no estimate")
                 continue
             sp = math.hypot(vx, vy)
             pts = np.array([[[0.0, 0.0, z], [vx * T, -vy * T, z]]], np.float32)
-            suffix = "" if k == "A" else "_b"
             self._arrow_handles.append(sc.add_arrows(f"/uav/velocity{suffix}", pts, col, shaft_radius=0.01 * h + 0.05,
                                                      head_radius=0.025 * h + 0.1, head_length=0.04 * h + 0.2))
             self._arrow_handles.append(sc.add_label(f"/uav/velocity_tip{suffix}",
                                                     f"{tag}{sp:.2f} m/s (arrow: {T:g} s of travel = {sp * T:.0f} m)",
                                                     position=(float(vx * T), float(-vy * T), 2 * z),
                                                     # B's label below the tip: equal arrows keep both readable
-                                                    anchor="bottom-left" if k == "A" else "top-left"))
+                                                    anchor="top-left" if suffix else "bottom-left"))
         if missing:
             self.s_label = sc.add_label("/uav/velocity_label", ", ".join(missing), position=(0.0, 0.0, 1.0))
         elif self.s_label is not None:
@@ -1048,22 +1046,19 @@ class ClientApp:
         if self.s_foot is not None:
             self.s_foot.remove()
             self.s_foot = None
-        runs = [("A", res, (230, 80, 40))] + ([("B", res_b, (40, 170, 230))] if res_b is not None else [])
         counts = []
-        for k, r, col in runs:
+        for tag, suffix, r, col in _ab_runs(res, res_b, (230, 80, 40), (40, 170, 230)):
             seen = [t for t in r.tracks if t.seen]
-            tag = f"{k} " if res_b is not None else ""
             counts.append(f"{tag}{len(seen)}")
             if not seen:
                 continue
-            suffix = "" if k == "A" else "_b"
             pts = np.array([[-t.xyz_m[1], t.xyz_m[0], t.xyz_m[2]] for t in seen], np.float32)
             self._nb_handles.append(sc.add_point_cloud(f"/uav/neighbours{suffix}", pts, colors=col, point_size=0.6,
                                                        point_shape="circle"))
             for t, p in zip(seen, pts):
                 self._nb_handles.append(sc.add_label(f"/uav/neighbour{suffix}_{t.track_id}",
                                                      f"{tag}#{t.track_id} {t.range_m:.1f} m",
-                                                     position=tuple(float(v) for v in p + [0, 0, 0.6 if k == "A" else -0.6])))
+                                                     position=tuple(float(v) for v in p + [0, 0, -0.6 if suffix else 0.6])))
         self.s_label = sc.add_label("/uav/velocity_label", f"{', '.join(counts)} UAV(s) in view", position=(0.0, 0.0, 1.5))
         if self._scene_key != "forward":
             self._scene_key = "forward"
@@ -1394,6 +1389,14 @@ class ClientApp:
                 self._plot_series = key
             else:
                 self.g_plot.data = tuple(data)
+
+
+def _ab_runs(res, res_b, colour_a, colour_b) -> list[tuple[str, str, Any, tuple]]:
+    """(label prefix, scene-name suffix, result, colour) of set A and, in compare mode, of set B:
+    what the 3D views draw once per set. Without B the prefix is empty (nothing to tell apart)."""
+    if res_b is None:
+        return [("", "", res, colour_a)]
+    return [("A: ", "", res, colour_a), ("B: ", "_b", res_b, colour_b)]
 
 
 def _scalar_fields(res: Any) -> list[str]:

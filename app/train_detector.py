@@ -41,7 +41,7 @@ held-out CC0 videos, the bird video V_BIRD_001 included; IoU 0.3):
 | 6000 steps, 400 scenes, min box 1.5 x 1, nondeterministic renders | 0.77 | 0.06 | the bird again |
 | 6000 steps, 400 scenes, ring share 0.25, nondeterministic renders | 0.76 | 0.14 | the bird, and clutter on V_DRONE_013 |
 | stride 8 after both fixes below (deterministic: two runs bit-identical) | 0.70 | 0.00 | the bird: 318 false alarms at 0.3 |
-| **defaults: stride 4** (deterministic: three runs, identical weights) | **0.71** | **0.85** | shipped since session 3 |
+| **defaults: stride 4** (deterministic: four runs, identical weights) | **0.71** | **0.85** | shipped since session 3 |
 | stride 4, ``--target-crop 0.6`` (more crops of background only) | 0.70 | 0.00 | the bird again; fewer false alarms on terrain |
 | stride 4, crop origins on a 4-px grid instead of 8 (``CROP_GRID``) | 0.74 | 0.00 | the bird again (201 false alarms at 0.3) |
 | stride 4, ``--l1 2`` (4x the weight of offsets and log sizes) | 0.68 | 0.00 | far 0.10; size bias of far boxes unchanged (1.32 / 1.46) |
@@ -75,8 +75,8 @@ fires at 0.5-0.6 on a few house roofs of the generated terrain (tests/test_detec
 Reproducibility: every random choice comes from ``--seed``; the procedural ground texture starts
 from zeros (app/synth.py), the scenes are rendered in *spawned* worker processes, and torch runs with
 fixed threads and deterministic algorithms, so the same command gives the same weights on the same
-machine and torch build (two full runs of the defaults, one on a quiet and one on a loaded machine:
-bit-identical weights). ``--minutes`` is a safety cap: when the time runs out training stops early
+machine and torch build (four full runs of the stride-4 defaults, on quiet and on loaded machines:
+identical weights; the last two wrote byte-identical files). ``--minutes`` is a safety cap: when the time runs out training stops early
 (then the result depends on the machine's speed; the log says so).
 """
 from __future__ import annotations
@@ -104,6 +104,8 @@ CROP_GRID = 8
 PAD = 114
 #: smallest labelled box (w, h) kept after augmentation / cropping, in input pixels (``--min-box``)
 MIN_BOX = (2.5, 2.0)
+#: weight of the L1 loss on centre offsets and log sizes (``--l1``; the GIoU term weighs 2)
+L1_WEIGHT = 0.5
 DRONES_DIR = ROOT.parent / "shared" / "data" / "drones" / "svanstrom"
 TRAIN_VIDEOS = ("V_DRONE_001", "V_DRONE_010", "V_DRONE_030")
 HELDOUT_VIDEOS = ("V_DRONE_002", "V_DRONE_013", "V_DRONE_060", "V_BIRD_001")
@@ -398,7 +400,7 @@ def build_model(stride: int = STRIDE):
     return TinyUAV(), Export
 
 
-def losses(hm_logit, reg, t_hm, t_reg, t_wt, w_l1: float = 0.5):
+def losses(hm_logit, reg, t_hm, t_reg, t_wt, w_l1: float = L1_WEIGHT):
     import torch
     p = torch.sigmoid(hm_logit[:, 0]).clamp(1e-4, 1 - 1e-4)
     pos = (t_hm >= 1.0).float()
@@ -463,7 +465,7 @@ def main(argv=None) -> int:
     ap.add_argument("--lr", type=float, default=4e-3)
     ap.add_argument("--real-distractors", type=float, default=0.0,
                     help="share of real training frames that get generated bird-like distractors drawn in")
-    ap.add_argument("--l1", type=float, default=0.5,
+    ap.add_argument("--l1", type=float, default=L1_WEIGHT,
                     help="weight of the L1 loss on centre offsets and log sizes (the GIoU term weighs 2)")
     ap.add_argument("--stride", type=int, choices=[4, 8], default=STRIDE,
                     help="output stride: 4 (an 80x64 grid, the default: finer offsets for boxes of a few pixels) or 8 (40x32)")
@@ -563,7 +565,7 @@ def main(argv=None) -> int:
     note = (f"uavtune tiny UAV detector: python -m app.train_detector --seed {a.seed} --steps {a.steps} "
             f"--scenes {a.scenes} --frames {a.frames} --real {a.real} --batch {a.batch} --lr {a.lr} "
             f"--crop {a.crop[0]} {a.crop[1]} --target-crop {a.target_crop:g} --stride {a.stride} --min-box {a.min_box[0]:g} {a.min_box[1]:g} --ring-share {a.ring_share:g}"
-            + (f" --l1 {a.l1:g}" if a.l1 != 0.5 else "")
+            + (f" --l1 {a.l1:g}" if a.l1 != L1_WEIGHT else "")
             + (f" --real-distractors {a.real_distractors:g}" if a.real_distractors else "") + "; "
             f"trained {done} steps; torch {torch.__version__}")   # no wall time: a rerun gives the same bytes
     export_onnx(net, Export, out, note, a.stride)

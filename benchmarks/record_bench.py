@@ -7,7 +7,7 @@
    app.cli.main), interleaved, ``--repeats`` runs each (default 5); median wall time, their ratio,
    and the ratio of process CPU time (all threads), which is less sensitive to other load on the
    machine. SOURCE is the bundled nadir sample's flight made 20 s long (see ``_source_960``).
-1b. The same overhead for a video Rerun decodes: that flight transcoded once to VP9 in MP4 (kept in
+1b. The same overhead for a video Rerun decodes: that flight encoded once as VP9 in MP4 (kept in
    the work folder), which ``--rrd`` references as ``AssetVideo`` instead of encoding JPEG frames:
    the case of an H.264 / H.265 MP4 straight from a drone's camera.
 2. Size: KB per frame of the recording (file size / frames) and of its JPEG frames, at JPEG
@@ -44,55 +44,44 @@ import numpy as np  # noqa: E402
 from app.cli import main as cli_main  # noqa: E402
 
 
-def _source_960(work: Path, quick: bool) -> tuple[list[str], str]:
-    """CLI arguments for a 960x540 source, and its description: the bundled nadir sample's own
-    flight (samples/nadir/flight.json: texture, blur, noise, yaw and climb) made 600 frames = 20 s
-    long (300 with --quick), rendered into the work folder once. The 5 s sample itself runs in
-    about a second, where start-up and the machine's noise weigh as much as the recording."""
-    from app.synth import FlightSpec, write_flight
+def _nadir_spec(quick: bool):
+    """The bundled nadir sample's own flight (samples/nadir/flight.json: texture, blur, noise, yaw
+    and climb) made 600 frames = 20 s long (300 with --quick). The 5 s sample itself runs in about
+    a second, where start-up and the machine's noise weigh as much as the recording."""
+    from app.synth import FlightSpec
     n = 300 if quick else 600
-    d = work / f"nadir960_{n}"
+    spec_file = ROOT / "samples" / "nadir" / "flight.json"
+    spec = (FlightSpec.from_dict(json.loads(spec_file.read_text())) if spec_file.is_file() else
+            FlightSpec(width=960, height=540, speed_mps=8.0, course_deg=30.0, noise_sigma=2.0, seed=7))
+    return dataclasses.replace(spec, n_frames=n)
+
+
+def _flight_args(d: Path) -> list[str]:
+    return [str(d / "flight.mp4"), "--pipeline", "groundspeed.corners", "--camera", str(d / "camera.json"),
+            "--telemetry", str(d / "telemetry.csv")]
+
+
+def _source_960(work: Path, quick: bool) -> tuple[list[str], str]:
+    """CLI arguments for a 960x540 source (``_nadir_spec``, mp4v: logged as JPEG frames), rendered
+    into the work folder once, and its description."""
+    from app.synth import write_flight
+    spec = _nadir_spec(quick)
+    d = work / f"nadir960_{spec.n_frames}"
     if not (d / "flight.mp4").is_file():
-        spec_file = ROOT / "samples" / "nadir" / "flight.json"
-        spec = (FlightSpec.from_dict(json.loads(spec_file.read_text())) if spec_file.is_file() else
-                FlightSpec(width=960, height=540, speed_mps=8.0, course_deg=30.0, noise_sigma=2.0, seed=7))
-        write_flight(dataclasses.replace(spec, n_frames=n), d)
-    return ([str(d / "flight.mp4"), "--pipeline", "groundspeed.corners", "--camera", str(d / "camera.json"),
-             "--telemetry", str(d / "telemetry.csv")],
-            f"sample:nadir's flight made {n} frames long (960x540, groundspeed.corners)")
+        write_flight(spec, d)
+    return _flight_args(d), f"sample:nadir's flight made {spec.n_frames} frames long (960x540, groundspeed.corners)"
 
 
 def _source_vp9(work: Path, quick: bool) -> tuple[list[str], str]:
-    """The same flight transcoded to VP9 in MP4 (a codec Rerun decodes, so ``--rrd`` references the
+    """The same flight encoded as VP9 in MP4 (a codec Rerun decodes, so ``--rrd`` references the
     video instead of encoding JPEG frames: the case of an H.264/H.265 MP4 straight from a drone).
     OpenCV's VP9 encoder is slow (~0.4 s per 960x540 frame here): made once, kept in the work folder."""
-    import shutil
-    src, _ = _source_960(work, quick)
-    d0 = Path(src[0]).parent
-    d = work / (d0.name + "_vp9")
+    from app.synth import write_flight
+    spec = _nadir_spec(quick)
+    d = work / f"nadir960_{spec.n_frames}_vp9"
     if not (d / "flight.mp4").is_file():
-        d.mkdir(parents=True, exist_ok=True)
-        cap = cv2.VideoCapture(str(d0 / "flight.mp4"))
-        fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
-        tmp = d / "flight.tmp.mp4"
-        wr = None
-        while True:
-            ok, f = cap.read()
-            if not ok:
-                break
-            if wr is None:
-                wr = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"VP90"), fps, (f.shape[1], f.shape[0]))
-                if not wr.isOpened():
-                    raise SystemExit("this OpenCV cannot write VP9 (VP90) into MP4")
-            wr.write(f)
-        cap.release()
-        wr.release()
-        for name in ("camera.json", "telemetry.csv"):
-            shutil.copy(d0 / name, d / name)
-        tmp.replace(d / "flight.mp4")
-    return ([str(d / "flight.mp4"), "--pipeline", "groundspeed.corners", "--camera", str(d / "camera.json"),
-             "--telemetry", str(d / "telemetry.csv")],
-            f"the same flight as VP9 in MP4 (referenced as AssetVideo, no JPEG)")
+        write_flight(spec, d, codec="VP90")
+    return _flight_args(d), "the same flight as VP9 in MP4 (referenced as AssetVideo, no JPEG)"
 
 
 def _timed(argv: list[str]) -> tuple[float, float]:
@@ -128,12 +117,9 @@ def bench_size(work: Path, quick: bool) -> dict:
     from app.record import record_session
     from app.session import Inputs, build_session
     src, _ = _source_960(work, quick)
-    if src[0].startswith("sample:"):
-        inp = Inputs(source=src[0])
-    else:
-        d = Path(src[0]).parent
-        inp = Inputs(source=src[0], pipeline="groundspeed.corners", camera=str(d / "camera.json"),
-                     telemetry=str(d / "telemetry.csv"))
+    d = Path(src[0]).parent
+    inp = Inputs(source=src[0], pipeline="groundspeed.corners", camera=str(d / "camera.json"),
+                 telemetry=str(d / "telemetry.csv"))
     out = {}
     for every in (1, 5):
         s = record_session(build_session(inp), work / f"size{every}.rrd", jpeg_quality=75, image_every=every)

@@ -124,9 +124,5 @@ def test_the_default_model_runs_at_its_own_confidence(tmp_path):
     pr.write_text(preset_to_json("neighbours", {"confidence": 0.35}, "mine"))
     assert build_session(Inputs(source=str(video), preset=str(pr))).params["confidence"] == pytest.approx(0.35)
     assert app_defaults("neighbours")["confidence"] == pytest.approx(0.5)
-    assert app_defaults("groundspeed.corners") == pipelines_defaults("groundspeed.corners")
-
-
-def pipelines_defaults(name):
     import pipelines
-    return pipelines.get_pipeline(name).param_set().defaults()
+    assert app_defaults("groundspeed.corners") == pipelines.get_pipeline("groundspeed.corners").param_set().defaults()
