@@ -32,8 +32,9 @@ def _parser() -> argparse.ArgumentParser:
     rn.add_argument("--rrd-image-every", type=int, metavar="N",
                     help="log the frame image every Nth frame only (overlays and metrics every frame)")
     rn.add_argument("--rrd-video", choices=["auto", "jpeg", "reference"], default="auto",
-                    help="video sources: reference the video file when Rerun decodes its codec (auto), "
-                         "always log JPEG frames, or insist on referencing")
+                    help="auto: reference a video file whose codec Rerun decodes, and log an image folder's "
+                         "JPEG files as they are; jpeg: encode every frame as JPEG; reference: insist on "
+                         "referencing the video")
     rn.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
 
     pr = sub.add_parser("presets", help="list, show or validate presets")

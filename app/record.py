@@ -71,8 +71,15 @@ Video. For a video source whose codec Rerun decodes (H.264, H.265, AV1, VP9; in 
 container: Rerun 0.41's ``AssetVideo`` accepts only MP4 and refuses WebM/Matroska), ``video=
 "auto"`` logs the file's bytes once as a static ``AssetVideo`` and one ``VideoFrameReference``
 per frame (at the container's own presentation time of that frame) instead of re-encoding it.
-Anything else (the bundled mp4v samples, image folders, WebM) is logged as JPEG. The check is
+Anything else (the bundled mp4v samples, WebM) is logged as JPEG. The check is
 the fourcc OpenCV reports, confirmed by letting Rerun parse the container.
+
+JPEG files. For an image folder, ``video="auto"`` logs each JPEG file's own bytes as the
+``EncodedImage`` (image mode ``"files"``): no second encoding, no second loss of quality, and the
+recording holds the frames at the size the camera wrote them. ``jpeg_quality`` then applies only
+to the folder's other images (PNG, ...), which are encoded. A JPEG whose EXIF orientation is not
+"normal" is encoded too: OpenCV decodes it turned upright for the pipeline, and the overlay must
+lie on the picture as the pipeline saw it. ``video="jpeg"`` re-encodes every frame.
 
 Cost and memory. JPEG encoding (OpenCV releases the GIL) runs on an encoder thread, at most
 ``queue_size`` frames ahead of their logging, so that it overlaps the next ``pipeline.step``;
@@ -224,28 +231,47 @@ def tail_track_ids(res) -> np.ndarray | None:
 
 
 _STRIP_TYPE = None
+_NO_STRIPS = None
+_BLOB_TYPE = None
+#: encoded frames sent per ``send_columns`` call (about 1 MB at 960x540)
+IMAGE_BATCH = 8
+
+
+def blobs_array(blobs):
+    """Blob components (a list of uint8 arrays) as one Arrow array in Rerun's type, built in numpy."""
+    import pyarrow as pa
+    global _BLOB_TYPE
+    if _BLOB_TYPE is None:
+        _BLOB_TYPE = _rr().components.BlobBatch._ARROW_DATATYPE
+    offsets = np.zeros(len(blobs) + 1, np.int32)
+    np.cumsum([len(b) for b in blobs], out=offsets[1:])
+    flat = np.concatenate([np.asarray(b, np.uint8).reshape(-1) for b in blobs])
+    return pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), pa.array(flat, pa.uint8()), type=_BLOB_TYPE)
 
 
 def strips_array(strips, lens: np.ndarray | None = None):
     """LineStrip2D components (a sequence of (k, 2) arrays, or an (N, k, 2) array) as one Arrow
-    array built in numpy: Rerun's own conversion goes strip by strip, ~5 ms per frame for a few
-    hundred tracks."""
+    array built in numpy, directly in Rerun's type: Rerun's own conversion goes strip by strip,
+    ~5 ms per frame for a few hundred tracks."""
     import pyarrow as pa
-    global _STRIP_TYPE
+    global _STRIP_TYPE, _NO_STRIPS
     if _STRIP_TYPE is None:
         _STRIP_TYPE = _rr().components.LineStrip2DBatch._ARROW_DATATYPE
+    if len(strips) == 0:
+        if _NO_STRIPS is None:
+            _NO_STRIPS = pa.array([], _STRIP_TYPE)
+        return _NO_STRIPS
     if isinstance(strips, np.ndarray) and strips.ndim == 3:
         lens = np.full(len(strips), strips.shape[1], np.int32)
         flat = strips.astype(np.float32, copy=False).reshape(-1)
     else:
         if lens is None:
             lens = np.fromiter(map(len, strips), np.int32, len(strips))
-        flat = (np.concatenate(strips).astype(np.float32, copy=False).reshape(-1) if len(strips)
-                else np.zeros(0, np.float32))
+        flat = np.concatenate(strips).astype(np.float32, copy=False).reshape(-1)
     offsets = np.zeros(len(lens) + 1, np.int32)
     np.cumsum(lens, out=offsets[1:])
-    inner = pa.FixedSizeListArray.from_arrays(pa.array(flat, pa.float32()), 2)
-    return pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), inner).cast(_STRIP_TYPE)
+    inner = pa.FixedSizeListArray.from_arrays(pa.array(flat, pa.float32()), type=_STRIP_TYPE.value_type)
+    return pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), inner, type=_STRIP_TYPE)
 
 
 def video_fourcc(path: str) -> str | None:
@@ -278,6 +304,46 @@ def probe_video(path: str) -> tuple[bool, str, Any]:
     if len(ts) == 0:
         return False, "Rerun finds no frames in the video", None
     return True, f"{codec} ({fcc}) referenced as AssetVideo", (asset, ts)
+
+
+def jpeg_orientation(data: bytes | np.ndarray) -> int | None:
+    """The EXIF orientation (1..8) of a JPEG file's bytes, 1 when it has none, None when the
+    bytes are not a JPEG (no SOI marker or broken segments before the image data)."""
+    b = bytes(data[:65536 + 4096]) if not isinstance(data, bytes) else data[:65536 + 4096]
+    if len(b) < 4 or b[0] != 0xFF or b[1] != 0xD8:
+        return None
+    i = 2
+    while i + 4 <= len(b):
+        if b[i] != 0xFF:
+            return None
+        marker = b[i + 1]
+        if marker == 0xFF:                     # fill byte
+            i += 1
+            continue
+        if marker in (0xD9, 0xDA):             # EOI / start of scan: no EXIF before the image data
+            return 1
+        n = int.from_bytes(b[i + 2:i + 4], "big")
+        if n < 2:
+            return None
+        seg = b[i + 4:i + 2 + n]
+        if marker == 0xE1 and seg[:6] == b"Exif\0\0" and len(seg) >= 14:
+            t = seg[6:]
+            order = "little" if t[:2] == b"II" else "big" if t[:2] == b"MM" else None
+            if order is None:
+                return 1
+            ifd = int.from_bytes(t[4:8], order)
+            if ifd + 2 > len(t):
+                return 1
+            for k in range(int.from_bytes(t[ifd:ifd + 2], order)):
+                e = ifd + 2 + 12 * k
+                if e + 12 > len(t):
+                    break
+                if int.from_bytes(t[e:e + 2], order) == 0x0112:
+                    v = int.from_bytes(t[e + 8:e + 10], order)
+                    return v if 1 <= v <= 8 else 1
+            return 1
+        i += 2 + n
+    return 1
 
 
 def _json_block(obj: Any) -> str:
@@ -423,7 +489,7 @@ def _log_groundspeed(ctx: FrameContext, res) -> None:
         kw = {"radii": np.array([max(0.75, cam.width / 960)], np.float32), "show_labels": np.array([False])}
         if ids is not None:
             kid = ids[keep]
-            kw.update(labels=[str(int(i)) for i in kid], colors=track_colors(kid))
+            kw.update(labels=list(map(str, kid.tolist())), colors=track_colors(kid))
     ctx.overlay(E_TRACKS, rr.LineStrips2D, "strips", strips=strips, **kw)
 
     regions = np.asarray(res.regions, np.float32).reshape(-1, 4)
@@ -642,8 +708,11 @@ class Recorder:
         self._cols: ColumnBuffer | None = None
         self._error: BaseException | None = None
         self._encoder: ThreadPoolExecutor | None = None
-        self._pending: deque[tuple[int, float, Future]] = deque()
+        self._pending: deque[Future] = deque()
+        self._images_out: list[tuple[int, float, np.ndarray]] = []
         self._queue_size = max(1, int(queue_size))
+        self._files: list[Path] | None = None
+        self.files_passed = 0
 
         # video referencing
         self.image_mode, self.video_note, self._video_ts = "jpeg", "", None
@@ -659,6 +728,11 @@ class Recorder:
             self.video_note = why
         elif video == "reference":
             raise UserError(f"{getattr(src, 'path', src)}: video='reference' needs a video source")
+        elif getattr(src, "kind", "") == "folder" and video == "auto" and isinstance(getattr(src, "files", None), list):
+            self.image_mode = "files"
+            self._files = src.files
+            self.video_note = ("the folder's JPEG files are logged as they are (jpeg_quality applies to its other "
+                               "images and to JPEGs with an EXIF rotation)")
 
         fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
         os.close(fd)
@@ -676,7 +750,7 @@ class Recorder:
                 rec.disconnect()
             self._discard()
             raise
-        if threaded and self.image_mode == "jpeg":
+        if threaded and self.image_mode in ("jpeg", "files"):
             self._encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="uavtune-jpeg")
 
     # -- static part -----------------------------------------------------------------------------
@@ -736,26 +810,57 @@ class Recorder:
             self._error = e
             raise
 
+    def _source_jpeg(self, index: int) -> np.ndarray | None:
+        """The bytes of the folder's file of frame ``index`` when it is a JPEG that can be logged
+        as it is (upright: EXIF orientation 1), else None (the frame is encoded)."""
+        files = self._files
+        if files is None or not 0 <= index < len(files) or files[index].suffix.lower() not in (".jpg", ".jpeg"):
+            return None
+        try:
+            data = np.fromfile(str(files[index]), dtype=np.uint8)
+        except OSError:
+            return None
+        return data if jpeg_orientation(data) == 1 else None
+
     def _encode(self, image: np.ndarray) -> np.ndarray | None:
         ok, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
         return jpg if ok else None
 
-    def _log_image(self, index: int, t: float, jpg: np.ndarray | None) -> None:
-        if jpg is None:
+    def _image_job(self, index: int, t: float, image: np.ndarray) -> tuple[int, bool]:
+        """The frame's JPEG (the folder's own file, else encoded), queued for logging; runs on the
+        encoder thread (or inline). Returns (bytes logged, 0 if none; whether it is the file's own)."""
+        own = self._source_jpeg(index) if self._files is not None else None
+        data = own if own is not None else self._encode(image)
+        if data is None:
+            return 0, False
+        self._images_out.append((index, t, data))
+        if len(self._images_out) >= IMAGE_BATCH:
+            self._send_images()
+        return int(data.size), own is not None
+
+    def _send_images(self) -> None:
+        """Send the queued JPEGs in one ``send_columns`` with their own frame and time (so it
+        works from any thread: ``set_time`` is per thread)."""
+        batch, self._images_out = self._images_out, []
+        if not batch:
             return
         rr = _rr()
-        self.rec.set_time("frame", sequence=index)
-        self.rec.set_time("time", duration=t)
-        self.rec.log(E_IMAGE, rr.EncodedImage(contents=jpg, media_type="image/jpeg"))
-        self.images += 1
-        self.image_bytes += int(jpg.size)
+        self.rec.send_columns(E_IMAGE, indexes=[rr.TimeColumn("frame", sequence=[b[0] for b in batch]),
+                                                rr.TimeColumn("time", duration=[b[1] for b in batch])],
+                              columns=rr.EncodedImage.columns(blob=blobs_array([b[2] for b in batch]),
+                                                              media_type=["image/jpeg"] * len(batch)))
 
     def _drain(self, keep: int) -> None:
-        """Log the encoded images that are ready, and wait for the oldest beyond ``keep``."""
+        """Count the images that are done, and wait for the oldest beyond ``keep``."""
         p = self._pending
-        while p and (len(p) > keep or p[0][2].done()):
-            index, t, fut = p.popleft()
-            self._log_image(index, t, fut.result())
+        while p and (len(p) > keep or p[0].done()):
+            self._count(*p.popleft().result())
+
+    def _count(self, nbytes: int, own: bool) -> None:
+        if nbytes:
+            self.images += 1
+            self.image_bytes += nbytes
+            self.files_passed += own
 
     def _log_now(self, frame, result) -> None:
         rr = _rr()
@@ -777,10 +882,11 @@ class Recorder:
             else:
                 rec.log(E_IMAGE, rr.VideoFrameReference(seconds=float(frame.t), video_reference=E_VIDEO))
         elif self.frames % self.image_every == 0:
+            job = (int(frame.index), float(frame.t), frame.image)
             if self._encoder is not None:
-                self._pending.append((int(frame.index), float(frame.t), self._encoder.submit(self._encode, frame.image)))
+                self._pending.append(self._encoder.submit(self._image_job, *job))
             else:
-                self._log_image(int(frame.index), float(frame.t), self._encode(frame.image))
+                self._count(*self._image_job(*job))
         if self._pending:
             self._drain(self._queue_size)
 
@@ -840,6 +946,7 @@ class Recorder:
         if self._error is None:
             try:
                 self._drain(0)
+                self._send_images()
                 self._cols.flush()
             except BaseException as e:  # noqa: BLE001
                 self._error = e

@@ -10,6 +10,8 @@
 1b. The same overhead for a video Rerun decodes: that flight encoded once as VP9 in MP4 (kept in
    the work folder), which ``--rrd`` references as ``AssetVideo`` instead of encoding JPEG frames:
    the case of an H.264 / H.265 MP4 straight from a drone's camera.
+1c. The same overhead for a frame sequence: that flight as a folder of JPEG files (quality 90, as
+   a camera writes them; kept in the work folder), which ``--rrd`` logs as the files' own bytes.
 2. Size: KB per frame of the recording (file size / frames) and of its JPEG frames, at JPEG
    quality 75, with every frame and with ``image_every=5``. For reference, the JPEG size at
    quality 75 of real aerial photos (../shared/data/aerial/brighton_beach, resized to 960x540)
@@ -84,6 +86,24 @@ def _source_vp9(work: Path, quick: bool) -> tuple[list[str], str]:
     return _flight_args(d), "the same flight as VP9 in MP4 (referenced as AssetVideo, no JPEG)"
 
 
+def _source_jpegs(work: Path, quick: bool) -> tuple[list[str], str]:
+    """The same flight as a folder of JPEG files (quality 90), decoded from the mp4v video once."""
+    src, _ = _source_960(work, quick)
+    d = Path(src[0]).parent
+    folder = work / f"{d.name}_jpegs"
+    if not (folder / "source.json").is_file():
+        from app.sources import open_source
+        tmp = folder.with_name(folder.name + ".tmp")
+        tmp.mkdir(parents=True, exist_ok=True)
+        with open_source(src[0]) as vs:
+            for f in vs:
+                cv2.imwrite(str(tmp / f"{f.index:06d}.jpg"), f.image, [cv2.IMWRITE_JPEG_QUALITY, 90])
+            fps = vs.fps
+        (tmp / "source.json").write_text(json.dumps({"fps": fps}))
+        tmp.rename(folder)
+    return [str(folder), *src[1:]], "the same flight as a folder of JPEG files (q90, logged as they are)"
+
+
 def _timed(argv: list[str]) -> tuple[float, float]:
     w, c = time.perf_counter(), time.process_time()
     rc = cli_main(argv)
@@ -92,8 +112,11 @@ def _timed(argv: list[str]) -> tuple[float, float]:
     return time.perf_counter() - w, time.process_time() - c
 
 
-def bench_overhead(work: Path, repeats: int, quick: bool, video: bool = False) -> dict:
-    src, desc = (_source_vp9 if video else _source_960)(work, quick)
+SOURCES = {"mp4v": _source_960, "vp9": _source_vp9, "jpegs": _source_jpegs}
+
+
+def bench_overhead(work: Path, repeats: int, quick: bool, kind: str = "mp4v") -> dict:
+    src, desc = SOURCES[kind](work, quick)
     base = ["run", *src, "--csv", str(work / "o.csv"), "--quiet"]
     rrd = work / "o.rrd"
     _timed(base)                                         # warm-up (imports, caches)
@@ -216,25 +239,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--long-seconds", type=float, default=150.0, help="length of the 1080p run (default 150 s)")
     ap.add_argument("--work", default=os.path.join(tempfile.gettempdir(), "uavtune_record_bench"),
                     help="work folder (generated videos are kept and reused)")
-    ap.add_argument("--skip", action="append", default=[], choices=["overhead", "video", "size", "memory"],
-                    help="leave a part out (video: the referenced-VP9 overhead; its first run transcodes for minutes)")
+    ap.add_argument("--skip", action="append", default=[], choices=["overhead", "video", "jpegs", "size", "memory"],
+                    help="leave a part out (video: the referenced-VP9 overhead, whose first run transcodes for "
+                         "minutes; jpegs: the JPEG-folder overhead)")
     ap.add_argument("--json", metavar="OUT", help="also write the figures as JSON")
     a = ap.parse_args(argv)
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
     figures: dict = {"cpus": os.cpu_count(), "loadavg_start": os.getloadavg()}
-    if "overhead" not in a.skip:
-        o = figures["overhead"] = bench_overhead(work, 2 if a.quick else a.repeats, a.quick)
+    for part, kind, key, extra in (("overhead", "mp4v", "overhead", ""), ("video", "vp9", "overhead_video", " (the video file itself included)"),
+                                   ("jpegs", "jpegs", "overhead_jpegs", "")):
+        if part in a.skip:
+            continue
+        o = figures[key] = bench_overhead(work, 2 if a.quick else a.repeats, a.quick, kind)
         print(f"[overhead] {o['source']}: without --rrd {o['plain_s']:.2f} s ({o['plain_ms_per_frame']:.1f} ms/frame), "
               f"with --rrd {o['rrd_s']:.2f} s ({o['rrd_ms_per_frame']:.1f} ms/frame): wall x{o['ratio_wall']:.3f} "
-              f"(fastest runs x{o['ratio_wall_min']:.3f}), "
-              f"CPU x{o['ratio_cpu']:.3f} (median of {o['repeats']}; runs {o['all_plain_s']} / {o['all_rrd_s']})",
-              flush=True)
-    if "video" not in a.skip:
-        o = figures["overhead_video"] = bench_overhead(work, 2 if a.quick else a.repeats, a.quick, video=True)
-        print(f"[overhead] {o['source']}: without --rrd {o['plain_s']:.2f} s, with --rrd {o['rrd_s']:.2f} s: "
-              f"wall x{o['ratio_wall']:.3f} (fastest runs x{o['ratio_wall_min']:.3f}), CPU x{o['ratio_cpu']:.3f}; "
-              f"{o['rrd_kb_per_frame']:.1f} KB/frame (the video file itself included)", flush=True)
+              f"(fastest runs x{o['ratio_wall_min']:.3f}), CPU x{o['ratio_cpu']:.3f} (median of {o['repeats']}; "
+              f"runs {o['all_plain_s']} / {o['all_rrd_s']}); {o['rrd_kb_per_frame']:.1f} KB/frame{extra}", flush=True)
     if "size" not in a.skip:
         s = figures["size"] = bench_size(work, a.quick)
         for k in ("every1", "every5"):

@@ -489,3 +489,65 @@ def test_web_viewer_serves_locally_with_csp(corners_run):
         assert "connect-src 'self' http://127.0.0.1:" in csp and "tel.rerun.io" not in csp
         assert v.proc.poll() is None
     assert v.proc.poll() is not None
+
+
+def _exif_orientation_segment(orientation: int) -> bytes:
+    """An APP1 Exif segment holding only IFD0's Orientation tag (little-endian TIFF)."""
+    tiff = b"II*\x00" + (8).to_bytes(4, "little") + (1).to_bytes(2, "little") \
+        + (0x0112).to_bytes(2, "little") + (3).to_bytes(2, "little") + (1).to_bytes(4, "little") \
+        + orientation.to_bytes(2, "little") + b"\x00\x00" + (0).to_bytes(4, "little")
+    body = b"Exif\x00\x00" + tiff
+    return b"\xff\xe1" + (len(body) + 2).to_bytes(2, "big") + body
+
+
+def _image_blobs(rrd: Path) -> dict[int, bytes]:
+    """frame -> the bytes of its camera/image EncodedImage"""
+    out = {}
+    for f, c in by_frame(load(rrd)["camera/image"]).items():
+        b = c["EncodedImage:blob"]
+        out[f] = bytes(b[0] if b and isinstance(b[0], list) else b)
+    return out
+
+
+def test_jpeg_folder_frames_are_logged_as_their_own_files(flight, tmp_path):
+    import cv2
+    from app.sources import open_source
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    (folder / "source.json").write_text('{"fps": 30}')
+    src = open_source(str(flight / "flight.mp4"))
+    frames = [f.image for f in src][:8]
+    for i, img in enumerate(frames):
+        if i == 5:
+            cv2.imwrite(str(folder / f"{i:06d}.png"), img)
+            continue
+        data = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 92])[1].tobytes()
+        if i == 6:        # EXIF orientation 3 = turned by 180 degrees: OpenCV decodes it upright
+            data = data[:2] + _exif_orientation_segment(3) + data[2:]
+        (folder / f"{i:06d}.jpg").write_bytes(data)
+    raw6 = np.fromfile(str(folder / "000006.jpg"), np.uint8)
+    assert record.jpeg_orientation(raw6) == 3 and record.jpeg_orientation(np.fromfile(str(folder / "000000.jpg"), np.uint8)) == 1
+    assert record.jpeg_orientation(b"\x89PNG\r\n") is None
+    upright6 = cv2.imdecode(raw6, cv2.IMREAD_COLOR)
+    assert np.abs(upright6.astype(int) - cv2.rotate(cv2.imdecode(raw6, cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION),
+                                                     cv2.ROTATE_180).astype(int)).max() == 0
+
+    s = record.record_session(_session(flight, source=str(folder)), tmp_path / "f.rrd", jpeg_quality=50)
+    assert s.image_mode == "files" and s.frames == 8 and s.images == 8
+    blobs = _image_blobs(tmp_path / "f.rrd")
+    assert sorted(blobs) == list(range(8))
+    for i in range(8):
+        own = (folder / f"{i:06d}.{'png' if i == 5 else 'jpg'}").read_bytes()
+        if i in (5, 6):       # the PNG and the rotated JPEG are encoded (upright, as the pipeline saw them)
+            assert blobs[i] != own and blobs[i][:2] == b"\xff\xd8"
+            got = cv2.imdecode(np.frombuffer(blobs[i], np.uint8), cv2.IMREAD_COLOR).astype(int)
+            want = (frames[5] if i == 5 else upright6).astype(int)
+            assert np.abs(got - want).mean() < 6
+        else:
+            assert blobs[i] == own
+    assert s.image_bytes == sum(len(b) for b in blobs.values())
+
+    s = record.record_session(_session(flight, source=str(folder)), tmp_path / "j.rrd", video="jpeg")
+    assert s.image_mode == "jpeg"
+    blobs = _image_blobs(tmp_path / "j.rrd")
+    assert sorted(blobs) == list(range(8)) and blobs[0] != (folder / "000000.jpg").read_bytes()
