@@ -89,8 +89,8 @@ from . import overlay
 from .errors import UserError
 from .gui_core import (FrameCache, LatestWorker, PathPolicy, Runner, control_specs, freeze, letterbox,
                        safe_name, side_by_side, value_from_control, wipe)
-from .session import (DEFAULT_SAMPLE, Inputs, Session, app_defaults, build_session, sample_info,
-                      with_default_file_params)
+from .session import (DEFAULT_SAMPLE, Inputs, Session, app_defaults, build_session, file_switch_params,
+                      sample_info, with_default_file_params, with_default_files)
 
 SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x", "max")
 VIEWPORTS = ("2D frame", "3D scene")
@@ -539,7 +539,13 @@ class ClientApp:
             def edit(d: Desired) -> None:
                 if d.pipeline != cls.name:       # a control of a pipeline no longer shown
                     return
-                d.edited()[p.name] = v
+                ed = d.edited()
+                ed[p.name] = v
+                if p.kind == "file":             # e.g. another model: the default model's confidence goes
+                    follow = file_switch_params(cls.name, p.name, v, ed)
+                    if follow:
+                        ed.update(follow)
+                        self._set_param_controls(follow)
             self.request(edit)
         return cb
 
@@ -1180,8 +1186,10 @@ class ClientApp:
         want = {d.view} if d.view in sess.pipeline_cls.INTERMEDIATES else set()
         try:
             ps = sess.pipeline_cls.param_set()
-            pa = ps.resolve(d.params)
-            pb = ps.resolve(d.params_b) if d.compare else None
+            # the app's default files where a file parameter is empty (the default detector): a running
+            # pipeline takes new parameters with set_params, which knows no paths
+            pa = with_default_files(sess.pipeline_name, ps.resolve(d.params))
+            pb = with_default_files(sess.pipeline_name, ps.resolve(d.params_b)) if d.compare else None
         except ParamError as e:
             self.notify("parameters", str(e), error=True)
             return

@@ -62,6 +62,25 @@ def app_defaults(pipeline_name: str) -> dict[str, Any]:
     return with_default_file_params(pipeline_name, pipelines.get_pipeline(pipeline_name).param_set().defaults())
 
 
+def file_switch_params(pipeline_name: str, key: str, value: Any, params: dict[str, Any]) -> dict[str, Any]:
+    """The parameters that follow a file parameter changed to ``value`` (the GUI's file field):
+    moving off the default file (another path) takes the values DEFAULT_FILE_PARAMS brought for it
+    back to the declared defaults; back to the default file (empty, or its own path) brings them
+    again. A value the user changed (neither side's default) stays."""
+    extra = DEFAULT_FILE_PARAMS.get((pipeline_name, key))
+    if not extra:
+        return {}
+    default = DEFAULT_FILES.get((pipeline_name, key))
+    to_default = not value or (default is not None and Path(str(value)).resolve() == default.resolve())
+    declared = pipelines.get_pipeline(pipeline_name).param_set().defaults()
+    out = {}
+    for k, v_file in extra.items():
+        was, now = (declared[k], v_file) if to_default else (v_file, declared[k])
+        if params.get(k) == was:
+            out[k] = now
+    return out
+
+
 def with_default_files(pipeline_name: str, params: dict[str, Any]) -> dict[str, Any]:
     """``params`` with the app's default files filled in where the parameter is empty and the
     file exists (a missing default leaves it empty: the pipeline then says what to pass)."""

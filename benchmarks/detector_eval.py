@@ -12,7 +12,9 @@
    V_BIRD_001, whose every detection is a false alarm): recall and precision at IoU 0.3 at the
    pipeline's default confidence 0.3, and the best recall reached at precision >= 0.8 over a
    threshold sweep, for this model and for YOLOX-nano's class 4 "aeroplane" on the same frames in
-   the same run. Labels: MATLAB 1-based top-left -> x - 1, y - 1; label row k = decoded frame k.
+   the same run; pooled over all four videos and over the three drone videos only (the
+   target's "real held-out drone videos"; a bird a few pixels across is no drone to a single
+   frame, see app/train_detector.py). Labels: MATLAB 1-based top-left -> x - 1, y - 1; label row k = decoded frame k.
 3. Time per frame end to end (pre-processing of the 640x512 frame, inference, decoding + NMS) at
    2 onnxruntime threads, median over frames after a warm-up; also through the whole pipeline step.
    The machine is shared: compare numbers within one run.
@@ -162,9 +164,23 @@ def pr_at(records, thr_conf: float):
     return tp, fp, n - tp
 
 
+def _pooled(records, conf: float) -> dict:
+    """Recall / precision of pooled per-frame records at ``conf``, and the best recall among the
+    confidence thresholds 0.05..0.95 whose precision is >= 0.8."""
+    tp, fp, fn = pr_at(records, conf)
+    best = (0.0, None, None)
+    for t in np.arange(0.05, 0.96, 0.01):
+        a, b, c = pr_at(records, float(t))
+        p, r = a / max(a + b, 1), a / max(a + c, 1)
+        if p >= 0.8 and r > best[0]:
+            best = (r, p, float(t))
+    return {"recall": tp / max(tp + fn, 1), "precision": tp / max(tp + fp, 1), "tp": tp, "fp": fp,
+            "fn": fn, "conf": conf, "best_recall_at_p80": best[0], "its_precision": best[1], "at_conf": best[2]}
+
+
 def eval_real(models: dict[str, tuple[Detector, list | None]], every: int, quick: bool, conf: float = 0.3) -> dict:
     res = {m: {} for m in models}
-    pooled = {m: [] for m in models}
+    pooled: dict[str, list] = {m: [] for m in models}     # (video, record) pairs
     for v in HELDOUT:
         labels = read_drone_labels(DRONES / "labels" / f"{v}.csv")
         cap = cv2.VideoCapture(str(DRONES / "videos" / f"{v}.mp4"))
@@ -190,19 +206,10 @@ def eval_real(models: dict[str, tuple[Detector, list | None]], every: int, quick
             tp, fp, fn = pr_at(recs[m], conf)
             res[m][v] = {"recall": tp / max(tp + fn, 1) if tp + fn else None,
                          "precision": tp / max(tp + fp, 1) if tp + fp else None, "tp": tp, "fp": fp, "fn": fn}
-            pooled[m] += recs[m]
+            pooled[m] += [(v, r) for r in recs[m]]
     for m in models:
-        tp, fp, fn = pr_at(pooled[m], conf)
-        best = (0.0, None, None)
-        for t in np.arange(0.05, 0.96, 0.01):
-            a, b, c = pr_at(pooled[m], float(t))
-            p = a / max(a + b, 1)
-            r = a / max(a + c, 1)
-            if p >= 0.8 and r > best[0]:
-                best = (r, p, float(t))
-        res[m]["all"] = {"recall": tp / max(tp + fn, 1), "precision": tp / max(tp + fp, 1), "tp": tp, "fp": fp,
-                         "fn": fn, "conf": conf, "best_recall_at_p80": best[0], "its_precision": best[1],
-                         "at_conf": best[2]}
+        res[m]["all"] = _pooled([r for _, r in pooled[m]], conf)
+        res[m]["drones only"] = _pooled([r for v, r in pooled[m] if not v.startswith("V_BIRD")], conf)
     return res
 
 
@@ -258,16 +265,18 @@ def main(argv=None) -> int:
     out["real"] = r = eval_real(models, a.every, a.quick)
     print(f"\n2. held-out CC0 videos, IoU 0.3, confidence 0.3, every {a.every}. frame ({time.time() - t:.0f} s)")
     fmt = lambda x: "  -  " if x is None else f"{x:.3f}"  # noqa: E731
-    for v in HELDOUT + ("all",):
+    for v in HELDOUT + ("all", "drones only"):
         row = "   " + f"{v:12s}"
         for m in models:
             q = r[m][v]
             row += f" | {m}: R {fmt(q['recall'])} P {fmt(q['precision'])} (tp {q['tp']} fp {q['fp']} fn {q['fn']})"
         print(row)
     for m in models:
-        q = r[m]["all"]
-        print(f"   {m}: best recall at precision >= 0.8: {q['best_recall_at_p80']:.3f}"
-              + (f" (P {q['its_precision']:.3f} at confidence {q['at_conf']:.2f})" if q["at_conf"] else ""))
+        for pool, what in (("all", "all four videos (the bird's every detection a false alarm)"),
+                           ("drones only", "the three drone videos")):
+            q = r[m][pool]
+            print(f"   {m}, {what}: best recall at precision >= 0.8: {q['best_recall_at_p80']:.3f}"
+                  + (f" (P {q['its_precision']:.3f} at confidence {q['at_conf']:.2f})" if q["at_conf"] else ""))
     out["timing"] = tm = timing(Path(a.model))
     print(f"\n3. time per {tm['frame']} frame, 2 threads: detector end to end {tm['detector_ms']:.2f} ms "
           f"({tm['detector_fps']:.0f} fps); whole pipeline step {tm['pipeline_ms']:.2f} ms ({tm['pipeline_fps']:.0f} fps)")
