@@ -9,11 +9,21 @@ and the upload folder.
 
 Decisions (for the README):
 
-- **Where the picture goes.** The frame with its overlay is the viewport's background image
-  (``client.scene.set_background_image``), not the small control-panel image. viser stretches a
-  background to the canvas, so the picture is letterboxed server-side to the canvas aspect ratio
-  (reported by the client's camera) to keep pixels square. The 3D view ("Viewport: 3D scene")
-  clears the background and shows the scene instead.
+- **Where the picture goes.** The frame with its overlay is a large picture in its own panel,
+  "Frame", docked on the left and sized at connect to fill the window beside the control panel
+  (a user can drag its edge; viser docks are resizable). The picture is a JPEG in an <img> of a
+  GUI HTML element, fitted into the panel by CSS (its width and the window's height; dark bars
+  where the aspect ratios differ), so resizing the window or the panel needs nothing from the
+  server. Not the 3D viewport's background image: in a browser without a GPU (software WebGL)
+  every background update costs two to four WebGL frames of 20-40 ms before it is on screen.
+  Measured in headless chromium on a bare viser server, key press -> picture painted, median /
+  p95: background image 165 / 254 ms, <img> in a docked panel 34 / 39 ms. Why an HTML <img> and
+  not viser's GUI image: that one swaps the source of one <img>, and a browser that gets a new
+  picture before it has decoded the last shows neither (streamed at 100 pictures/s: 11 shown per
+  second, the HTML element 94); each HTML update is a new, already loaded element. The panel
+  width comes from the canvas size the browser reports at connect, in device pixels: above 1440
+  device pixels of height the screen is taken as a 2x (HiDPI) one. "Viewport: 3D scene" hides
+  the panel and shows the 3D scene in the viewport.
 - **Layout.** The control panel is docked on the right (viser's "fixed" layout, wide) so it
   never covers the picture; folders in the order of use: Source, Pipeline, Playback, Readouts,
   Parameters, then (collapsed) Display, Compare A/B, Presets. The scene's shadows and
@@ -45,7 +55,8 @@ Decisions (for the README):
   frame's footprint on the ground (principal point below the camera, nadir assumption), and the
   velocity as an arrow in metres: the ground distance travelled in T s, T picked from 1, 2, 5,
   10 ... so the arrow is visible beside the footprint; the label says T. In compare mode B's
-  arrow too (orange, the same T, so the lengths compare), and for neighbours B's UAVs (blue).
+  arrow too (A blue, B orange in every 3D view; the same T, so the lengths compare), and for
+  neighbours B's UAVs.
 - **Sources without --pipeline.** ``uavtune serve video.mp4`` opens it with
   ``groundspeed.corners`` (switchable); a sample brings its own pipeline, camera, telemetry and
   ground truth (shown in the readouts and the plot).
@@ -63,6 +74,7 @@ Decisions (for the README):
 """
 from __future__ import annotations
 
+import base64
 import copy
 import dataclasses
 import csv
@@ -97,11 +109,77 @@ VIEWPORTS = ("2D frame", "3D scene")
 LAYOUTS = ("side by side", "wipe")
 OTHER_SOURCE = "(path or upload)"
 JPEG_QUALITY = 80
+#: set A's and set B's colour in the 3D views (arrows, neighbours), RGB
+COLOR_A, COLOR_B = (30, 90, 230), (235, 130, 20)
+#: at most this many pictures per second while playback is behind its clock (``_skip_picture``)
+MAX_PICTURE_FPS = 30.0
 READOUT_PERIOD_S = 0.5          # readouts/plot refresh period during playback
 READOUT_DELAY_S = 0.15          # readouts follow the picture after this long without a newer request
 PLOT_MAX_POINTS = 2000
 _DEBUG = bool(os.environ.get("UAVTUNE_DEBUG"))
 DEFAULT_PIPELINE = "groundspeed.corners"   # for a source given without --pipeline (not a sample)
+
+
+#: the Frame panel's tab header, CSS px (viser 1.1); the picture's CSS keeps below it
+PANEL_HEADER_PX = 64
+#: viser's "large" control panel (24 em of 16 px) and the strip the dock keeps for the 3D canvas
+CONTROL_PANEL_PX, CANVAS_LEFT_PX = 384, 130
+
+
+#: For tests and benchmarks: a page script that pushes ``performance.now()`` onto
+#: ``window.__bg`` each time a new picture is on screen in the Frame panel: an <img> added (or
+#: given a new source) whose decoded picture is at least 64 px wide (not an icon), two animation
+#: frames after it decoded (the frame that shows it has then been produced).
+PICTURE_PROBE_JS = """
+(() => {
+  window.__bg = [];
+  const seen = (im) => {
+    if (!im || im.tagName !== "IMG" || !im.src) return;
+    im.decode().then(() => {
+      if (im.naturalWidth < 64) return;
+      requestAnimationFrame(() => requestAnimationFrame(() => window.__bg.push(performance.now())));
+    }, () => {});
+  };
+  new MutationObserver((muts) => {
+    for (const m of muts) {
+      if (m.type === "attributes") seen(m.target);
+      else for (const n of m.addedNodes) if (n.nodeType === 1) (n.tagName === "IMG" ? [n] : n.querySelectorAll("img")).forEach(seen);
+    }
+  }).observe(document, {subtree: true, childList: true, attributes: true, attributeFilter: ["src"]});
+})();
+"""
+
+
+def frame_panel_size(client) -> tuple[int, int]:
+    """(width, height) in CSS px for the Frame panel. The canvas size a client reports at connect
+    is the whole window (its first camera message comes before the control panel docks), in
+    device pixels; the panel gets the window less the control panel and a strip the dock keeps
+    for the canvas. The device-pixel ratio is not reported: a canvas taller than 1440 device
+    pixels is taken as a 2x (HiDPI) screen. Without a report: 900 x 620."""
+    try:
+        w, h = int(client.camera.image_width), int(client.camera.image_height)
+    except Exception:
+        return 900, 620
+    if w <= 0 or h <= 0:
+        return 900, 620
+    r = 2 if h > 1440 else 1
+    return max(320, w // r - CONTROL_PANEL_PX - CANVAS_LEFT_PX), max(240, h // r)
+
+
+def picture_html(bgr: np.ndarray, quality: int = 80) -> str:
+    """The Frame panel's content: the picture as a JPEG data URL in an <img> that CSS fits into
+    the panel (its width, and the window's height below the panel's header; letterbox bars dark)."""
+    ok, jpg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ValueError("the picture cannot be encoded as JPEG")
+    return ('<img alt="frame" style="display:block;width:100%;height:auto;'
+            f'max-height:calc(100vh - {PANEL_HEADER_PX + 12}px);object-fit:contain;background:#1e1e1e" '
+            f'src="data:image/jpeg;base64,{base64.b64encode(jpg.tobytes()).decode("ascii")}">')
+
+
+def picture_aspect(panel_w: int, panel_h: int) -> float:
+    """Width / height of the room for the picture inside the Frame panel."""
+    return panel_w / max(1, panel_h - PANEL_HEADER_PX - 12)
 
 
 def _speed_factor(s: str) -> float | None:
@@ -256,10 +334,8 @@ class ClientApp:
         self.scene = client.scene
         self._gui_lock = threading.RLock()
         d = _snapshot(bench.initial)
-        try:
-            d.aspect = float(client.camera.aspect)
-        except Exception:
-            d.aspect = None
+        self.panel_px = frame_panel_size(client)     # (width, height) of the Frame panel, CSS px
+        d.aspect = picture_aspect(*self.panel_px)
         self.worker: LatestWorker | None = None
         self._d0 = d
         # worker-owned state
@@ -274,6 +350,8 @@ class ClientApp:
         self.n_frames = 1
         self.fps = 30.0
         self._last_paint = 0.0
+        self._last_picture = 0.0
+        self._last_slider = 0.0
         self._next_due: float | None = None
         self._last_readout = 0.0
         self._plot_series: tuple = ()
@@ -294,23 +372,7 @@ class ClientApp:
                                    on_error=self._on_error, on_exit=self._release,
                                    name=f"uavtune-client-{self.client.client_id}")
 
-        @self.client.camera.on_update
-        def _(cam) -> None:
-            # a resized canvas: repaint with the new letterbox (orbiting in 3D changes nothing here)
-            a = self._aspect()
-            if a is None or self.worker is None:
-                return
-            cur = self.worker.read(lambda d: d.aspect)
-            if cur is None or abs(a - cur) > 0.01 * cur:
-                self.worker.update(lambda d: setattr(d, "aspect", a))
         self.worker.update()
-
-    def _aspect(self) -> float | None:
-        try:
-            a = float(self.client.camera.aspect)
-        except Exception:
-            return None
-        return a if math.isfinite(a) and a > 0 else None
 
     def close(self, wait: bool = False) -> None:
         """The tab went away: stop its worker; the worker closes the source (it may be reading)."""
@@ -348,6 +410,14 @@ class ClientApp:
     def _build_gui(self, d: Desired) -> None:
         gui = self.gui
         from viser import Icon, uplot
+
+        # the picture: a large image in its own docked panel (module docstring)
+        self.g_frame_panel = gui.add_panel()
+        with self.g_frame_panel.add_tab("Frame", Icon.PHOTO):
+            self.g_picture = gui.add_html('<div style="padding:1em;color:#888">the first frame is on its way ...</div>')
+        self.g_frame_panel.dock_left()
+        self.g_frame_panel.set_width(self.panel_px[0])
+        self.g_frame_panel.visible = d.viewport == VIEWPORTS[0]
 
         samples = self._sample_options()
         with gui.add_folder("Source", order=10):
@@ -987,7 +1057,7 @@ class ClientApp:
                                    format="jpeg", jpeg_quality=70, position=(ox, oy, 0.02))
         # velocity arrows: A, and B in compare mode (same time scale, so their lengths compare)
         vels = [(tag, suffix, getattr(r, "vx_mps", None), getattr(r, "vy_mps", None), c)
-                for tag, suffix, r, c in _ab_runs(res, res_b, (30, 90, 230), (235, 130, 20))]
+                for tag, suffix, r, c in _ab_runs(res, res_b, COLOR_A, COLOR_B)]
         sp_max = max((math.hypot(vx, vy) for _, _, vx, vy, _ in vels if vx is not None and vy is not None), default=0.0)
         # the arrow is the ground distance travelled in T seconds, T chosen so that the arrow
         # is about a third of the footprint (1 s at 8 m/s is tiny beside a 60 m footprint)
@@ -1033,7 +1103,7 @@ class ClientApp:
         its relative position (seeds/002 §4.3 body frame X forward, Y left, Z up, shown in the
         scene's axes X right, Y forward, Z up), labelled with its track id and range; the grid is
         the horizontal plane through the observer, 5 m cells. With ``res_b`` (A/B compare) B's
-        UAVs too, in blue (A's are orange), labels prefixed A / B."""
+        UAVs too (A blue, B orange, as the arrows of the nadir view), labels prefixed A / B."""
         import viser.transforms as vtf
         sc = self.scene
         sess = self.sess
@@ -1053,7 +1123,7 @@ class ClientApp:
             self.s_foot.remove()
             self.s_foot = None
         counts = []
-        for tag, suffix, r, col in _ab_runs(res, res_b, (230, 80, 40), (40, 170, 230)):
+        for tag, suffix, r, col in _ab_runs(res, res_b, COLOR_A, COLOR_B):
             seen = [t for t in r.tracks if t.seen]
             counts.append(f"{tag}{len(seen)}")
             if not seen:
@@ -1098,6 +1168,19 @@ class ClientApp:
             self._next_due = max(self._next_due + period, now - period)
             return True, None
         return False, self._next_due - now
+
+    def _skip_picture(self, d: Desired, i: int) -> bool:
+        """True for a playback frame whose picture is not sent: when playback is behind its clock
+        (at "max", or computing slower than the frame period) at most MAX_PICTURE_FPS pictures
+        go out per second. A browser that gets a new picture before it has decoded the last one
+        shows neither (the image element's pending picture is replaced), so a flood freezes the
+        panel (measured: 40 pictures/s arriving, 3/s shown; at 30/s all are shown). The last
+        frame and every frame while paused are always shown."""
+        if not d.playing or i >= self.n_frames - 1:
+            return False
+        now = time.monotonic()
+        behind = self._next_due is None or now >= self._next_due
+        return behind and now - self._last_picture < 1.0 / MAX_PICTURE_FPS
 
     def _ensure_session(self, d: Desired) -> bool:
         key = d.inputs_key()
@@ -1175,9 +1258,6 @@ class ClientApp:
 
     def _compute(self, d: Desired) -> None:
         t0 = time.perf_counter()
-        live = self._aspect()             # the canvas may have been resized since the request
-        if live is not None:
-            d.aspect = live
         if not self._ensure_session(d):
             return
         sess = self.sess
@@ -1221,11 +1301,20 @@ class ClientApp:
                 img = overlay.to_bgr(self.cache(i).image)
                 overlay.hud(img, [f"{name}: {e}"[:160]])
                 if d.viewport == VIEWPORTS[0]:
-                    self.scene.set_background_image(cv2.cvtColor(letterbox(img, d.aspect), cv2.COLOR_BGR2RGB),
-                                                    format="jpeg", jpeg_quality=JPEG_QUALITY)
+                    self.g_picture.content = picture_html(letterbox(img, None), JPEG_QUALITY)
             except Exception:
                 pass
             return
+
+        # history for the plot
+        for key, res in (("A", res_a), ("B", res_b)):
+            if res is not None:
+                self._plot_label = res.primary()[0] if hasattr(res, "primary") else "speed (m/s)"
+                sp = res.primary()[1] if hasattr(res, "primary") else getattr(res, "speed_mps", None)
+                self.hist[key][i] = float("nan") if sp is None else float(sp)
+
+        if self._skip_picture(d, i):
+            return          # playback ahead of what the browser can show: the pipeline stepped, the picture waits
 
         # the picture
         t1 = time.perf_counter()
@@ -1239,27 +1328,28 @@ class ClientApp:
             pic = side_by_side(img_a, img_b, aspect=d.aspect) if d.layout == "side by side" else wipe(img_a, img_b, d.wipe)
         else:
             pic = overlay.render(name, frame.image, res_a, d.view, st)
-        pic = letterbox(pic, d.aspect)
+        pic = letterbox(pic, None)          # only scales a picture above 2560 px down
         t_draw = (time.perf_counter() - t1) * 1e3
         t1 = time.perf_counter()
         if d.viewport == VIEWPORTS[0]:
-            rgb = cv2.cvtColor(pic, cv2.COLOR_BGR2RGB)
-            self.scene.set_background_image(rgb, format="jpeg", jpeg_quality=JPEG_QUALITY)
+            self.g_picture.content = picture_html(pic, JPEG_QUALITY)
             try:
                 self.client.flush()      # skip viser's 1/60 s message window: latency matters here
             except Exception:
                 pass
             if self._viewport_shown != d.viewport:
+                self.g_frame_panel.visible = True
                 self.s_root.visible = False
-                self.scene.set_global_visibility(False)
+                self.scene.set_global_visibility(False)     # an idle canvas costs the browser nothing
         else:
             if self._viewport_shown != d.viewport:
-                self.scene.set_background_image(None)
+                self.g_frame_panel.visible = False
                 self.scene.set_global_visibility(True)
                 self.s_root.visible = True
                 self._scene_key = None
             self._update_scene(d, frame, res_a, res_b)
         self._viewport_shown = d.viewport
+        self._last_picture = time.monotonic()
         t_send = (time.perf_counter() - t1) * 1e3
         if _DEBUG:
             print(f"[uavtune] frame {i} aspect {d.aspect} read {t_read:.1f} A {t_a:.1f} ({self.runner_a.last_how}) B {t_b:.1f} "
@@ -1272,19 +1362,16 @@ class ClientApp:
         self.last_painted = {"frame": i, "params": freeze(pa), "params_b": freeze(pb) if pb else None,
                              "view": d.view, "speed_mps": res_a.speed_mps if hasattr(res_a, "speed_mps") else None}
 
-        # history for the plot
-        for key, res in (("A", res_a), ("B", res_b)):
-            if res is not None:
-                self._plot_label = res.primary()[0] if hasattr(res, "primary") else "speed (m/s)"
-                sp = res.primary()[1] if hasattr(res, "primary") else getattr(res, "speed_mps", None)
-                self.hist[key][i] = float("nan") if sp is None else float(sp)
-
         # playback GUI
         self._fps_times.append(now)
         self._fps_times = [t for t in self._fps_times if now - t < 1.0]
         with self._gui_lock:
-            if int(self.g_frame.value) != i:
+            # during playback the frame slider follows at most 10 times a second: each move re-renders
+            # the control panel in the browser, which then decodes fewer pictures
+            if int(self.g_frame.value) != i and (not d.playing or now - self._last_slider >= 0.1
+                                                 or i >= self.n_frames - 1):
                 self.g_frame.value = i
+                self._last_slider = now
             self._show_play(d.playing)
         total = (time.perf_counter() - t0) * 1e3
         fps_txt = f"{len(self._fps_times) - 1:d} frames/s shown" if d.playing and len(self._fps_times) > 1 else "paused"

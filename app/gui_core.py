@@ -4,7 +4,7 @@
 - :func:`control_specs` -- which control each declared parameter gets.
 - :class:`PathPolicy` -- which files the browser may open.
 - :class:`Runner` / :class:`FrameCache` -- re-running a pipeline for the frame on screen.
-- :func:`letterbox`, :func:`side_by_side`, :func:`wipe` -- composing the viewport picture.
+- :func:`letterbox`, :func:`side_by_side`, :func:`wipe` -- composing the picture.
 """
 from __future__ import annotations
 

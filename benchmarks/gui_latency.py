@@ -7,25 +7,20 @@ Starts ``uavtune serve`` in a subprocess, opens it in headless chromium (Playwri
 the browser test) and measures, in the page's own clock:
 
 - **slider change -> new overlay painted**: a key press on the ``max_corners`` slider (alternately
-  ArrowRight / ArrowLeft, so every press is a new value) until the new background picture is on
-  screen: viser loads it from a blob URL and revokes the URL once the texture is decoded and
-  installed; the frame that draws it is the next animation frame, and the time is taken at the
-  animation frame after that one (i.e. once the drawing frame has been produced). The next press waits until
-  the page is idle again (the readouts that follow the picture have rendered), so each figure is
-  one change, not a queue;
-- **playback frames/s displayed**: pictures installed per second in the page during playback at
+  ArrowRight / ArrowLeft, so every press is a new value) until the new picture is on screen in
+  the Frame panel: the panel's <img> gets a new source, the picture decodes, and the time is taken
+  two animation frames later, once the frame that shows it has been produced
+  (``app.gui.PICTURE_PROBE_JS``). The next press waits until the page is idle again (the readouts
+  that follow the picture have rendered), so each figure is one change, not a queue;
+- **playback frames/s displayed**: pictures shown per second in the page during playback at
   1x (the source's frame rate is the ceiling) and at "max".
 
-Prints medians / p95 in ms and frames/s. Headless chromium without a GPU renders WebGL in
-software (SwiftShader), which costs tens of ms per frame at desktop window sizes; the window
-size is therefore part of the result (``--window``).
+Prints medians / p95 in ms and frames/s. The picture is an image element, not WebGL (app/gui.py
+explains why): headless chromium without a GPU renders WebGL in software (SwiftShader), tens of
+ms per frame at desktop window sizes, which only the 3D viewport ("Viewport: 3D scene") still pays.
 
-``--trace`` also records a Chrome performance trace of the slider changes and prints where the
-browser's share goes: the time of one WebGL frame in the GPU process (SwiftShader) and how many
-frames are drawn per change. viser's client renders on demand but keeps drawing for 250 ms after
-every message it receives, and it handles incoming messages only at the start of a frame, so on
-software GL a change costs about: server + the frame being drawn when the picture arrives + the
-frame that handles it + the frame that draws the new texture.
+``--trace`` also records a Chrome performance trace of the slider changes and prints the time of
+one WebGL frame in the GPU process (SwiftShader) and how many frames are drawn per change.
 """
 from __future__ import annotations
 
@@ -43,21 +38,23 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 
-HOOKS = """
-(() => {
-  window.__bg = []; window.__kd = [];
-  const urls = new Set();
-  const create = URL.createObjectURL.bind(URL), revoke = URL.revokeObjectURL.bind(URL);
-  URL.createObjectURL = (o) => { const u = create(o); if (o && o.type === "image/jpeg") urls.add(u); return u; };
-  URL.revokeObjectURL = (u) => {
-    if (urls.has(u)) { urls.delete(u); requestAnimationFrame(() => requestAnimationFrame(() => window.__bg.push(performance.now()))); }
-    return revoke(u);
-  };
-  document.addEventListener("keydown", () => window.__kd.push(performance.now()), true);
-})();
+from app.gui import PICTURE_PROBE_JS  # noqa: E402
+
+#: the pictures painted (window.__bg, app/gui.py) and the key presses (window.__kd)
+HOOKS = PICTURE_PROBE_JS + """
+document.addEventListener("keydown", () => window.__kd.push(performance.now()), true);
+window.__kd = [];
+window.__src = 0;          // pictures that arrived (an <img> added or given a new source), shown or not
+new MutationObserver((muts) => {
+  for (const m of muts) {
+    if (m.type === "attributes") window.__src++;
+    else for (const n of m.addedNodes) if (n.nodeType === 1) window.__src += (n.tagName === "IMG" ? 1 : n.querySelectorAll("img").length);
+  }
+}).observe(document, {subtree: true, childList: true, attributes: true, attributeFilter: ["src"]});
 """
 
 
@@ -120,15 +117,17 @@ def _slider(page, label: str):
     return page.locator(f'[id="{lab.get_attribute("for")}"] [role=slider]')
 
 
-def _count_during(page, seconds: float) -> float:
-    n0 = page.evaluate("window.__bg.length")
+def _count_during(page, seconds: float) -> tuple[float, float]:
+    """(pictures shown per second, pictures arrived per second)"""
+    n0, s0 = page.evaluate("[window.__bg.length, window.__src]")
     t0 = time.monotonic()
     page.wait_for_timeout(int(seconds * 1000))
-    n1 = page.evaluate("window.__bg.length")
-    return (n1 - n0) / (time.monotonic() - t0)
+    n1, s1 = page.evaluate("[window.__bg.length, window.__src]")
+    dt = time.monotonic() - t0
+    return (n1 - n0) / dt, (s1 - s0) / dt
 
 
-def _play(page, speed: str, seconds: float) -> float:
+def _play(page, speed: str, seconds: float) -> tuple[float, float]:
     lab = page.locator("label").filter(has_text=re.compile("^Speed$")).first
     page.locator(f'[id="{lab.get_attribute("for")}"]').click()
     page.get_by_role("option", name=speed, exact=True).click()
@@ -182,9 +181,9 @@ def main(argv: list[str] | None = None) -> int:
             page.wait_for_function("window.__bg.length >= 1", timeout=30000)
             t_first = time.monotonic()
             page.wait_for_function("document.body.innerText.includes('ms per stage')", timeout=30000)
-            size = page.evaluate("(() => { const c = [...document.querySelectorAll('canvas')].sort("
-                                 "(a, b) => b.width * b.height - a.width * a.height)[0]; "
-                                 "return [c.width, c.height]; })()")
+            size = page.evaluate("(() => { const c = [...document.querySelectorAll('img')].sort("
+                                 "(a, b) => b.clientWidth * b.clientHeight - a.clientWidth * a.clientHeight)[0]; "
+                                 "return [c.clientWidth, c.clientHeight, c.naturalWidth, c.naturalHeight]; })()")
 
             # slider change -> new overlay painted
             slider = _slider(page, a.param)
@@ -220,15 +219,16 @@ def main(argv: list[str] | None = None) -> int:
                 proc.kill()
 
     print(f"uavtune GUI benchmark: {a.source}, {a.pipeline}, chromium {a.window} "
-          f"(viewport canvas {size[0]}x{size[1]}, software WebGL), {os.cpu_count()} CPUs")
+          f"(picture {size[2]}x{size[3]} shown at {size[0]}x{size[1]} in the Frame panel), {os.cpu_count()} CPUs")
     print(f"  start-up: server launch -> first overlaid frame painted {t_first - t_launch:.2f} s "
           f"(URL printed after {t_nav - t_launch:.2f} s; page load -> first frame {t_first - t_nav:.2f} s)")
     print(f"  slider change -> new overlay painted ({len(lat)} changes): median {statistics.median(lat):.0f} ms, "
           f"p95 {_pct(lat, 0.95):.0f} ms, min {min(lat):.0f} ms, max {max(lat):.0f} ms")
     if srv:
         print(f"    of which server (request received -> picture queued): median {statistics.median(srv):.0f} ms, "
-              f"p95 {_pct(srv, 0.95):.0f} ms; the rest is transport, JPEG decode and software-WebGL frames")
-    print(f"  playback displayed: {fps_1x:.1f} frames/s at 1x (source 30 fps), {fps_max:.1f} frames/s at max")
+              f"p95 {_pct(srv, 0.95):.0f} ms; the rest is transport, the browser's JPEG decode and paint")
+    print(f"  playback displayed: {fps_1x[0]:.1f} frames/s at 1x (source 30 fps; {fps_1x[1]:.1f}/s arrived), "
+          f"{fps_max[0]:.1f} frames/s at max ({fps_max[1]:.1f}/s arrived)")
     if a.trace:
         gl, n_changes = _webgl_frames(a.trace)
         if gl:

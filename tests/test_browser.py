@@ -43,21 +43,7 @@ pytestmark = [
                        reason="the bundled sample is missing (uavtune samples --regenerate)"),
 ]
 
-#: counts background pictures shown by the page (viser loads them through blob URLs and revokes
-#: each URL once the texture is installed); the time is taken two animation frames later, when
-#: the frame that draws the new texture has been produced
-HOOKS = """
-(() => {
-  window.__bg = [];
-  const urls = new Set();
-  const create = URL.createObjectURL.bind(URL), revoke = URL.revokeObjectURL.bind(URL);
-  URL.createObjectURL = (o) => { const u = create(o); if (o && o.type === "image/jpeg") urls.add(u); return u; };
-  URL.revokeObjectURL = (u) => {
-    if (urls.has(u)) { urls.delete(u); requestAnimationFrame(() => requestAnimationFrame(() => window.__bg.push(performance.now()))); }
-    return revoke(u);
-  };
-})();
-"""
+from app.gui import PICTURE_PROBE_JS as HOOKS  # noqa: E402  (counts the pictures painted: window.__bg)
 
 
 def free_port() -> int:
@@ -115,9 +101,9 @@ def choose(page, label: str, option: str) -> None:
 
 
 def viewport_png(page, path: Path) -> np.ndarray:
-    """A screenshot of the 3D viewport's canvas (the largest canvas on the page) as an array."""
+    """A screenshot of the picture in the Frame panel (the largest image on the page) as an array."""
     import cv2
-    boxes = [b for b in (c.bounding_box() for c in page.locator("canvas").all()) if b]
+    boxes = [b for b in (c.bounding_box() for c in page.locator("img").all()) if b]
     box = max(boxes, key=lambda b: b["width"] * b["height"])
     page.screenshot(path=str(path), clip=box)
     return cv2.imread(str(path))
@@ -153,7 +139,8 @@ def test_workbench_in_chromium(server, tmp_path):
             page.wait_for_function("document.body.innerText.includes('ms per stage')", timeout=15000)
             before_txt = readouts(page)
             before = viewport_png(page, shots / "1-first-frame.png")
-            assert before is not None and before.std() > 10          # a picture, not a blank canvas
+            assert before is not None and before.std() > 10          # a picture, not a blank panel
+            assert before.shape[1] > 600                             # large, not a control-panel thumbnail
             assert "groundspeed.corners" in page.inner_text("body")
 
             # 2. move a parameter slider with the keyboard

@@ -342,14 +342,44 @@ def test_overlay_without_estimate_and_note():
 
 
 # -- a whole tab through fake viser handles -------------------------------------------------------
+class PictureHandle:
+    """What viser's GuiHtmlHandle is to the app's Frame panel: assigning ``content`` shows it;
+    a picture (a JPEG data URL, app.gui.picture_html) is decoded and recorded in ``shown``."""
+
+    def __init__(self, shown: list, content: str = ""):
+        self._shown = shown
+        self._content = content
+        self.visible = True
+
+    @property
+    def content(self) -> str:
+        return self._content
+
+    @content.setter
+    def content(self, html: str) -> None:
+        import base64
+        import re as _re
+        import cv2
+        self._content = html
+        m = _re.search(r'src="data:image/jpeg;base64,([^"]+)"', html)
+        if m:
+            self._shown.append(cv2.imdecode(np.frombuffer(base64.b64decode(m.group(1)), np.uint8), cv2.IMREAD_COLOR))
+
+
 class FakeGui:
-    """``add_*`` returns a fresh MagicMock handle per call, with ``value`` set as viser would."""
+    """``add_*`` returns a fresh MagicMock handle per call, with ``value`` set as viser would;
+    ``add_html`` a PictureHandle that records the pictures in ``shown`` (BGR arrays)."""
+
+    def __init__(self):
+        self.shown: list = []
 
     def __getattr__(self, name):
         if not name.startswith("add_"):
             return mock.MagicMock(name=name)
 
         def add(*a, **k):
+            if name == "add_html":
+                return PictureHandle(self.shown, a[0] if a else "")
             h = mock.MagicMock(name=f"{name}({a[0] if a else ''})")
             if name == "add_slider":
                 h.value = a[4] if len(a) > 4 else k.get("initial_value")
@@ -372,11 +402,9 @@ class FakeClient:
         self.scene = mock.MagicMock(name=f"scene{cid}")
         self.camera = mock.MagicMock(name=f"camera{cid}")
         self.camera.aspect = 16 / 9
-        self.images = []
+        self.images = self.gui.shown          # the pictures shown in the Frame panel, in order
         self.notes = []
         self.downloads = []
-        self.scene.set_background_image.side_effect = \
-            lambda img, **kw: self.images.append(img) if img is not None else None
 
     def add_notification(self, title, body, **kw):
         self.notes.append((title, body))
