@@ -1172,10 +1172,10 @@ class ClientApp:
     def _skip_picture(self, d: Desired, i: int) -> bool:
         """True for a playback frame whose picture is not sent: when playback is behind its clock
         (at "max", or computing slower than the frame period) at most MAX_PICTURE_FPS pictures
-        go out per second. A browser that gets a new picture before it has decoded the last one
-        shows neither (the image element's pending picture is replaced), so a flood freezes the
-        panel (measured: 40 pictures/s arriving, 3/s shown; at 30/s all are shown). The last
-        frame and every frame while paused are always shown."""
+        go out per second. Drawing and encoding a picture costs about as much as a pipeline step,
+        and the browser (on the same two cores, here) decodes every one it gets: at "max" the
+        pipeline would spend half its time on pictures nobody sees. The last frame and every
+        frame while paused are always shown."""
         if not d.playing or i >= self.n_frames - 1:
             return False
         now = time.monotonic()

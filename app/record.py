@@ -209,14 +209,17 @@ def check_output_path(path: str | os.PathLike, flag: str = "--rrd") -> Path:
     return _check_output_path(path, flag)
 
 
+_HUES = None
+
+
 def track_colors(ids: np.ndarray) -> np.ndarray:
     """A stable colour per track id (golden-ratio hues), uint8 RGB (N, 3)."""
+    global _HUES
+    if _HUES is None:        # the 180 OpenCV hues at saturation 200, value 255
+        hsv = np.stack([np.arange(180, dtype=np.uint8), np.full(180, 200, np.uint8), np.full(180, 255, np.uint8)], 1)
+        _HUES = cv2.cvtColor(hsv.reshape(-1, 1, 3), cv2.COLOR_HSV2RGB).reshape(-1, 3)
     ids = np.asarray(ids, dtype=np.int64).reshape(-1)
-    if len(ids) == 0:
-        return np.zeros((0, 3), np.uint8)
-    h = ((ids * 0.61803398875) % 1.0 * 180).astype(np.uint8)
-    hsv = np.stack([h, np.full_like(h, 200), np.full_like(h, 255)], axis=1).reshape(-1, 1, 3)
-    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB).reshape(-1, 3)
+    return _HUES[((ids * 0.61803398875) % 1.0 * 180).astype(np.uint8)]
 
 
 def tail_track_ids(res) -> np.ndarray | None:
@@ -678,7 +681,7 @@ class Recorder:
 
     def __init__(self, session, path: str | os.PathLike, *, params: dict[str, Any] | None = None,
                  jpeg_quality: int = DEFAULT_JPEG_QUALITY, image_every: int = 1, video: str = "auto",
-                 arrow_seconds: float = DEFAULT_ARROW_SECONDS, threaded: bool = True, queue_size: int = 4, flush_every: int = 32):
+                 arrow_seconds: float = DEFAULT_ARROW_SECONDS, threaded: bool = True, queue_size: int = 4, flush_every: int = 128):
         self.path = check_output_path(path)
         if isinstance(jpeg_quality, bool) or not isinstance(jpeg_quality, (int, np.integer)) or not 1 <= jpeg_quality <= 100:
             raise UserError(f"jpeg_quality = {jpeg_quality!r}: expected an integer 1..100")
