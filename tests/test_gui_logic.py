@@ -641,3 +641,26 @@ def test_typing_another_model_takes_the_default_models_confidence_back(tmp_path)
         assert lp["confidence"] == pytest.approx(0.42) and lp["model"] == str(other)
     finally:
         wb.close()
+
+
+def test_frame_panel_size_and_picture_html():
+    """The Frame panel takes the window less viser's control panel (384 px) and the canvas strip
+    (130 px); a canvas taller than 1440 device pixels is a 2x screen; no camera report: a default.
+    The picture travels as a JPEG data URL that decodes to the picture."""
+    import base64
+    import re
+    import cv2
+    from app.gui import frame_panel_size, picture_html
+
+    def client(w, h):
+        return SimpleNamespace(camera=SimpleNamespace(image_width=w, image_height=h))
+    assert frame_panel_size(client(1280, 720)) == (1280 - 384 - 130, 720)
+    assert frame_panel_size(client(3840, 2160)) == (1920 - 384 - 130, 1080)
+    assert frame_panel_size(SimpleNamespace()) == (900, 620)
+    img = np.zeros((54, 96, 3), np.uint8)
+    img[:, 48:] = (0, 0, 255)
+    html = picture_html(img, 95)
+    data = re.search(r'src="data:image/jpeg;base64,([^"]+)"', html).group(1)
+    back = cv2.imdecode(np.frombuffer(base64.b64decode(data), np.uint8), cv2.IMREAD_COLOR)
+    assert back.shape == img.shape and np.abs(back.astype(int) - img.astype(int)).mean() < 4
+    assert "object-fit:contain" in html
