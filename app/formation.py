@@ -802,9 +802,9 @@ def sample_json(spec: FormationSpec = SAMPLE_SPEC) -> dict:
     return {"name": SAMPLE_NAME, "description": SAMPLE_DESCRIPTION, "pipeline": "neighbours",
             "source": VIDEO_NAME, "camera": "camera.json", "telemetry": "telemetry.csv", "truth": "truth.csv",
             "observer": "observer.csv", "object_width_m": spec.object_width_m,
-            # applied under presets and --set: the airframe's width, and the confidence at which the
-            # shipped detector keeps precision >= 0.8 on real held-out videos (benchmarks/detector_eval.py)
-            "params": {"object_width_m": spec.object_width_m, "confidence": 0.5},
+            # applied under presets and --set: the airframe's width (the default detector's confidence
+            # comes with it: app/session.DEFAULT_FILE_PARAMS; with --model the declared one applies)
+            "params": {"object_width_m": spec.object_width_m},
             "spec": spec.to_dict()}
 
 

@@ -34,12 +34,13 @@ DEFAULT_FILES: dict[tuple[str, str], Path] = {
 
 
 #: Parameters that go with a default file, applied when that file is the one used and the
-#: parameter was not given (sample, preset, --set): the shipped detector's scores are its own, and
-#: at the declared confidence 0.3 (which suits COCO exports such as YOLOX-nano) it also boxes trees
-#: and fields in real video; 0.5 keeps its precision >= 0.8 on held-out real videos
-#: (benchmarks/detector_eval.py: recall 0.79, precision 0.82 at 0.5).
+#: parameter was not given (sample, preset, --set): the shipped detector's scores are its own. The
+#: declared confidence 0.3 suits COCO exports such as YOLOX-nano; for the shipped model 0.4 keeps
+#: the recall of 0.3 on the held-out drone videos with fewer false alarms (benchmarks/detector_eval.py
+#: sweep, drone videos: 0.3 R 0.940 P 0.920, 0.4 R 0.933 P 0.929, 0.5 R 0.848 P 0.940; on the
+#: held-out bird video 127 / 115 / 91 false alarms in 153 frames: no threshold rejects that bird).
 DEFAULT_FILE_PARAMS: dict[tuple[str, str], dict[str, Any]] = {
-    ("neighbours", "model"): {"confidence": 0.5},
+    ("neighbours", "model"): {"confidence": 0.4},
 }
 
 

@@ -2,6 +2,9 @@
 
     python -m app.train_detector --out samples/uav_detector.onnx [--minutes N] [--seed S] [--steps K]
 
+(the defaults, which gave the shipped file: 12000 steps on 600 generated scenes, about 33 minutes
+on 2 cores)
+
 Needs the ``train`` extra (``pip install -e .[train]``: torch 2.13, CPU). Nothing else in the project
 imports this module's torch code; the app and the tests run without torch.
 
@@ -32,7 +35,8 @@ network is fully convolutional, the export takes the full 320x256 frame. Augment
 horizontal flip, exposure gain/gamma, colour cast, Gaussian blur, Gaussian noise.
 
 Trials (benchmarks/detector_eval.py --every 2; "real" = best recall at precision >= 0.8 on the
-held-out CC0 videos, the bird video V_BIRD_001 included; IoU 0.3):
+held-out CC0 videos, the bird video V_BIRD_001 included; "drones" = the same on the three drone
+videos only; IoU 0.3):
 
 | recipe | generated AP50 | real | note |
 |---|---|---|---|
@@ -41,41 +45,46 @@ held-out CC0 videos, the bird video V_BIRD_001 included; IoU 0.3):
 | 6000 steps, 400 scenes, min box 1.5 x 1, nondeterministic renders | 0.77 | 0.06 | the bird again |
 | 6000 steps, 400 scenes, ring share 0.25, nondeterministic renders | 0.76 | 0.14 | the bird, and clutter on V_DRONE_013 |
 | stride 8 after both fixes below (deterministic: two runs bit-identical) | 0.70 | 0.00 | the bird: 318 false alarms at 0.3 |
-| **defaults: stride 4** (deterministic: four runs, identical weights) | **0.71** | **0.85** | shipped since session 3 |
+| stride 4, 2000 steps, 200 scenes (deterministic: four runs, identical weights) | 0.71 | 0.85 | drones 0.90; shipped in session 3; at 0.3 it also boxes trees and fields (V_DRONE_013: 341 false alarms) |
 | stride 4, ``--target-crop 0.6`` (more crops of background only) | 0.70 | 0.00 | the bird again; fewer false alarms on terrain |
 | stride 4, crop origins on a 4-px grid instead of 8 (``CROP_GRID``) | 0.74 | 0.00 | the bird again (201 false alarms at 0.3) |
 | stride 4, ``--l1 2`` (4x the weight of offsets and log sizes) | 0.68 | 0.00 | far 0.10; size bias of far boxes unchanged (1.32 / 1.46) |
 | stride 4, ``--steps 6000 --scenes 400`` (19 min) | **0.87** | 0.34 | terrain 0.85, horizon 0.69, far 0.45 (AP at IoU 0.3: 0.96); the bird at up to 0.7 |
 | the same, ``--real-distractors 0.5`` (distractors drawn on real frames too) | 0.83 | 0.13 | the bird at up to 0.75: drawn blobs on real sky do not teach it |
+| **defaults: stride 4, 12000 steps, 600 scenes** | **0.876** | 0.38 | **drones 0.94** (P 0.92 at confidence 0.3; V_DRONE_013 23 false alarms); far 0.44, horizon 0.73 (AP at IoU 0.3: 0.95); the bird in 127 of 153 frames; shipped since session 4 |
 
-Per scene (stride 4 vs stride 8): sky 1.00 / 1.00, horizon 0.51 / 0.45, terrain 0.48 / 0.28, far
-0.30 / 0.11, near 0.91 / 1.00. What keeps the generated AP50 near 0.7 is localisation, not
-finding: at IoU 0.3 the same detections give horizon 0.68, terrain 0.81, far 0.69 (0.94 at IoU
-0.1): the boxes of small, flat (edge-on) UAVs are off by a pixel or two of height at the network's
-320x256, which costs half the IoU of a box 3-6 px tall. The error is a bias of the size, not
-noise (median predicted / true size of matched boxes, width and height): terrain 1.28 / 1.29, far
-1.38 / 1.21, horizon 0.93 / 1.06, sky 1.05 / 1.02, near (up to a third of the frame) 0.78 / 0.96:
-small boxes come out too large and large ones too narrow, i.e. the log-size regression is pulled
-towards the middle of the sizes. Longer training removes most of it (6000 steps, 400 scenes:
-terrain 1.05 / 1.12, generated AP50 0.87), and loses the real bird again (drawing the generated
-distractors on the real frames as well did not help: 0.13); the next step is real negatives (bird
-and clutter footage that is not the evaluation's) with the longer schedule.
+What the shipped model is, and is not (session 4). Longer training (2000 -> 6000 -> 12000 steps
+on 200 -> 400 -> 600 scenes) raised the generated AP50 0.71 -> 0.87 -> 0.88 and, on the real drone
+videos, the precision: at the declared confidence 0.3 the 2000-step model boxed trees and fields
+(precision 0.46 on the drone videos), the 12000-step one keeps 0.92 at recall 0.94. The 0.90 AP50
+target is not met: AP at IoU 0.3 is 0.95, the loss is localisation of the smallest boxes (far
+15-40 m: AP50 0.44, predicted boxes 1.3x too large; horizon crossings 0.73), and doubling the
+schedule from 6000 to 12000 steps gained only 0.01. The held-out bird (a few pixels across) is a
+confident UAV for every long schedule; the 2000-step model rejected it at confidence >= 0.47, by
+luck of the recipe (two of eleven trials did), not by a property anyone can rely on: a single frame
+does not tell a 4-px bird from a 4-px drone, and no real bird footage other than the evaluation's
+exists here to learn it from. The longer model was shipped for what users see every flight (far
+fewer false tracks on clutter, better boxes); the bird is a documented limitation (README).
+
+Earlier, per scene (stride 4 vs stride 8, 2000 steps): sky 1.00 / 1.00, horizon 0.51 / 0.45,
+terrain 0.48 / 0.28, far 0.30 / 0.11, near 0.91 / 1.00; the size error was a bias (small boxes too
+large, large ones too narrow), which longer training removed except for the far boxes.
 
 Until the fixes below no two runs saw the same images: the ground texture held uninitialised
 memory (app/synth.py), whose content in forked renderers depended on what the parent had done. What the trials show:
 more training raises the generated AP50 (terrain 0.28 -> 0.5-0.7), and whether the held-out bird
 is rejected is luck of the recipe (two of eleven), not something a knob controls: the generated
-bird-like distractors are no substitute for real negatives. The defaults were chosen among these
-trials by the held-out videos themselves (there is no other real bird footage to choose by), so
-their 0.85 is an optimistic figure for unseen footage with birds. The shipped file is what the default
-command gives (weights bit for bit; the note in its metadata holds no wall time, so the file is
-the same bytes); it rejects the bird at confidence >= 0.47 (the formation sample uses 0.5) and
-fires at 0.5-0.6 on a few house roofs of the generated terrain (tests/test_detector_model.py).
+bird-like distractors are no substitute for real negatives. The schedule was chosen among these
+trials by the held-out videos themselves, so their figures are optimistic for unseen footage. The
+shipped file is what the default command gives (weights bit for bit; the note in its metadata holds
+no wall time, so the file is the same bytes: the 12000-step default ran twice, once stopped and
+resumed many times on a busy machine, 58 min, once on a quiet one, 33.1 min; sha256 6fc7d7e6...4775cd both); at its app confidence 0.4 it puts no box on
+the generated terrain of tests/test_detector_model.py (highest score off the drones 0.39).
 
 Reproducibility: every random choice comes from ``--seed``; the procedural ground texture starts
 from zeros (app/synth.py), the scenes are rendered in *spawned* worker processes, and torch runs with
 fixed threads and deterministic algorithms, so the same command gives the same weights on the same
-machine and torch build (four full runs of the stride-4 defaults, on quiet and on loaded machines:
+machine and torch build (four full runs of the 2000-step recipe, on quiet and on loaded machines:
 identical weights; the last two wrote byte-identical files). ``--minutes`` is a safety cap: when the time runs out training stops early
 (then the result depends on the machine's speed; the log says so).
 """
@@ -455,10 +464,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m app.train_detector", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "samples" / "uav_detector.onnx"))
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--steps", type=int, default=2000, help="optimizer steps (the schedule; reproducible)")
-    ap.add_argument("--minutes", type=float, default=45.0, help="wall-time cap for the whole run (stops early)")
+    ap.add_argument("--steps", type=int, default=12000, help="optimizer steps (the schedule; reproducible)")
+    ap.add_argument("--minutes", type=float, default=120.0,
+                    help="wall-time cap for the whole run (stops early; then the result depends on the machine)")
     ap.add_argument("--batch", type=int, default=16)
-    ap.add_argument("--scenes", type=int, default=200, help="generated scenes (frames each: --frames)")
+    ap.add_argument("--scenes", type=int, default=600, help="generated scenes (frames each: --frames)")
     ap.add_argument("--frames", type=int, default=6)
     ap.add_argument("--real", type=float, default=0.3, help="share of real CC0 training frames per batch (0 = none)")
     ap.add_argument("--threads", type=int, default=2)

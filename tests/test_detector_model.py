@@ -68,17 +68,19 @@ def _frames():
 
 
 def test_finds_generated_truth_boxes(det):
+    from app.session import DEFAULT_FILE_PARAMS
+    conf = DEFAULT_FILE_PARAMS[("neighbours", "model")]["confidence"]      # what the app runs it at
     n_truth = n_hit = n_false = 0
     for img, truth, every in _frames():
-        d = det.detect(img, confidence=0.5, nms_iou=0.45)
+        d = det.detect(img, confidence=conf, nms_iou=0.45)
         n_truth += len(truth)
         if len(truth) and len(d):
             n_hit += int((iou_matrix(truth, d.boxes).max(1) >= 0.5).sum())
         n_false += int((iou_matrix(every, d.boxes).max(0) < 0.1).sum()) if len(every) else len(d)
     assert n_truth >= 6
     assert n_hit >= n_truth - 1, (n_hit, n_truth)
-    # boxes on no drone at all: the shipped model fires at 0.53-0.61 on one house roof of this
-    # terrain (in all 3 frames; README); more than one such box per frame is a regression
+    # boxes on no drone at all: at its confidence 0.4 the shipped model has none in these frames (its
+    # highest such score is 0.39, a patch of this terrain); more than one per frame is a regression
     assert n_false <= 3, n_false
 
 
@@ -105,15 +107,17 @@ def test_training_code_exports_the_same_layout(tmp_path):
 
 
 def test_the_default_model_runs_at_its_own_confidence(tmp_path):
-    """With the shipped detector the app uses confidence 0.5 (the declared 0.3 suits COCO models);
-    a model, --set or a preset that says otherwise wins."""
-    from app.session import app_defaults
+    """With the shipped detector the app uses its own confidence (DEFAULT_FILE_PARAMS: 0.4; the
+    declared 0.3 suits COCO models); a model, --set or a preset that says otherwise wins."""
+    from app.session import DEFAULT_FILE_PARAMS, app_defaults
+    own = DEFAULT_FILE_PARAMS[("neighbours", "model")]["confidence"]
     from app.presets import preset_to_json
     video = ROOT / "samples" / "formation" / "formation.mp4"
     declared = Neighbours.param_set().defaults()["confidence"]
     assert declared == pytest.approx(0.3)
     s = build_session(Inputs(source=str(video), pipeline="neighbours"))
-    assert s.params["confidence"] == pytest.approx(0.5) and s.make_pipeline().params["confidence"] == pytest.approx(0.5)
+    assert own != pytest.approx(declared)
+    assert s.params["confidence"] == pytest.approx(own) and s.make_pipeline().params["confidence"] == pytest.approx(own)
     yolox = ROOT.parent / "shared" / "data" / "models" / "yolox_nano" / "yolox_nano.onnx"
     other = yolox if yolox.is_file() else MODEL         # any file given with --model counts as "not the default"
     s = build_session(Inputs(source=str(video), pipeline="neighbours", files={"model": str(other)}))
@@ -123,6 +127,6 @@ def test_the_default_model_runs_at_its_own_confidence(tmp_path):
     pr = tmp_path / "p.json"
     pr.write_text(preset_to_json("neighbours", {"confidence": 0.35}, "mine"))
     assert build_session(Inputs(source=str(video), preset=str(pr))).params["confidence"] == pytest.approx(0.35)
-    assert app_defaults("neighbours")["confidence"] == pytest.approx(0.5)
+    assert app_defaults("neighbours")["confidence"] == pytest.approx(own)
     import pipelines
     assert app_defaults("groundspeed.corners") == pipelines.get_pipeline("groundspeed.corners").param_set().defaults()

@@ -610,12 +610,13 @@ def test_3d_view_shows_both_velocities_in_compare_mode(bench):
 
 
 def test_typing_another_model_takes_the_default_models_confidence_back(tmp_path):
-    """The shipped detector runs at confidence 0.5 (app/session.DEFAULT_FILE_PARAMS); typing another
-    model into the GUI's model field brings the declared 0.3 back, emptying it brings 0.5 again, and a
-    confidence the user set stays."""
+    """The shipped detector runs at its own confidence (app/session.DEFAULT_FILE_PARAMS); typing
+    another model into the GUI's model field brings the declared 0.3 back, emptying it brings the
+    model's own again, and a confidence the user set stays."""
     import shutil
     from app.gui import Workbench
-    from app.session import DEFAULT_FILES, Inputs, build_session
+    from app.session import DEFAULT_FILE_PARAMS, DEFAULT_FILES, Inputs, build_session
+    own = DEFAULT_FILE_PARAMS[("neighbours", "model")]["confidence"]
     root = Path(__file__).resolve().parent.parent
     inp = Inputs(source=str(root / "samples" / "formation" / "formation.mp4"), pipeline="neighbours")
     declared = pipelines.get_pipeline("neighbours").param_set().defaults()["confidence"]
@@ -624,16 +625,16 @@ def test_typing_another_model_takes_the_default_models_confidence_back(tmp_path)
     wb = Workbench(mock.MagicMock(name="server"), inp, build_session(inp), PathPolicy([tmp_path], cwd=tmp_path), tmp_path)
     try:
         c, app = _connect(wb, 9)
-        assert dict(app.last_painted["params"])["confidence"] == pytest.approx(0.5)
+        assert own != pytest.approx(declared) and dict(app.last_painted["params"])["confidence"] == pytest.approx(own)
         model_cb, conf = _callback(app.g_param["model"]), app.g_param["confidence"]
         model_cb(SimpleNamespace(client=c, target=SimpleNamespace(value=str(other))))
         assert app.worker.wait_idle(30) and app.errors == []
         assert dict(app.last_painted["params"])["confidence"] == pytest.approx(declared) == conf.value
         model_cb(SimpleNamespace(client=c, target=SimpleNamespace(value="")))
         assert app.worker.wait_idle(30)
-        assert app.errors == [] and conf.value == pytest.approx(0.5), (app.errors, conf.value)
+        assert app.errors == [] and conf.value == pytest.approx(own), (app.errors, conf.value)
         lp = dict(app.last_painted["params"])        # an empty model field runs the shipped model again
-        assert lp["confidence"] == pytest.approx(0.5) and lp["model"] == str(DEFAULT_FILES[("neighbours", "model")])
+        assert lp["confidence"] == pytest.approx(own) and lp["model"] == str(DEFAULT_FILES[("neighbours", "model")])
         _callback(conf)(SimpleNamespace(client=c, target=SimpleNamespace(value=0.42)))
         model_cb(SimpleNamespace(client=c, target=SimpleNamespace(value=str(other))))
         assert app.worker.wait_idle(30) and app.errors == []
