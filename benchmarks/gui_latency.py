@@ -118,10 +118,14 @@ def _slider(page, label: str):
 
 
 def _count_during(page, seconds: float) -> tuple[float, float]:
-    """(pictures shown per second, pictures arrived per second)"""
+    """(pictures shown per second, pictures arrived per second) over ``seconds`` of playback, or
+    until the playback reaches the end of the source (at "max" a 5-s sample lasts about 2 s)."""
     n0, s0 = page.evaluate("[window.__bg.length, window.__src]")
     t0 = time.monotonic()
-    page.wait_for_timeout(int(seconds * 1000))
+    while time.monotonic() - t0 < seconds:
+        page.wait_for_timeout(100)
+        if page.get_by_role("button", name="Play").count():       # ended: the button says Play again
+            break
     n1, s1 = page.evaluate("[window.__bg.length, window.__src]")
     dt = time.monotonic() - t0
     return (n1 - n0) / dt, (s1 - s0) / dt
