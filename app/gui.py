@@ -28,7 +28,7 @@ Decisions (for the README):
   never covers the picture; folders in the order of use: Source, Pipeline, Playback, Readouts,
   Parameters, then (collapsed) Display, Compare A/B, Presets. The scene's shadows and
   environment map are switched off: a browser without a GPU renders WebGL in software, where
-  they cost most of every frame and add nothing to a flat picture or a few lines.
+  they cost most of every frame of the 3D view and add nothing to a frustum and a few lines.
 - **Newest value wins.** GUI callbacks never compute; they edit a per-tab "desired state" and
   wake that tab's single worker thread (:class:`app.gui_core.LatestWorker`). The worker
   computes only the newest state; intermediate states are dropped; never two computations per
