@@ -52,7 +52,7 @@ videos only; IoU 0.3):
 | stride 4, ``--steps 6000 --scenes 400`` (19 min) | **0.87** | 0.34 | terrain 0.85, horizon 0.69, far 0.45 (AP at IoU 0.3: 0.96); the bird at up to 0.7 |
 | the same, ``--real-distractors 0.5`` (distractors drawn on real frames too) | 0.83 | 0.13 | the bird at up to 0.75: drawn blobs on real sky do not teach it |
 | **defaults: stride 4, 12000 steps, 600 scenes** | **0.876** | 0.38 | **drones 0.94** (P 0.92 at confidence 0.3; V_DRONE_013 23 false alarms); far 0.44, horizon 0.73 (AP at IoU 0.3: 0.95); the bird in 127 of 153 frames; shipped since session 4 |
-| the same, ``--min-box 1.5 1`` (smaller far boxes kept as labels) | 0.857 | 0.16 | drones 0.87 (more clutter: V_DRONE_013 precision down); terrain 0.97 but horizon 0.60, far 0.35 (boxes still 1.2x too large); AP at IoU 0.3 0.97; not shipped |
+| the same, ``--min-box 1.5 1`` (smaller far boxes kept as labels) | 0.857 | 0.16 | drones 0.87 (precision 0.74 at confidence 0.3, against 0.92); terrain 0.97 but horizon 0.60, far 0.35 (boxes still 1.2x too large); AP at IoU 0.3 0.97; not shipped |
 
 What the shipped model is, and is not (session 4). Longer training (2000 -> 6000 -> 12000 steps
 on 200 -> 400 -> 600 scenes) raised the generated AP50 0.71 -> 0.87 -> 0.88 and, on the real drone
