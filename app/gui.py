@@ -129,12 +129,15 @@ CONTROL_PANEL_PX, CANVAS_LEFT_PX = 384, 130
 #: For tests and benchmarks: a page script that pushes ``performance.now()`` onto
 #: ``window.__bg`` each time a new picture is on screen in the Frame panel: an <img> added (or
 #: given a new source) whose decoded picture is at least 64 px wide (not an icon), two animation
-#: frames after it decoded (the frame that shows it has then been produced).
+#: frames after it decoded (the frame that shows it has then been produced). ``window.__src``
+#: counts the <img> that arrived, shown or not.
 PICTURE_PROBE_JS = """
 (() => {
   window.__bg = [];
+  window.__src = 0;
   const seen = (im) => {
     if (!im || im.tagName !== "IMG" || !im.src) return;
+    window.__src++;
     im.decode().then(() => {
       if (im.naturalWidth < 64) return;
       requestAnimationFrame(() => requestAnimationFrame(() => window.__bg.push(performance.now())));
@@ -208,7 +211,6 @@ class Desired:
     style: dict[str, Any] = field(default_factory=lambda: asdict(overlay.Style()))
     playing: bool = False
     speed: str = "1x"
-    aspect: float | None = None
 
     def inputs(self) -> Inputs:
         tel = self.use_telemetry
@@ -335,7 +337,7 @@ class ClientApp:
         self._gui_lock = threading.RLock()
         d = _snapshot(bench.initial)
         self.panel_px = frame_panel_size(client)     # (width, height) of the Frame panel, CSS px
-        d.aspect = picture_aspect(*self.panel_px)
+        self.picture_aspect = picture_aspect(*self.panel_px)   # of the room for the picture in it
         self.worker: LatestWorker | None = None
         self._d0 = d
         # worker-owned state
@@ -349,7 +351,6 @@ class ClientApp:
         self.hist: dict[str, dict[int, float]] = {"A": {}, "B": {}}
         self.n_frames = 1
         self.fps = 30.0
-        self._last_paint = 0.0
         self._last_picture = 0.0
         self._last_slider = 0.0
         self._next_due: float | None = None
@@ -1325,7 +1326,7 @@ class ClientApp:
                                      "side": "right" if d.layout == "wipe" else "left"})
             img_a = overlay.render(name, frame.image, res_a, d.view, st_a)
             img_b = overlay.render(name, frame.image, res_b, d.view, st_b)
-            pic = side_by_side(img_a, img_b, aspect=d.aspect) if d.layout == "side by side" else wipe(img_a, img_b, d.wipe)
+            pic = side_by_side(img_a, img_b, aspect=self.picture_aspect) if d.layout == "side by side" else wipe(img_a, img_b, d.wipe)
         else:
             pic = overlay.render(name, frame.image, res_a, d.view, st)
         pic = letterbox(pic, None)          # only scales a picture above 2560 px down
@@ -1352,12 +1353,11 @@ class ClientApp:
         self._last_picture = time.monotonic()
         t_send = (time.perf_counter() - t1) * 1e3
         if _DEBUG:
-            print(f"[uavtune] frame {i} aspect {d.aspect} read {t_read:.1f} A {t_a:.1f} ({self.runner_a.last_how}) B {t_b:.1f} "
+            print(f"[uavtune] frame {i} read {t_read:.1f} A {t_a:.1f} ({self.runner_a.last_how}) B {t_b:.1f} "
                   f"draw {t_draw:.1f} send {t_send:.1f} total {(time.perf_counter() - t0) * 1e3:.1f} ms "
                   f"since request {(time.perf_counter() - self._t_req) * 1e3:.1f} ms "
                   f"(request at {self._t_req_wall:.3f}, queued at {time.time():.3f})", file=sys.stderr, flush=True)
         now = time.monotonic()
-        self._last_paint = now
         self.pic_shape = pic.shape
         self.last_painted = {"frame": i, "params": freeze(pa), "params_b": freeze(pb) if pb else None,
                              "view": d.view, "speed_mps": res_a.speed_mps if hasattr(res_a, "speed_mps") else None}

@@ -81,14 +81,14 @@ to the folder's other images (PNG, ...), which are encoded. A JPEG whose EXIF or
 "normal" is encoded too: OpenCV decodes it turned upright for the pipeline, and the overlay must
 lie on the picture as the pipeline saw it. ``video="jpeg"`` re-encodes every frame.
 
-Cost and memory. JPEG encoding (OpenCV releases the GIL) runs on an encoder thread, at most
-``queue_size`` frames ahead of their logging, so that it overlaps the next ``pipeline.step``;
-all Rerun calls stay on the caller's thread (a second Python thread doing them competes for the
-GIL with the pipeline and costs more than it saves). Small per-frame entities (overlay, pose,
-metrics) are buffered for ``flush_every`` frames and sent with ``send_columns`` (one call per entity instead of one
-``rr.log`` per entity and frame); images are logged frame by frame. Nothing else is kept:
-RecordingStream's batcher writes to the file sink as it goes. The only large allocation is a
-referenced video's bytes (once).
+Cost and memory. The picture of a frame (reading a folder's JPEG file, or encoding one: OpenCV
+releases the GIL) is made on an encoder thread, at most ``queue_size`` frames ahead, so that it
+overlaps the next ``pipeline.step``; that thread also sends the pictures, IMAGE_BATCH at a time,
+with ``send_columns`` and their own frame and time. Everything else is logged from the caller's
+thread: small per-frame entities (overlay, pose, metrics) are buffered for ``flush_every`` frames
+and sent with ``send_columns`` (one call per entity instead of one ``rr.log`` per entity and
+frame). Nothing else is kept: RecordingStream's batcher writes to the file sink as it goes. The
+only large allocation is a referenced video's bytes (once).
 
 Output. The recording is written to a temporary file beside the target and renamed into place
 by ``close(ok=True)``; ``close(ok=False)`` removes it, so an interrupted run leaves no half file.
@@ -715,7 +715,6 @@ class Recorder:
         self._images_out: list[tuple[int, float, np.ndarray]] = []
         self._queue_size = max(1, int(queue_size))
         self._files: list[Path] | None = None
-        self.files_passed = 0
 
         # video referencing
         self.image_mode, self.video_note, self._video_ts = "jpeg", "", None
@@ -829,17 +828,18 @@ class Recorder:
         ok, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
         return jpg if ok else None
 
-    def _image_job(self, index: int, t: float, image: np.ndarray) -> tuple[int, bool]:
+    def _image_job(self, index: int, t: float, image: np.ndarray) -> int:
         """The frame's JPEG (the folder's own file, else encoded), queued for logging; runs on the
-        encoder thread (or inline). Returns (bytes logged, 0 if none; whether it is the file's own)."""
-        own = self._source_jpeg(index) if self._files is not None else None
-        data = own if own is not None else self._encode(image)
+        encoder thread (or inline). Returns the bytes logged (0: none)."""
+        data = self._source_jpeg(index) if self._files is not None else None
         if data is None:
-            return 0, False
+            data = self._encode(image)
+        if data is None:
+            return 0
         self._images_out.append((index, t, data))
         if len(self._images_out) >= IMAGE_BATCH:
             self._send_images()
-        return int(data.size), own is not None
+        return int(data.size)
 
     def _send_images(self) -> None:
         """Send the queued JPEGs in one ``send_columns`` with their own frame and time (so it
@@ -857,13 +857,12 @@ class Recorder:
         """Count the images that are done, and wait for the oldest beyond ``keep``."""
         p = self._pending
         while p and (len(p) > keep or p[0].done()):
-            self._count(*p.popleft().result())
+            self._count(p.popleft().result())
 
-    def _count(self, nbytes: int, own: bool) -> None:
+    def _count(self, nbytes: int) -> None:
         if nbytes:
             self.images += 1
             self.image_bytes += nbytes
-            self.files_passed += own
 
     def _log_now(self, frame, result) -> None:
         rr = _rr()
@@ -889,7 +888,7 @@ class Recorder:
             if self._encoder is not None:
                 self._pending.append(self._encoder.submit(self._image_job, *job))
             else:
-                self._count(*self._image_job(*job))
+                self._count(self._image_job(*job))
         if self._pending:
             self._drain(self._queue_size)
 

@@ -8,7 +8,7 @@ the browser test) and measures, in the page's own clock:
 
 - **slider change -> new overlay painted**: a key press on the ``max_corners`` slider (alternately
   ArrowRight / ArrowLeft, so every press is a new value) until the new picture is on screen in
-  the Frame panel: the panel's <img> gets a new source, the picture decodes, and the time is taken
+  the Frame panel: a new <img> arrives in the panel, its picture decodes, and the time is taken
   two animation frames later, once the frame that shows it has been produced
   (``app.gui.PICTURE_PROBE_JS``). The next press waits until the page is idle again (the readouts
   that follow the picture have rendered), so each figure is one change, not a queue;
@@ -48,13 +48,6 @@ from app.gui import PICTURE_PROBE_JS  # noqa: E402
 HOOKS = PICTURE_PROBE_JS + """
 document.addEventListener("keydown", () => window.__kd.push(performance.now()), true);
 window.__kd = [];
-window.__src = 0;          // pictures that arrived (an <img> added or given a new source), shown or not
-new MutationObserver((muts) => {
-  for (const m of muts) {
-    if (m.type === "attributes") window.__src++;
-    else for (const n of m.addedNodes) if (n.nodeType === 1) window.__src += (n.tagName === "IMG" ? 1 : n.querySelectorAll("img").length);
-  }
-}).observe(document, {subtree: true, childList: true, attributes: true, attributeFilter: ["src"]});
 """
 
 
