@@ -263,9 +263,14 @@ def augment(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator,
                          borderValue=(PAD, PAD, PAD))
     b = boxes.copy()
     if len(b):
-        xs = b[:, [0, 2]] * a + M[0, 2]
+        # warpAffine maps pixel CENTRES (a pixel's centre at an integer); boxes are in pixel EDGES
+        # (pixel i spans [i, i + 1]): edge -> centre (-0.5), M, centre -> edge (+0.5). (Until session 5
+        # the boxes went through M as edges: a flipped label sat 0.5 + 0.5 s px left of its drone,
+        # about 1 px, and a scaled one 0.5 (1 - s) px off: the centre bias of -0.45 input px in x,
+        # and the widened boxes, that held the generated AP50 of the small boxes down.)
+        xs = (b[:, [0, 2]] - 0.5) * a + M[0, 2] + 0.5
         b[:, 0], b[:, 2] = xs.min(1), xs.max(1)
-        b[:, [1, 3]] = b[:, [1, 3]] * s + ty
+        b[:, [1, 3]] = (b[:, [1, 3]] - 0.5) * s + ty + 0.5
         b[:, [0, 2]] = b[:, [0, 2]].clip(0, W)
         b[:, [1, 3]] = b[:, [1, 3]].clip(0, H)
         wh = b[:, 2:] - b[:, :2]

@@ -62,7 +62,8 @@ def _frames():
     ren = FormationRenderer(spec)
     for i in (0, 25, 50):
         rows = [q for q in truth_rows(ren.scene, i) if q["x1"] is not None]
-        box = lambda qs: np.array([[q["x1"], q["y1"], q["x2"], q["y2"]] for q in qs]).reshape(-1, 4)
+        # truth_rows: pixel centres; the detector: pixel edges (pixel i spans [i, i + 1])
+        box = lambda qs: np.array([[q["x1"], q["y1"], q["x2"], q["y2"]] for q in qs]).reshape(-1, 4) + 0.5
         find = [q for q in rows if q["in_frame"] and q["occluded"] == 0 and q["w_px"] >= 12]
         yield ren.render(i), box(find), box(rows)
 
@@ -82,6 +83,33 @@ def test_finds_generated_truth_boxes(det):
     # boxes on no drone at all: at its confidence 0.4 the shipped model has none in these frames (its
     # highest such score is 0.39, a patch of this terrain); more than one per frame is a regression
     assert n_false <= 3, n_false
+
+
+def test_training_augmentation_keeps_labels_on_their_pixels():
+    """The training's scale/shift/flip moves each label with its pixels: the centroid of a bright
+    rectangle in the augmented image equals the transformed box's centre (numpy/OpenCV only, no
+    torch). The first version sent pixel-edge boxes through warpAffine's pixel-centre matrix: flipped
+    labels sat about 1 px left of their drone (median x error +0.67 px over these 300 seeds)."""
+    from app.train_detector import augment
+    errs = []
+    ys, xs = np.mgrid[0:256, 0:320] + 0.5              # pixel centres in edge coordinates
+    for k in range(300):
+        r = np.random.default_rng(1000 + k)
+        img = np.full((256, 320, 3), 114, np.uint8)
+        x1, y1, w, h = int(r.integers(100, 200)), int(r.integers(90, 150)), int(r.integers(4, 30)), int(r.integers(4, 30))
+        img[y1:y1 + h, x1:x1 + w] = 255
+        out, b = augment(img, np.array([[x1, y1, x1 + w, y1 + h]], np.float32), np.random.default_rng(k), (0, 0))
+        if not len(b):
+            continue
+        g = out.astype(np.float32).mean(2)
+        bg, top = np.median(g), np.sort(g.ravel())[-4]
+        m = np.clip((g - bg) / max(top - bg, 1e-6), 0, 1)
+        m[m < 0.2] = 0
+        errs.append(((m * xs).sum() / m.sum() - (b[0, 0] + b[0, 2]) / 2, (m * ys).sum() / m.sum() - (b[0, 1] + b[0, 3]) / 2))
+    e = np.asarray(errs)
+    assert len(e) >= 250
+    assert np.all(np.abs(np.median(e, 0)) < 0.1), np.median(e, 0)
+    assert np.all(np.percentile(np.abs(e), 90, axis=0) < 0.3), np.percentile(np.abs(e), 90, axis=0)
 
 
 def test_training_code_exports_the_same_layout(tmp_path):
