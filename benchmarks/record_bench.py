@@ -4,9 +4,10 @@
     .venv/bin/python benchmarks/record_bench.py --quick    # ~1 min, shorter runs
 
 1. Overhead at 960x540: ``uavtune run SOURCE --csv`` with and without ``--rrd`` (in-process, via
-   app.cli.main), interleaved, ``--repeats`` runs each (default 5); median wall time, their ratio,
-   and the ratio of process CPU time (all threads), which is less sensitive to other load on the
-   machine. SOURCE is the bundled nadir sample's flight made 20 s long (see ``_source_960``).
+   app.cli.main), interleaved in pairs whose order alternates, ``--repeats`` pairs (default 5);
+   median wall time and their ratio, the median of the pairs' own ratios (robust to the machine's
+   load drifting between pairs: the figure to quote), and the ratio of process CPU time (all
+   threads), which is less sensitive to other load on the machine. SOURCE is the bundled nadir sample's flight made 20 s long (see ``_source_960``).
 1b. The same overhead for a video Rerun decodes: that flight encoded once as VP9 in MP4 (kept in
    the work folder), which ``--rrd`` references as ``AssetVideo`` instead of encoding JPEG frames:
    the case of an H.264 / H.265 MP4 straight from a drone's camera.
@@ -122,15 +123,24 @@ def bench_overhead(work: Path, repeats: int, quick: bool, kind: str = "mp4v") ->
     _timed(base)                                         # warm-up (imports, caches)
     _timed(base + ["--rrd", str(rrd)])
     plain, rec = [], []
-    for _ in range(repeats):
-        plain.append(_timed(base))
-        rec.append(_timed(base + ["--rrd", str(rrd)]))
+    for i in range(repeats):
+        # a pair per repeat, its order alternating, so that a slow drift of the machine's other
+        # load falls on both sides; the pair's ratio is the robust figure (ratio_wall_paired)
+        if i % 2 == 0:
+            plain.append(_timed(base))
+            rec.append(_timed(base + ["--rrd", str(rrd)]))
+        else:
+            rec.append(_timed(base + ["--rrd", str(rrd)]))
+            plain.append(_timed(base))
     n = sum(1 for _ in open(work / "o.csv")) - 1
     pw, rw = statistics.median(p[0] for p in plain), statistics.median(r[0] for r in rec)
     pc, rc = statistics.median(p[1] for p in plain), statistics.median(r[1] for r in rec)
     return {"source": desc, "frames": n, "repeats": repeats,
             "plain_s": pw, "rrd_s": rw, "ratio_wall": rw / pw, "ratio_cpu": rc / pc,
             "ratio_wall_min": min(r[0] for r in rec) / min(p[0] for p in plain),
+            "ratio_wall_paired": statistics.median(r[0] / p[0] for p, r in zip(plain, rec)),
+            "ratio_wall_paired_range": [min(r[0] / p[0] for p, r in zip(plain, rec)),
+                                        max(r[0] / p[0] for p, r in zip(plain, rec))],
             "plain_ms_per_frame": pw / n * 1e3, "rrd_ms_per_frame": rw / n * 1e3,
             "all_plain_s": [round(p[0], 3) for p in plain], "all_rrd_s": [round(r[0], 3) for r in rec],
             "rrd_kb_per_frame": rrd.stat().st_size / n / 1024}
@@ -254,7 +264,9 @@ def main(argv: list[str] | None = None) -> int:
         o = figures[key] = bench_overhead(work, 2 if a.quick else a.repeats, a.quick, kind)
         print(f"[overhead] {o['source']}: without --rrd {o['plain_s']:.2f} s ({o['plain_ms_per_frame']:.1f} ms/frame), "
               f"with --rrd {o['rrd_s']:.2f} s ({o['rrd_ms_per_frame']:.1f} ms/frame): wall x{o['ratio_wall']:.3f} "
-              f"(fastest runs x{o['ratio_wall_min']:.3f}), CPU x{o['ratio_cpu']:.3f} (median of {o['repeats']}; "
+              f"(fastest runs x{o['ratio_wall_min']:.3f}; median of the pairs' ratios x{o['ratio_wall_paired']:.3f}, "
+              f"pairs x{o['ratio_wall_paired_range'][0]:.2f}-x{o['ratio_wall_paired_range'][1]:.2f}), "
+              f"CPU x{o['ratio_cpu']:.3f} (median of {o['repeats']}; "
               f"runs {o['all_plain_s']} / {o['all_rrd_s']}); {o['rrd_kb_per_frame']:.1f} KB/frame{extra}", flush=True)
     if "size" not in a.skip:
         s = figures["size"] = bench_size(work, a.quick)
