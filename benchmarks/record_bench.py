@@ -227,8 +227,11 @@ def bench_memory(work: Path, seconds: float) -> dict:
     d = work / f"long1080_{n}"
     t0 = time.perf_counter()
     if not (d / "flight.mp4").is_file():
-        # slow and high enough that the ground texture of a long straight flight fits (synth limit)
-        write_flight(FlightSpec(width=1920, height=1080, fps=fps, n_frames=n, altitude_m=80.0, speed_mps=2.0,
+        # slow and high enough that the ground texture of a long straight flight fits (synth limit:
+        # 8192 texels at the 1080p GSD; 300 m of track: 2 m/s for up to 150 s, slower beyond, e.g.
+        # 0.5 m/s for the 10 minutes, --long-seconds 600)
+        write_flight(FlightSpec(width=1920, height=1080, fps=fps, n_frames=n, altitude_m=80.0,
+                                speed_mps=min(2.0, 300.0 / seconds),
                                 course_deg=30.0, texture_mpp=0.06, noise_sigma=2.0, seed=3), d, bitrate=8_000_000)
     gen_s = time.perf_counter() - t0
     res = {"video": f"{d / 'flight.mp4'} (1920x1080, {n} frames = {seconds:g} s at {fps:g} fps, "
