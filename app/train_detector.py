@@ -251,7 +251,9 @@ def real_set(videos=TRAIN_VIDEOS, every: int = 2, data_dir: Path = DRONES_DIR):
 
 
 def augment(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator,
-            min_wh: tuple[float, float] = MIN_BOX) -> tuple[np.ndarray, np.ndarray]:
+            min_wh: tuple[float, float] = MIN_BOX, dropped: list | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Scale/shift/flip, exposure, blur, noise. Boxes smaller than ``min_wh`` afterwards leave the
+    labels; with a ``dropped`` list they are appended to it (the caller may make them "ignore")."""
     H, W = img.shape[:2]
     s = float(np.exp(rng.uniform(math.log(0.6), math.log(1.5))))
     tx = rng.uniform(-0.25, 0.25) * W + (1 - s) * W / 2
@@ -274,7 +276,10 @@ def augment(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator,
         b[:, [0, 2]] = b[:, [0, 2]].clip(0, W)
         b[:, [1, 3]] = b[:, [1, 3]].clip(0, H)
         wh = b[:, 2:] - b[:, :2]
-        b = b[(wh[:, 0] >= min_wh[0]) & (wh[:, 1] >= min_wh[1])]
+        big = (wh[:, 0] >= min_wh[0]) & (wh[:, 1] >= min_wh[1])
+        if dropped is not None:
+            dropped.extend(b[~big & (wh[:, 0] > 0) & (wh[:, 1] > 0)])
+        b = b[big]
     x = out.astype(np.float32)
     if rng.random() < 0.3:
         k = float(rng.uniform(0.4, 1.3))
@@ -291,8 +296,10 @@ def augment(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator,
 
 
 def crop(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, cw: int, ch: int, p_target: float = 0.8,
-         min_wh: tuple[float, float] = MIN_BOX):
-    """A cw x ch training crop (origin on the CROP_GRID grid), around a target with probability p_target."""
+         min_wh: tuple[float, float] = MIN_BOX, dropped: list | None = None):
+    """A cw x ch training crop (origin on the CROP_GRID grid), around a target with probability p_target.
+    With a ``dropped`` list: its boxes (frame coordinates) are moved into the crop in place, and the
+    boxes the crop leaves out of the labels (too small, or less than 40 % inside) are added to it."""
     H, W = img.shape[:2]
     if len(boxes) and rng.random() < p_target:
         b = boxes[int(rng.integers(len(boxes)))]
@@ -310,7 +317,16 @@ def crop(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, cw: int, 
         full = boxes[:, 2:] - boxes[:, :2]
         wh = b[:, 2:] - b[:, :2]
         keep = (wh[:, 0] >= min_wh[0]) & (wh[:, 1] >= min_wh[1]) & (wh[:, 0] * wh[:, 1] >= 0.4 * full[:, 0] * full[:, 1])
+        b_all = b
         b = b[keep]
+    if dropped is not None:
+        for k, q in enumerate(dropped):           # the caller's (augmentation's) dropped boxes
+            q = np.asarray(q, np.float32).copy()
+            q[[0, 2]] = (q[[0, 2]] - x0).clip(0, cw)
+            q[[1, 3]] = (q[[1, 3]] - y0).clip(0, ch)
+            dropped[k] = q
+        if len(boxes):
+            dropped.extend(b_all[~keep])
     return out, b
 
 
@@ -339,6 +355,21 @@ def targets(boxes: np.ndarray, GH: int = GH, GW: int = GW, stride: int = STRIDE)
         reg[3][m] = math.log(h)
         wt[m] = g[m]
     return hm, reg, wt
+
+
+def ignore_mask(boxes, GH: int, GW: int, stride: int) -> np.ndarray:
+    """(GH, GW) 1 on the cells of "ignore" boxes (drones that are not labels: below the smallest
+    labelled size, or cut by the crop) and one cell around them, else 0: there the heat map is not
+    taught "background" (``--ignore-small``)."""
+    m = np.zeros((GH, GW), np.float32)
+    for q in boxes:
+        x1, y1, x2, y2 = (float(v) / stride for v in q)
+        if x2 <= x1 or y2 <= y1:
+            continue
+        i0, i1 = max(0, int(math.floor(y1)) - 1), min(GH, int(math.floor(y2)) + 2)
+        j0, j1 = max(0, int(math.floor(x1)) - 1), min(GW, int(math.floor(x2)) + 2)
+        m[i0:i1, j0:j1] = 1.0
+    return m
 
 
 # -- model (torch) ------------------------------------------------------------------------------------------
@@ -415,11 +446,13 @@ def build_model(stride: int = STRIDE):
     return TinyUAV(), Export
 
 
-def losses(hm_logit, reg, t_hm, t_reg, t_wt, w_l1: float = L1_WEIGHT):
+def losses(hm_logit, reg, t_hm, t_reg, t_wt, w_l1: float = L1_WEIGHT, t_ign=None):
     import torch
     p = torch.sigmoid(hm_logit[:, 0]).clamp(1e-4, 1 - 1e-4)
     pos = (t_hm >= 1.0).float()
     neg = 1.0 - pos
+    if t_ign is not None:
+        neg = neg * (1.0 - t_ign)
     npos = pos.sum().clamp(min=1.0)
     lp = -(torch.log(p) * (1 - p) ** 2 * pos).sum()
     ln = -(torch.log(1 - p) * p ** 2 * (1 - t_hm) ** 4 * neg).sum()
@@ -490,6 +523,12 @@ def main(argv=None) -> int:
     ap.add_argument("--target-crop", type=float, default=0.8, help="share of crops centred near a target")
     ap.add_argument("--ring-share", type=float, default=0.0,
                     help="share of generated scenes with guard-ring airframes (0.25 was tried: see the trials in this module's docstring)")
+    ap.add_argument("--ignore-small", type=int, choices=[0, 1], default=0,
+                    help="1: drones dropped from the labels (below --min-box after augmentation, or cut by the "
+                         "crop) become 'ignore' regions, where the heat map is not taught 'background'")
+    ap.add_argument("--render-cache", metavar="DIR",
+                    help="keep the rendered generated scenes in DIR (an .npz per seed/scenes/frames/ring share) and "
+                         "reuse them: the renders are deterministic, so this changes nothing but the time")
     ap.add_argument("--min-box", type=float, nargs=2, default=MIN_BOX, metavar=("W", "H"),
                     help="smallest labelled box kept after augmentation/cropping, in input pixels (smaller ones "
                          "are dropped from the targets). 1.5 x 1 raised the generated AP50 (0.64 -> 0.77) but "
@@ -512,7 +551,21 @@ def main(argv=None) -> int:
     torch.use_deterministic_algorithms(True)
 
     log(f"rendering {a.scenes} generated scenes x {a.frames} frames at {IN_W}x{IN_H} (seed {a.seed})")
-    g_imgs, g_boxes = generated_set(a.seed, a.scenes, a.frames, workers=a.threads, log=log, ring_share=a.ring_share)
+    cache = (Path(a.render_cache) / f"scenes_s{a.seed}_n{a.scenes}_f{a.frames}_r{a.ring_share:g}_{IN_W}x{IN_H}.npz"
+             if a.render_cache else None)
+    if cache is not None and cache.is_file():
+        z = np.load(cache)
+        g_imgs = list(z["imgs"])
+        g_boxes = np.split(z["boxes"], np.cumsum(z["counts"])[:-1])
+        log(f"  loaded the renders from {cache}")
+    else:
+        g_imgs, g_boxes = generated_set(a.seed, a.scenes, a.frames, workers=a.threads, log=log, ring_share=a.ring_share)
+        if cache is not None:
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            tmp = cache.with_name(cache.stem + ".tmp.npz")
+            np.savez(tmp, imgs=np.stack(g_imgs), boxes=np.concatenate(g_boxes).reshape(-1, 4),
+                     counts=np.array([len(b) for b in g_boxes], np.int64))
+            os.replace(tmp, cache)
     r_imgs, r_boxes = ([], [])
     if a.real > 0:
         r_imgs, r_boxes = real_set()
@@ -539,7 +592,7 @@ def main(argv=None) -> int:
             log(f"time cap of {a.minutes} min reached at step {step}/{a.steps}: stopping early "
                 f"(not reproducible across machines)")
             break
-        xs, hms, regs, wts = [], [], [], []
+        xs, hms, regs, wts, igs = [], [], [], [], []
         for _ in range(a.batch):
             if r_imgs and rng.random() < a.real:
                 j = int(rng.integers(len(r_imgs)))
@@ -552,9 +605,12 @@ def main(argv=None) -> int:
             else:
                 j = int(rng.integers(len(g_imgs)))
                 img, bx = g_imgs[j], g_boxes[j]
-            im, b = augment(img, bx, rng, a.min_box)
-            im, b = crop(im, b, rng, a.crop[0], a.crop[1], a.target_crop, a.min_box)
+            dropped = [] if a.ignore_small else None
+            im, b = augment(img, bx, rng, a.min_box, dropped)
+            im, b = crop(im, b, rng, a.crop[0], a.crop[1], a.target_crop, a.min_box, dropped)
             hm, reg, wt = targets(b, a.crop[1] // a.stride, a.crop[0] // a.stride, a.stride)
+            if dropped is not None:
+                igs.append(ignore_mask(dropped, a.crop[1] // a.stride, a.crop[0] // a.stride, a.stride))
             xs.append(im.transpose(2, 0, 1))
             hms.append(hm)
             regs.append(reg)
@@ -564,7 +620,8 @@ def main(argv=None) -> int:
         for gpar in opt.param_groups:
             gpar["lr"] = lr_at(step)
         hm_logit, reg = net(x)
-        loss, parts = losses(hm_logit, reg, t_hm, t_reg, t_wt, a.l1)
+        t_ign = torch.from_numpy(np.stack(igs)) if igs else None
+        loss, parts = losses(hm_logit, reg, t_hm, t_reg, t_wt, a.l1, t_ign)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
@@ -582,6 +639,7 @@ def main(argv=None) -> int:
             f"--scenes {a.scenes} --frames {a.frames} --real {a.real} --batch {a.batch} --lr {a.lr} "
             f"--crop {a.crop[0]} {a.crop[1]} --target-crop {a.target_crop:g} --stride {a.stride} --min-box {a.min_box[0]:g} {a.min_box[1]:g} --ring-share {a.ring_share:g}"
             + (f" --l1 {a.l1:g}" if a.l1 != L1_WEIGHT else "")
+            + (f" --ignore-small {a.ignore_small}" if a.ignore_small else "")
             + (f" --real-distractors {a.real_distractors:g}" if a.real_distractors else "") + "; "
             f"trained {done} steps; torch {torch.__version__}")   # no wall time: a rerun gives the same bytes
     export_onnx(net, Export, out, note, a.stride)

@@ -7,8 +7,8 @@
    settings the training never draws (training scenes are 320x256 with seeds from
    ``scene_spec(seed, k)``); truth boxes in the image, less than half covered by a nearer neighbour
    and at least 6 x 4 px count; smaller or occluded ones are "ignore" (a detection on them is
-   neither a hit nor a false alarm). Truth is converted from pixel-centre to pixel-edge coordinates,
-   the detector's (until session 5 it was not: a 0.5 px shift at 640x480).
+   neither a hit nor a false alarm). Truth and detections are both in pixel-centre
+   coordinates (truth_rows as cv2.projectPoints gives them; Letterbox.to_frame).
 2. Real CC0 videos held out from training (V_DRONE_002, V_DRONE_013, V_DRONE_060 and the bird-only
    V_BIRD_001, whose every detection is a false alarm): recall and precision at IoU 0.3 at the
    pipeline's default confidence 0.3, and the best recall reached at precision >= 0.8 over a
@@ -119,9 +119,7 @@ def eval_generated(det: Detector, quick: bool, step: int = 5) -> dict:
             for q in truth_rows(ren.scene, i):
                 if q["x1"] is None:
                     continue
-                # truth_rows are in pixel-centre coordinates (pixel i centred on i, as cv2.projectPoints
-                # gives them), the detector's boxes in pixel edges (pixel i spans [i, i + 1]): +0.5
-                b = [q["x1"] + 0.5, q["y1"] + 0.5, q["x2"] + 0.5, q["y2"] + 0.5]
+                b = [q["x1"], q["y1"], q["x2"], q["y2"]]     # pixel centres, as the detector's boxes
                 (good if (q["occluded"] < 0.5 and b[2] - b[0] >= 6 and b[3] - b[1] >= 4) else ign).append(b)
             d = det.detect(img, confidence=0.01, nms_iou=0.45)
             G, I = np.asarray(good).reshape(-1, 4), np.asarray(ign).reshape(-1, 4)

@@ -62,8 +62,7 @@ def _frames():
     ren = FormationRenderer(spec)
     for i in (0, 25, 50):
         rows = [q for q in truth_rows(ren.scene, i) if q["x1"] is not None]
-        # truth_rows: pixel centres; the detector: pixel edges (pixel i spans [i, i + 1])
-        box = lambda qs: np.array([[q["x1"], q["y1"], q["x2"], q["y2"]] for q in qs]).reshape(-1, 4) + 0.5
+        box = lambda qs: np.array([[q["x1"], q["y1"], q["x2"], q["y2"]] for q in qs]).reshape(-1, 4)
         find = [q for q in rows if q["in_frame"] and q["occluded"] == 0 and q["w_px"] >= 12]
         yield ren.render(i), box(find), box(rows)
 
