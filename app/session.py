@@ -35,12 +35,14 @@ DEFAULT_FILES: dict[tuple[str, str], Path] = {
 
 #: Parameters that go with a default file, applied when that file is the one used and the
 #: parameter was not given (sample, preset, --set): the shipped detector's scores are its own. The
-#: declared confidence 0.3 suits COCO exports such as YOLOX-nano; for the shipped model 0.4 keeps
-#: the recall of 0.3 on the held-out drone videos with fewer false alarms (benchmarks/detector_eval.py
-#: sweep, drone videos: 0.3 R 0.940 P 0.920, 0.4 R 0.933 P 0.929, 0.5 R 0.848 P 0.940; on the
-#: held-out bird video 127 / 115 / 91 false alarms in 153 frames: no threshold rejects that bird).
+#: declared confidence 0.3 suits COCO exports such as YOLOX-nano; for the shipped model (session 5)
+#: 0.35 is the best point of the sweep on the held-out drone videos (benchmarks/detector_eval.py,
+#: every 2nd frame, IoU 0.3: 0.30 R 0.957 P 0.923, 0.35 R 0.953 P 0.949, 0.40 R 0.906 P 0.953,
+#: 0.50 R 0.751 P 0.954). A missed neighbour costs more than a short false track, so the recall
+#: of 0.35 was preferred to 0.4's fewer bird frames: the held-out bird video has a detection in
+#: 149 / 145 / 112 / 69 of 153 frames at those thresholds, none rejects that bird.
 DEFAULT_FILE_PARAMS: dict[tuple[str, str], dict[str, Any]] = {
-    ("neighbours", "model"): {"confidence": 0.4},
+    ("neighbours", "model"): {"confidence": 0.35},
 }
 
 

@@ -51,8 +51,20 @@ videos only; IoU 0.3):
 | stride 4, ``--l1 2`` (4x the weight of offsets and log sizes) | 0.68 | 0.00 | far 0.10; size bias of far boxes unchanged (1.32 / 1.46) |
 | stride 4, ``--steps 6000 --scenes 400`` (19 min) | **0.87** | 0.34 | terrain 0.85, horizon 0.69, far 0.45 (AP at IoU 0.3: 0.96); the bird at up to 0.7 |
 | the same, ``--real-distractors 0.5`` (distractors drawn on real frames too) | 0.83 | 0.13 | the bird at up to 0.75: drawn blobs on real sky do not teach it |
-| **defaults: stride 4, 12000 steps, 600 scenes** | **0.876** | 0.38 | **drones 0.94** (P 0.92 at confidence 0.3; V_DRONE_013 23 false alarms); far 0.44, horizon 0.73 (AP at IoU 0.3: 0.95); the bird in 127 of 153 frames; shipped since session 4 |
+| stride 4, 12000 steps, 600 scenes (before the label fix) | 0.876 | 0.38 | drones 0.94 (P 0.92 at confidence 0.3; V_DRONE_013 23 false alarms); far 0.44, horizon 0.73 (AP at IoU 0.3: 0.95); the bird in 127 of 153 frames; shipped in session 4 |
 | the same, ``--min-box 1.5 1`` (smaller far boxes kept as labels) | 0.857 | 0.16 | drones 0.87 (precision 0.74 at confidence 0.3, against 0.92); terrain 0.97 but horizon 0.60, far 0.35 (boxes still 1.2x too large); AP at IoU 0.3 0.97; not shipped |
+| **defaults: the same after the label fix of session 5** (below) | **0.879** | **0.82** | **drones 0.96** (R 0.95 P 0.95 at confidence 0.35); far 0.59 (from 0.44), horizon 0.72, terrain 0.83, AP at IoU 0.3 0.96; the centre bias (-0.9 px in x at 640x480) gone, far boxes still 1.4x too wide; the bird in 145 of 153 frames at 0.35; **shipped since session 5** |
+| the same, ``--ignore-small 1`` (dropped drones become ignore regions, not background) | 0.871 | 0.89 | drones 0.95; terrain 0.92 but far 0.18 (AP at IoU 0.3 0.64); the bird in 88 of 153 frames at 0.4; on 782 boxes of seven harder scenes (far, horizon, terrain, other seeds, every 2nd frame) AP50 0.70 against 0.74 without it: not shipped |
+
+The label fix (session 5). ``augment`` sent pixel-EDGE boxes through warpAffine's pixel-CENTRE
+matrix: a flipped label sat 0.5 + 0.5 s px left of its drone (about 1 px, half the samples), a
+scaled one 0.5 (1 - s) px off. The model learned the average: its boxes sat 0.9 px left of the
+drones at 640x480 (median over matched boxes; y unbiased), which costs IoU on the boxes of a few
+pixels. Fixed (test_training_augmentation_keeps_labels_on_their_pixels); retrained with the same
+command: the centre bias is gone (|median| <= 0.2 px), far AP50 0.44 -> 0.59, the whole set 0.876
+-> 0.879 (the other scenes within their noise: the set has 278 boxes, far only 14), drone videos
+R 0.95 P 0.95 at 0.35. The 0.90 target is still not met: horizon crossings (thin boxes 3 px high
+at the input) stay at 0.72, and far boxes come out 1.4x too wide.
 
 What the shipped model is, and is not (session 4). Longer training (2000 -> 6000 -> 12000 steps
 on 200 -> 400 -> 600 scenes) raised the generated AP50 0.71 -> 0.87 -> 0.88 and, on the real drone
@@ -78,9 +90,11 @@ is rejected is luck of the recipe (two of eleven), not something a knob controls
 bird-like distractors are no substitute for real negatives. The schedule was chosen among these
 trials by the held-out videos themselves, so their figures are optimistic for unseen footage. The
 shipped file is what the default command gives (weights bit for bit; the note in its metadata holds
-no wall time, so the file is the same bytes: the 12000-step default ran twice, once stopped and
-resumed many times on a busy machine, 58 min, once on a quiet one, 33.1 min; sha256 6fc7d7e6...4775cd both); at its app confidence 0.4 it puts no box on
-the generated terrain of tests/test_detector_model.py (highest score off the drones 0.39).
+no wall time, so the file is the same bytes). Session 4's recipe ran twice (58 min stopped and
+resumed on a busy machine, 33.1 min on a quiet one: byte-identical); session 5's (the label fix)
+gave sha256 5fb530c7...d6845c in 51.9 min beside other work; its app confidence is 0.35 (at 0.4
+it puts no box on the generated terrain of tests/test_detector_model.py, at 0.35 two; highest
+score off the drones 0.38). ``--render-cache DIR`` keeps the rendered scenes for the next run.
 
 Reproducibility: every random choice comes from ``--seed``; the procedural ground texture starts
 from zeros (app/synth.py), the scenes are rendered in *spawned* worker processes, and torch runs with
