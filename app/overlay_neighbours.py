@@ -131,7 +131,12 @@ def draw_neighbours(image_bgr: np.ndarray, result: Any, style: Any = None) -> np
     if hud:
         seen = sum(1 for t in getattr(result, "tracks", []) if t.seen)
         n_det = len(det) if det is not None else 0
-        line = f"frame {getattr(result, 'frame', '?')}: {seen} UAV(s) in view, {n_det} detection(s), {getattr(result, 'tracker', '')}"
+        conf = float(getattr(result, "confidence", 0.0) or 0.0)
+        n_strong = int((np.asarray(det.scores) >= conf).sum()) if n_det else 0
+        # the Kalman tracker's second stage also gets the weak boxes (down to low_confidence): counted
+        # apart, or the HUD says "6 detections" above a frame with one box drawn
+        dets = f"{n_strong} detection(s)" + (f" (+{n_det - n_strong} weak)" if n_det > n_strong else "")
+        line = f"frame {getattr(result, 'frame', '?')}: {seen} UAV(s) in view, {dets}, {getattr(result, 'tracker', '')}"
         label = getattr(style, "label", "") if style is not None else ""
         _text(img, (f"{label}: " if label else "") + line, (int(W * 0.01), int(H * 0.012)))
     return img

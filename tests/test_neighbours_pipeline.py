@@ -134,6 +134,8 @@ def test_pipeline_with_a_model_param_changes_and_timings(tmp_path):
     assert not p.set_params({"confidence": 0.95})                  # no reset for a threshold
     res = p.step(Frame(1, 0.1, np.full((240, 320, 3), 80, np.uint8)))
     assert len(res.detections) == 1 and res.seen_tracks[0].track_id == 1   # Kalman's low stage continues it
+    # the result carries the threshold, so the HUD counts that box as weak (below confidence)
+    assert res.confidence == pytest.approx(0.95) and (res.detections.scores < res.confidence).all()
     p.set_params({"low_confidence": 0.95})
     assert len(p.step(Frame(2, 0.2, np.full((240, 320, 3), 80, np.uint8))).detections) == 0
     p.set_params({"threads": 2})

@@ -96,6 +96,7 @@ class NeighboursResult:
     tracks: list[NeighbourTrack] = field(default_factory=list)
     follower: FollowerCommand | None = None
     object_width_m: float = 0.0
+    confidence: float = 0.0           # the ``confidence`` threshold of this frame (detections may go lower: low_confidence)
     tracker: str = ""
     model: str = ""
     timings_ms: dict[str, float] = field(default_factory=dict)
@@ -283,7 +284,8 @@ class Neighbours(Pipeline):
         img = frame.image
         H, W = img.shape[:2]
         res = NeighboursResult(frame=frame.index, t_s=frame.t, width=W, height=H,
-                               object_width_m=float(p["object_width_m"]), tracker=p["tracker"])
+                               object_width_m=float(p["object_width_m"]), confidence=float(p["confidence"]),
+                               tracker=p["tracker"])
         kalman = p["tracker"] == "kalman"
         if kalman:       # the thresholds may have changed without a reset
             self.tracker.high, self.tracker.low = float(p["confidence"]), float(p["low_confidence"])
