@@ -103,7 +103,21 @@ def choose(page, label: str, option: str) -> None:
 def viewport_png(page, path: Path) -> np.ndarray:
     """A screenshot of the picture in the Frame panel (the largest image on the page) as an array."""
     import cv2
-    boxes = [b for b in (c.bounding_box() for c in page.locator("img").all()) if b]
+    # each picture is a new <img> that replaces the last: an element found a moment before may be
+    # detached when asked for its box (None), or none may be in the page between the two: retry
+    for _ in range(50):
+        boxes = []
+        for c in page.locator("img").all():
+            try:
+                b = c.bounding_box(timeout=1000)
+            except Exception:       # noqa: BLE001  (detached while asked)
+                b = None
+            if b and b["width"] > 0 and b["height"] > 0:
+                boxes.append(b)
+        if boxes:
+            break
+        page.wait_for_timeout(100)
+    assert boxes, "no picture in the page"
     box = max(boxes, key=lambda b: b["width"] * b["height"])
     page.screenshot(path=str(path), clip=box)
     return cv2.imread(str(path))
