@@ -92,7 +92,8 @@ trials by the held-out videos themselves, so their figures are optimistic for un
 shipped file is what the default command gives (weights bit for bit; the note in its metadata holds
 no wall time, so the file is the same bytes). Session 4's recipe ran twice (58 min stopped and
 resumed on a busy machine, 33.1 min on a quiet one: byte-identical); session 5's (the label fix)
-gave sha256 5fb530c7...d6845c in 51.9 min beside other work; its app confidence is 0.35 (at 0.4
+ran twice too, 51.9 min rendering fresh beside other work and 38.2 min from ``--render-cache``
+(renders of a third run), stopped and resumed for benchmarks: byte-identical, sha256 5fb530c7...d6845c; its app confidence is 0.35 (at 0.4
 it puts no box on the generated terrain of tests/test_detector_model.py, at 0.35 two; highest
 score off the drones 0.38). ``--render-cache DIR`` keeps the rendered scenes for the next run.
 
