@@ -130,13 +130,17 @@ def draw_neighbours(image_bgr: np.ndarray, result: Any, style: Any = None) -> np
                    f"setpoint=({sp[0]:+.1f},{sp[1]:+.1f},{sp[2]:+.1f}) m", (int(W * 0.01), H))
     if hud:
         seen = sum(1 for t in getattr(result, "tracks", []) if t.seen)
-        n_det = len(det) if det is not None else 0
-        conf = float(getattr(result, "confidence", 0.0) or 0.0)
-        n_strong = int((np.asarray(det.scores) >= conf).sum()) if n_det else 0
-        # the Kalman tracker's second stage also gets the weak boxes (down to low_confidence): counted
-        # apart, or the HUD says "6 detections" above a frame with one box drawn
-        dets = f"{n_strong} detection(s)" + (f" (+{n_det - n_strong} weak)" if n_det > n_strong else "")
+        dets = detections_text(det, float(getattr(result, "confidence", 0.0) or 0.0))
         line = f"frame {getattr(result, 'frame', '?')}: {seen} UAV(s) in view, {dets}, {getattr(result, 'tracker', '')}"
         label = getattr(style, "label", "") if style is not None else ""
         _text(img, (f"{label}: " if label else "") + line, (int(W * 0.01), int(H * 0.012)))
     return img
+
+
+def detections_text(det, confidence: float) -> str:
+    """The HUD's count of a frame's detections: those at or above ``confidence`` apart from the weak
+    ones the Kalman tracker's second stage also gets (down to low_confidence), or the HUD would say
+    "6 detection(s)" above a frame with one box drawn."""
+    n_det = len(det) if det is not None else 0
+    n_strong = int((np.asarray(det.scores) >= confidence).sum()) if n_det else 0
+    return f"{n_strong} detection(s)" + (f" (+{n_det - n_strong} weak)" if n_det > n_strong else "")

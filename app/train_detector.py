@@ -207,6 +207,19 @@ def render_scene(args) -> tuple[list[np.ndarray], list[np.ndarray]]:
     return imgs, boxes
 
 
+def renderer_digest() -> str:
+    """12 hex digits of a hash of the code that makes the generated scenes (the renderer modules and this
+    module's scene functions): a ``--render-cache`` file made by other code is never reused."""
+    import hashlib
+    import inspect
+    from app import formation, synth
+    h = hashlib.sha256()
+    for src in (inspect.getsource(formation), inspect.getsource(synth), inspect.getsource(scene_spec),
+                inspect.getsource(add_distractors), inspect.getsource(render_scene)):
+        h.update(src.encode())
+    return h.hexdigest()[:12]
+
+
 def generated_set(seed: int, n_scenes: int, frames: int, workers: int = 2, log=print, ring_share: float = 0.0):
     t = time.time()
     jobs = [(seed, k, frames, ring_share) for k in range(n_scenes)]
@@ -283,8 +296,8 @@ def augment(img: np.ndarray, boxes: np.ndarray, rng: np.random.Generator,
         # warpAffine maps pixel CENTRES (a pixel's centre at an integer); boxes are in pixel EDGES
         # (pixel i spans [i, i + 1]): edge -> centre (-0.5), M, centre -> edge (+0.5). (Until session 5
         # the boxes went through M as edges: a flipped label sat 0.5 + 0.5 s px left of its drone,
-        # about 1 px, and a scaled one 0.5 (1 - s) px off: the centre bias of -0.45 input px in x,
-        # and the widened boxes, that held the generated AP50 of the small boxes down.)
+        # about 1 px, and a scaled one 0.5 (1 - s) px off: the centre bias of -0.45 input px in x that
+        # cost the small boxes IoU. The fix left the far boxes' width as it was: 1.4x too large.)
         xs = (b[:, [0, 2]] - 0.5) * a + M[0, 2] + 0.5
         b[:, 0], b[:, 2] = xs.min(1), xs.max(1)
         b[:, [1, 3]] = (b[:, [1, 3]] - 0.5) * s + ty + 0.5
@@ -529,6 +542,10 @@ def main(argv=None) -> int:
     ap.add_argument("--lr", type=float, default=4e-3)
     ap.add_argument("--real-distractors", type=float, default=0.0,
                     help="share of real training frames that get generated bird-like distractors drawn in")
+    ap.add_argument("--real-box-weight", type=float, default=1.0,
+                    help="weight of the box regression (offsets, sizes: L1 and GIoU) on real CC0 frames; their heat "
+                         "map keeps full weight. The Svanstrom labels are drawn 1.5-5x the visible drone (a box of "
+                         "at least ~20 x 18 px at 640x512), the generated truth is the drone's extent")
     ap.add_argument("--l1", type=float, default=L1_WEIGHT,
                     help="weight of the L1 loss on centre offsets and log sizes (the GIoU term weighs 2)")
     ap.add_argument("--stride", type=int, choices=[4, 8], default=STRIDE,
@@ -542,7 +559,8 @@ def main(argv=None) -> int:
                     help="1: drones dropped from the labels (below --min-box after augmentation, or cut by the "
                          "crop) become 'ignore' regions, where the heat map is not taught 'background'")
     ap.add_argument("--render-cache", metavar="DIR",
-                    help="keep the rendered generated scenes in DIR (an .npz per seed/scenes/frames/ring share) and "
+                    help="keep the rendered generated scenes in DIR (an .npz per seed/scenes/frames/ring share and "
+                         "renderer code) and "
                          "reuse them: the renders are deterministic, so this changes nothing but the time")
     ap.add_argument("--min-box", type=float, nargs=2, default=MIN_BOX, metavar=("W", "H"),
                     help="smallest labelled box kept after augmentation/cropping, in input pixels (smaller ones "
@@ -566,8 +584,8 @@ def main(argv=None) -> int:
     torch.use_deterministic_algorithms(True)
 
     log(f"rendering {a.scenes} generated scenes x {a.frames} frames at {IN_W}x{IN_H} (seed {a.seed})")
-    cache = (Path(a.render_cache) / f"scenes_s{a.seed}_n{a.scenes}_f{a.frames}_r{a.ring_share:g}_{IN_W}x{IN_H}.npz"
-             if a.render_cache else None)
+    cache = (Path(a.render_cache) / f"scenes_s{a.seed}_n{a.scenes}_f{a.frames}_r{a.ring_share:g}_{IN_W}x{IN_H}"
+                                    f"_{renderer_digest()}.npz" if a.render_cache else None)
     if cache is not None and cache.is_file():
         z = np.load(cache)
         g_imgs = list(z["imgs"])
@@ -609,7 +627,8 @@ def main(argv=None) -> int:
             break
         xs, hms, regs, wts, igs = [], [], [], [], []
         for _ in range(a.batch):
-            if r_imgs and rng.random() < a.real:
+            real = bool(r_imgs) and rng.random() < a.real
+            if real:
                 j = int(rng.integers(len(r_imgs)))
                 img, bx = r_imgs[j], r_boxes[j]
                 # generated distractors on real frames too: there the only dark thing in the sky was
@@ -624,6 +643,8 @@ def main(argv=None) -> int:
             im, b = augment(img, bx, rng, a.min_box, dropped)
             im, b = crop(im, b, rng, a.crop[0], a.crop[1], a.target_crop, a.min_box, dropped)
             hm, reg, wt = targets(b, a.crop[1] // a.stride, a.crop[0] // a.stride, a.stride)
+            if real and a.real_box_weight != 1.0:
+                wt = wt * np.float32(a.real_box_weight)
             if dropped is not None:
                 igs.append(ignore_mask(dropped, a.crop[1] // a.stride, a.crop[0] // a.stride, a.stride))
             xs.append(im.transpose(2, 0, 1))
@@ -654,6 +675,7 @@ def main(argv=None) -> int:
             f"--scenes {a.scenes} --frames {a.frames} --real {a.real} --batch {a.batch} --lr {a.lr} "
             f"--crop {a.crop[0]} {a.crop[1]} --target-crop {a.target_crop:g} --stride {a.stride} --min-box {a.min_box[0]:g} {a.min_box[1]:g} --ring-share {a.ring_share:g}"
             + (f" --l1 {a.l1:g}" if a.l1 != L1_WEIGHT else "")
+            + (f" --real-box-weight {a.real_box_weight:g}" if a.real_box_weight != 1.0 else "")
             + (f" --ignore-small {a.ignore_small}" if a.ignore_small else "")
             + (f" --real-distractors {a.real_distractors:g}" if a.real_distractors else "") + "; "
             f"trained {done} steps; torch {torch.__version__}")   # no wall time: a rerun gives the same bytes

@@ -27,7 +27,7 @@ from pipelines.params import ParamError  # noqa: E402
 from app.cli import main  # noqa: E402
 from app.formation import FormationRenderer, FormationSpec, read_truth, truth_rows, write_formation  # noqa: E402
 from app.neighbours_io import NEIGHBOURS_COLUMNS, neighbours_rows  # noqa: E402
-from app.overlay_neighbours import draw_neighbours  # noqa: E402
+from app.overlay_neighbours import detections_text, draw_neighbours  # noqa: E402
 
 from test_neighbours_detector import make_model, v5_output  # noqa: E402
 
@@ -136,6 +136,8 @@ def test_pipeline_with_a_model_param_changes_and_timings(tmp_path):
     assert len(res.detections) == 1 and res.seen_tracks[0].track_id == 1   # Kalman's low stage continues it
     # the result carries the threshold, so the HUD counts that box as weak (below confidence)
     assert res.confidence == pytest.approx(0.95) and (res.detections.scores < res.confidence).all()
+    assert detections_text(res.detections, res.confidence) == "0 detection(s) (+1 weak)"
+    assert detections_text(res.detections, 0.89) == "1 detection(s)"       # the model's score: 0.9 (float32)
     p.set_params({"low_confidence": 0.95})
     assert len(p.step(Frame(2, 0.2, np.full((240, 320, 3), 80, np.uint8))).detections) == 0
     p.set_params({"threads": 2})
