@@ -35,14 +35,16 @@ DEFAULT_FILES: dict[tuple[str, str], Path] = {
 
 #: Parameters that go with a default file, applied when that file is the one used and the
 #: parameter was not given (sample, preset, --set): the shipped detector's scores are its own. The
-#: declared confidence 0.3 suits COCO exports such as YOLOX-nano; for the shipped model (session 5)
-#: 0.35 is the best point of the sweep on the held-out drone videos (benchmarks/detector_eval.py,
-#: every 2nd frame, IoU 0.3: 0.30 R 0.957 P 0.923, 0.35 R 0.953 P 0.949, 0.40 R 0.906 P 0.953,
-#: 0.50 R 0.751 P 0.954). A missed neighbour costs more than a short false track, so the recall
-#: of 0.35 was preferred to 0.4's fewer bird frames: the held-out bird video has a detection in
-#: 149 / 145 / 112 / 69 of 153 frames at those thresholds, none rejects that bird.
+#: declared confidence 0.3 suits COCO exports such as YOLOX-nano. For the shipped model (session 6,
+#: trained with --real-box-weight 0.25) the sweep on the held-out drone videos
+#: (benchmarks/detector_eval.py, every 2nd frame, IoU 0.3) gives 0.30 R 0.895 P 0.738, 0.35 R 0.888
+#: P 0.817, 0.40 R 0.850 P 0.865, 0.45 R 0.753 P 0.882, 0.50 R 0.650 P 0.899. 0.4 is chosen: at
+#: 0.35 the precision is at the edge of the 0.8 bound, and the false boxes above 0.35 are mostly
+#: one bush in front of trees (V_DRONE_013) that a tracker turns into a false neighbour for seconds;
+#: 0.4 keeps 85 % of the drones. (Session 5's model ran at 0.35: R 0.953 P 0.949 there, but its
+#: boxes were the labels' style, 1.3-1.5x wider than the drone on small ones: see app/train_detector.py.)
 DEFAULT_FILE_PARAMS: dict[tuple[str, str], dict[str, Any]] = {
-    ("neighbours", "model"): {"confidence": 0.35},
+    ("neighbours", "model"): {"confidence": 0.4},
 }
 
 

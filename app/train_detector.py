@@ -2,8 +2,9 @@
 
     python -m app.train_detector --out samples/uav_detector.onnx [--minutes N] [--seed S] [--steps K]
 
-(the defaults, which gave the shipped file: 12000 steps on 600 generated scenes, about 33 minutes
-on 2 cores)
+(the defaults, which gave the shipped file: 12000 steps on 600 generated scenes and frames of three
+CC0 videos, whose box regression weighs 0.25: 33 minutes on a quiet 2-core machine in session 4, 73 on
+session 6's, which ran the same steps at half the speed)
 
 Needs the ``train`` extra (``pip install -e .[train]``: torch 2.13, CPU). Nothing else in the project
 imports this module's torch code; the app and the tests run without torch.
@@ -53,8 +54,26 @@ videos only; IoU 0.3):
 | the same, ``--real-distractors 0.5`` (distractors drawn on real frames too) | 0.83 | 0.13 | the bird at up to 0.75: drawn blobs on real sky do not teach it |
 | stride 4, 12000 steps, 600 scenes (before the label fix) | 0.876 | 0.38 | drones 0.94 (P 0.92 at confidence 0.3; V_DRONE_013 23 false alarms); far 0.44, horizon 0.73 (AP at IoU 0.3: 0.95); the bird in 127 of 153 frames; shipped in session 4 |
 | the same, ``--min-box 1.5 1`` (smaller far boxes kept as labels) | 0.857 | 0.16 | drones 0.87 (precision 0.74 at confidence 0.3, against 0.92); terrain 0.97 but horizon 0.60, far 0.35 (boxes still 1.2x too large); AP at IoU 0.3 0.97; not shipped |
-| **defaults: the same after the label fix of session 5** (below) | **0.879** | **0.82** | **drones 0.96** (R 0.95 P 0.95 at confidence 0.35); far 0.59 (from 0.44), horizon 0.72, terrain 0.83, AP at IoU 0.3 0.96; the centre bias (-0.9 px in x at 640x480) gone, far boxes still 1.4x too wide; the bird in 145 of 153 frames at 0.35; **shipped since session 5** |
+| the same after the label fix of session 5 (below) | 0.879 | 0.82 | drones 0.96 (R 0.95 P 0.95 at confidence 0.35); far 0.59 (from 0.44), horizon 0.72, terrain 0.83, AP at IoU 0.3 0.96; the centre bias (-0.9 px in x at 640x480) gone, far boxes still 1.4x too wide; the bird in 145 of 153 frames at 0.35; shipped in session 5 |
 | the same, ``--ignore-small 1`` (dropped drones become ignore regions, not background) | 0.871 | 0.89 | drones 0.95; terrain 0.92 but far 0.18 (AP at IoU 0.3 0.64); the bird in 88 of 153 frames at 0.4; on 782 boxes of seven harder scenes (far, horizon, terrain, other seeds, every 2nd frame) AP50 0.70 against 0.74 without it: not shipped |
+
+| **defaults: the same with ``--real-box-weight 0.25``** (session 6, below) | **0.924** | 0.24 | **drones 0.89** (P 0.82 at confidence 0.35; R 0.85 P 0.87 at the app's 0.4); terrain 0.94, far 0.98, horizon 0.74, AP at IoU 0.3 0.96; size x0.95 / x1.00 (far x1.22 / x1.13); the bird in 59 % of its frames at 0.4 (the model before: 73 %); **shipped since session 6** |
+
+The label style (session 6). Far boxes 1.4x too wide, and in both directions, pointed at the data,
+not the network: the Svanstrom labels are drawn generously, and the smaller the drone the more so
+(seen on crops: a drone of 8 x 4 px in a label of about 20 x 18 px at 640x512 in V_DRONE_010 and
+V_DRONE_030; a box from the pixels that differ from the label's border, median IoU with its label
+0.03-0.06 there, 0.29-0.38 on V_DRONE_001/002/013, 0.09 on V_DRONE_060), while the generated truth
+is the drone's projected extent. A few-pixel drone looks alike in both, so the model learned the
+average. ``--real-box-weight 0.25`` (real frames keep the full heat-map loss, their offsets and sizes
+weigh a quarter): generated AP50 0.879 -> 0.924 (the target 0.90 met), far boxes x1.4 -> x1.2, far
+AP50 0.59 -> 0.98, terrain 0.83 -> 0.94. The price is on the real videos, whose evaluation matches
+the detections against those same generous labels at IoU 0.3: boxes now tighter than the labels
+(median predicted / label width 0.88-0.92, height 0.53-0.83; the model before: 1.0-1.3 / 0.85-0.89)
+fall below 0.3 more often (counted as a miss and a false alarm), and one bush in front of trees on
+V_DRONE_013 scores 0.40-0.45 for a dozen frames: best recall at precision >= 0.8 0.959 -> 0.886.
+Both still meet the real-video target; the tighter boxes are what the ranging of seeds/002 §4.3
+needs (distance from the box width), so the new model was shipped.
 
 The label fix (session 5). ``augment`` sent pixel-EDGE boxes through warpAffine's pixel-CENTRE
 matrix: a flipped label sat 0.5 + 0.5 s px left of its drone (about 1 px, half the samples), a
@@ -131,6 +150,9 @@ PAD = 114
 MIN_BOX = (2.5, 2.0)
 #: weight of the L1 loss on centre offsets and log sizes (``--l1``; the GIoU term weighs 2)
 L1_WEIGHT = 0.5
+#: weight of the box regression on real CC0 frames (``--real-box-weight``): their labels are drawn
+#: 1.5-5x the visible drone, the generated truth is the drone's extent (see the docstring)
+REAL_BOX_WEIGHT = 0.25
 DRONES_DIR = ROOT.parent / "shared" / "data" / "drones" / "svanstrom"
 TRAIN_VIDEOS = ("V_DRONE_001", "V_DRONE_010", "V_DRONE_030")
 HELDOUT_VIDEOS = ("V_DRONE_002", "V_DRONE_013", "V_DRONE_060", "V_BIRD_001")
@@ -542,10 +564,11 @@ def main(argv=None) -> int:
     ap.add_argument("--lr", type=float, default=4e-3)
     ap.add_argument("--real-distractors", type=float, default=0.0,
                     help="share of real training frames that get generated bird-like distractors drawn in")
-    ap.add_argument("--real-box-weight", type=float, default=1.0,
+    ap.add_argument("--real-box-weight", type=float, default=REAL_BOX_WEIGHT,
                     help="weight of the box regression (offsets, sizes: L1 and GIoU) on real CC0 frames; their heat "
-                         "map keeps full weight. The Svanstrom labels are drawn 1.5-5x the visible drone (a box of "
-                         "at least ~20 x 18 px at 640x512), the generated truth is the drone's extent")
+                         "map keeps full weight. The Svanstrom labels are drawn 1.5-5x the visible drone (about "
+                         "20 x 18 px at 640x512 around a drone of 8 x 4), the generated truth is the drone's extent; "
+                         "1.0 = the recipes before session 6")
     ap.add_argument("--l1", type=float, default=L1_WEIGHT,
                     help="weight of the L1 loss on centre offsets and log sizes (the GIoU term weighs 2)")
     ap.add_argument("--stride", type=int, choices=[4, 8], default=STRIDE,
@@ -675,7 +698,7 @@ def main(argv=None) -> int:
             f"--scenes {a.scenes} --frames {a.frames} --real {a.real} --batch {a.batch} --lr {a.lr} "
             f"--crop {a.crop[0]} {a.crop[1]} --target-crop {a.target_crop:g} --stride {a.stride} --min-box {a.min_box[0]:g} {a.min_box[1]:g} --ring-share {a.ring_share:g}"
             + (f" --l1 {a.l1:g}" if a.l1 != L1_WEIGHT else "")
-            + (f" --real-box-weight {a.real_box_weight:g}" if a.real_box_weight != 1.0 else "")
+            + (f" --real-box-weight {a.real_box_weight:g}" if a.real_box_weight != 1.0 else "")   # 1.0: older recipes' notes
             + (f" --ignore-small {a.ignore_small}" if a.ignore_small else "")
             + (f" --real-distractors {a.real_distractors:g}" if a.real_distractors else "") + "; "
             f"trained {done} steps; torch {torch.__version__}")   # no wall time: a rerun gives the same bytes

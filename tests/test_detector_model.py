@@ -79,8 +79,8 @@ def test_finds_generated_truth_boxes(det):
         n_false += int((iou_matrix(every, d.boxes).max(0) < 0.1).sum()) if len(every) else len(d)
     assert n_truth >= 6
     assert n_hit >= n_truth - 1, (n_hit, n_truth)
-    # boxes on no drone at all: at its confidence 0.35 the shipped model has 2 in these frames (its
-    # highest such score is 0.38, patches of this terrain); more than one per frame is a regression
+    # boxes on no drone at all: at its confidence 0.4 the shipped model has 2 in these frames (its
+    # highest such score is 0.50, patches of this terrain); more than one per frame is a regression
     assert n_false <= 3, n_false
 
 
@@ -134,7 +134,7 @@ def test_training_code_exports_the_same_layout(tmp_path):
 
 
 def test_the_default_model_runs_at_its_own_confidence(tmp_path):
-    """With the shipped detector the app uses its own confidence (DEFAULT_FILE_PARAMS: 0.35; the
+    """With the shipped detector the app uses its own confidence (DEFAULT_FILE_PARAMS: 0.4; the
     declared 0.3 suits COCO models); a model, --set or a preset that says otherwise wins."""
     from app.session import DEFAULT_FILE_PARAMS, app_defaults
     own = DEFAULT_FILE_PARAMS[("neighbours", "model")]["confidence"]
