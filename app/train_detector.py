@@ -114,7 +114,10 @@ resumed on a busy machine, 33.1 min on a quiet one: byte-identical); session 5's
 ran twice too, 51.9 min rendering fresh beside other work and 38.2 min from ``--render-cache``
 (renders of a third run), stopped and resumed for benchmarks: byte-identical, sha256 5fb530c7...d6845c; its app confidence is 0.35 (at 0.4
 it puts no box on the generated terrain of tests/test_detector_model.py, at 0.35 two; highest
-score off the drones 0.38). ``--render-cache DIR`` keeps the rendered scenes for the next run.
+score off the drones 0.38). ``--render-cache DIR`` keeps the rendered scenes for the next run. Session 6's
+recipe (``--real-box-weight 0.25``) ran twice: 73.3 min rendering fresh (beside other work, on a machine
+half as fast as session 4's) and 58.1 min from the render cache: byte-identical, sha256 a74e2edb...fcf84;
+its app confidence is 0.4 (app/session.py).
 
 Reproducibility: every random choice comes from ``--seed``; the procedural ground texture starts
 from zeros (app/synth.py), the scenes are rendered in *spawned* worker processes, and torch runs with
