@@ -37,8 +37,8 @@ DEFAULT_FILES: dict[tuple[str, str], Path] = {
 #: parameter was not given (sample, preset, --set): the shipped detector's scores are its own. The
 #: declared confidence 0.3 suits COCO exports such as YOLOX-nano. For the shipped model (session 6,
 #: trained with --real-box-weight 0.25) the sweep on the held-out drone videos
-#: (benchmarks/detector_eval.py, every 2nd frame, IoU 0.3) gives 0.30 R 0.895 P 0.738, 0.35 R 0.888
-#: P 0.817, 0.40 R 0.850 P 0.865, 0.45 R 0.753 P 0.882, 0.50 R 0.650 P 0.899. 0.4 is chosen: at
+#: (benchmarks/detector_eval.py, every 2nd frame, IoU 0.3) gives 0.30 R 0.893 P 0.736, 0.35 R 0.886
+#: P 0.815, 0.40 R 0.848 P 0.862, 0.45 R 0.751 P 0.879, 0.50 R 0.648 P 0.896. 0.4 is chosen: at
 #: 0.35 the precision is at the edge of the 0.8 bound, and the false boxes above 0.35 are mostly
 #: one bush in front of trees (V_DRONE_013) that a tracker turns into a false neighbour for seconds;
 #: 0.4 keeps 85 % of the drones. (Session 5's model ran at 0.35: R 0.953 P 0.949 there, but its

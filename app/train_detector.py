@@ -57,7 +57,7 @@ videos only; IoU 0.3):
 | the same after the label fix of session 5 (below) | 0.879 | 0.82 | drones 0.96 (R 0.95 P 0.95 at confidence 0.35); far 0.59 (from 0.44), horizon 0.72, terrain 0.83, AP at IoU 0.3 0.96; the centre bias (-0.9 px in x at 640x480) gone, far boxes still 1.4x too wide; the bird in 145 of 153 frames at 0.35; shipped in session 5 |
 | the same, ``--ignore-small 1`` (dropped drones become ignore regions, not background) | 0.871 | 0.89 | drones 0.95; terrain 0.92 but far 0.18 (AP at IoU 0.3 0.64); the bird in 88 of 153 frames at 0.4; on 782 boxes of seven harder scenes (far, horizon, terrain, other seeds, every 2nd frame) AP50 0.70 against 0.74 without it: not shipped |
 
-| **defaults: the same with ``--real-box-weight 0.25``** (session 6, below) | **0.924** | 0.24 | **drones 0.89** (P 0.82 at confidence 0.35; R 0.85 P 0.87 at the app's 0.4); terrain 0.94, far 0.98, horizon 0.74, AP at IoU 0.3 0.96; size x0.95 / x1.00 (far x1.22 / x1.13); the bird in 59 % of its frames at 0.4 (the model before: 73 %); **shipped since session 6** |
+| **defaults: the same with ``--real-box-weight 0.25``** (session 6, below) | **0.924** | 0.24 | **drones 0.89** (P 0.82 at confidence 0.35; R 0.85 P 0.86 at the app's 0.4); terrain 0.94, far 0.98, horizon 0.74, AP at IoU 0.3 0.96; size x0.95 / x1.00 (far x1.22 / x1.13); the bird in 60 % of its frames at 0.4 (the model before: 73 %); **shipped since session 6** |
 
 The label style (session 6). Far boxes 1.4x too wide, and in both directions, pointed at the data,
 not the network: the Svanstrom labels are drawn generously, and the smaller the drone the more so
@@ -233,13 +233,15 @@ def render_scene(args) -> tuple[list[np.ndarray], list[np.ndarray]]:
 
 
 def renderer_digest() -> str:
-    """12 hex digits of a hash of the code that makes the generated scenes (the renderer modules and this
-    module's scene functions): a ``--render-cache`` file made by other code is never reused."""
+    """12 hex digits of a hash of the code that makes the generated scenes (the renderer modules, the
+    camera model they project with, and this module's scene functions): a ``--render-cache`` file made by other code is never reused."""
     import hashlib
     import inspect
     from app import formation, synth
+    from pipelines import camera
     h = hashlib.sha256()
-    for src in (inspect.getsource(formation), inspect.getsource(synth), inspect.getsource(scene_spec),
+    for src in (inspect.getsource(formation), inspect.getsource(synth), inspect.getsource(camera),
+                inspect.getsource(scene_spec),
                 inspect.getsource(add_distractors), inspect.getsource(render_scene)):
         h.update(src.encode())
     return h.hexdigest()[:12]
@@ -669,7 +671,7 @@ def main(argv=None) -> int:
             im, b = augment(img, bx, rng, a.min_box, dropped)
             im, b = crop(im, b, rng, a.crop[0], a.crop[1], a.target_crop, a.min_box, dropped)
             hm, reg, wt = targets(b, a.crop[1] // a.stride, a.crop[0] // a.stride, a.stride)
-            if real and a.real_box_weight != 1.0:
+            if real:
                 wt = wt * np.float32(a.real_box_weight)
             if dropped is not None:
                 igs.append(ignore_mask(dropped, a.crop[1] // a.stride, a.crop[0] // a.stride, a.stride))

@@ -179,6 +179,10 @@ def _pooled(records, conf: float) -> dict:
             "fn": fn, "conf": conf, "best_recall_at_p80": best[0], "its_precision": best[1], "at_conf": best[2]}
 
 
+#: confidence thresholds of the sweep printed for the drone videos (the app's choice: app/session.py)
+SWEEP = (0.3, 0.35, 0.4, 0.45, 0.5)
+
+
 def eval_real(models: dict[str, tuple[Detector, list | None]], every: int, quick: bool, conf: float = 0.3) -> dict:
     res = {m: {} for m in models}
     pooled: dict[str, list] = {m: [] for m in models}     # (video, record) pairs
@@ -210,7 +214,15 @@ def eval_real(models: dict[str, tuple[Detector, list | None]], every: int, quick
             pooled[m] += [(v, r) for r in recs[m]]
     for m in models:
         res[m]["all"] = _pooled([r for _, r in pooled[m]], conf)
-        res[m]["drones only"] = _pooled([r for v, r in pooled[m] if not v.startswith("V_BIRD")], conf)
+        drones = [r for v, r in pooled[m] if not v.startswith("V_BIRD")]
+        res[m]["drones only"] = _pooled(drones, conf)
+        birds = [r for v, r in pooled[m] if v.startswith("V_BIRD")]
+        sweep = []
+        for t in SWEEP:
+            tp, fp, fn = pr_at(drones, t)
+            sweep.append({"conf": t, "recall": tp / max(tp + fn, 1), "precision": tp / max(tp + fp, 1),
+                          "bird_frames": sum(int((sc >= t).any()) for sc, _, _ in birds), "bird_of": len(birds)})
+        res[m]["sweep"] = sweep
     return res
 
 
@@ -278,6 +290,9 @@ def main(argv=None) -> int:
             q = r[m][pool]
             print(f"   {m}, {what}: best recall at precision >= 0.8: {q['best_recall_at_p80']:.3f}"
                   + (f" (P {q['its_precision']:.3f} at confidence {q['at_conf']:.2f})" if q["at_conf"] else ""))
+        print(f"   {m}, sweep on the three drone videos (R / P) and the bird video's frames with a detection: "
+              + "; ".join(f"{q['conf']:.2f}: {q['recall']:.3f} / {q['precision']:.3f}, bird {q['bird_frames']}/{q['bird_of']}"
+                          for q in r[m]["sweep"]))
     out["timing"] = tm = timing(Path(a.model))
     print(f"\n3. time per {tm['frame']} frame, 2 threads: detector end to end {tm['detector_ms']:.2f} ms "
           f"({tm['detector_fps']:.0f} fps); whole pipeline step {tm['pipeline_ms']:.2f} ms ({tm['pipeline_fps']:.0f} fps)")
