@@ -13,6 +13,13 @@
    the case of an H.264 / H.265 MP4 straight from a drone's camera.
 1c. The same overhead for a frame sequence: that flight as a folder of JPEG files (quality 90, as
    a camera writes them; kept in the work folder), which ``--rrd`` logs as the files' own bytes.
+1d. Breakdown: thread CPU per frame of the recorder's parts in one recorded run of the mp4v
+   source (``bench_breakdown``), against the plain run's process CPU: what the recording costs
+   in work, whatever the scheduler makes of it in wall time.
+``--opencv-threads 1`` runs everything with ``cv2.setNumThreads(1)``: the pipeline then leaves the
+second core to the recording, as a machine with a core to spare would (the plain run is slower).
+The overhead lines also give a distribution-free 90 % interval of the median of the pairs'
+ratios (``median_ci``): the figure and how far this machine's noise lets it be trusted.
 2. Size: KB per frame of the recording (file size / frames) and of its JPEG frames, at JPEG
    quality 75, with every frame and with ``image_every=5``. For reference, the JPEG size at
    quality 75 of real aerial photos (../shared/data/aerial/brighton_beach, resized to 960x540)
@@ -105,6 +112,23 @@ def _source_jpegs(work: Path, quick: bool) -> tuple[list[str], str]:
     return [str(folder), *src[1:]], "the same flight as a folder of JPEG files (q90, logged as they are)"
 
 
+def median_ci(values: list[float], level: float = 0.90) -> tuple[float, float] | None:
+    """A distribution-free confidence interval of the median (order statistics, binomial
+    tails): [x_(k), x_(n-k+1)] for the largest k whose two tails together stay within
+    1 - ``level``. None when there are too few values for that level."""
+    from math import comb
+    x = sorted(values)
+    n = len(x)
+    tail = (1.0 - level) / 2
+    k, cum = 0, 0.0
+    while k < n // 2:
+        cum += comb(n, k) / 2 ** n          # P(Binomial(n, 1/2) <= k)
+        if cum > tail:
+            break
+        k += 1
+    return (x[k - 1], x[n - k]) if k >= 1 else None
+
+
 def _timed(argv: list[str]) -> tuple[float, float]:
     w, c = time.perf_counter(), time.process_time()
     rc = cli_main(argv)
@@ -141,9 +165,52 @@ def bench_overhead(work: Path, repeats: int, quick: bool, kind: str = "mp4v") ->
             "ratio_wall_paired": statistics.median(r[0] / p[0] for p, r in zip(plain, rec)),
             "ratio_wall_paired_range": [min(r[0] / p[0] for p, r in zip(plain, rec)),
                                         max(r[0] / p[0] for p, r in zip(plain, rec))],
+            "ratio_wall_paired_ci90": median_ci([r[0] / p[0] for p, r in zip(plain, rec)]),
             "plain_ms_per_frame": pw / n * 1e3, "rrd_ms_per_frame": rw / n * 1e3,
             "all_plain_s": [round(p[0], 3) for p in plain], "all_rrd_s": [round(r[0], 3) for r in rec],
             "rrd_kb_per_frame": rrd.stat().st_size / n / 1024}
+
+
+def bench_breakdown(work: Path, quick: bool) -> dict:
+    """Where a recording's CPU goes: thread CPU time (``time.thread_time``, which the machine's
+    other load disturbs far less than wall time) of the recorder's parts over one recorded run
+    of the mp4v source, per frame, beside the process CPU of the same run without ``--rrd``.
+    ``log``: the pipeline thread's ``Recorder.log`` (overlay, pose and metrics rows; ``flush``,
+    the columnar send every 128 frames, is part of it); ``encode``: the JPEG encoding and
+    ``send_images``: the encoded frames' ``send_columns``, both on the encoder thread. Not
+    counted: Rerun's own threads (the file writer, ~0.2 ms per frame in session 7)."""
+    import app.record as R
+    src, _ = _source_960(work, quick)
+    base = ["run", *src, "--csv", str(work / "o.csv"), "--quiet"]
+    acc: dict[str, float] = {}
+    saved = []
+
+    def wrap(owner, name, key):
+        f = getattr(owner, name)
+        saved.append((owner, name, f))
+
+        def timed(*args, **kw):
+            t = time.thread_time()
+            try:
+                return f(*args, **kw)
+            finally:
+                acc[key] = acc.get(key, 0.0) + time.thread_time() - t
+        setattr(owner, name, timed)
+
+    _timed(base + ["--rrd", str(work / "o.rrd")])          # warm-up
+    plain_cpu = statistics.median(_timed(base)[1] for _ in range(3))
+    try:
+        for owner, name, key in ((R.Recorder, "log", "log"), (R.ColumnBuffer, "flush", "flush"),
+                                 (R.Recorder, "_encode", "encode"), (R.Recorder, "_send_images", "send_images")):
+            wrap(owner, name, key)
+        _timed(base + ["--rrd", str(work / "o.rrd")])
+    finally:
+        for owner, name, f in saved:
+            setattr(owner, name, f)
+    n = sum(1 for _ in open(work / "o.csv")) - 1
+    out = {k: v / n * 1e3 for k, v in acc.items()}
+    out.update(frames=n, plain_cpu_ms_per_frame=plain_cpu / n * 1e3)
+    return out
 
 
 def bench_size(work: Path, quick: bool) -> dict:
@@ -245,6 +312,10 @@ def bench_memory(work: Path, seconds: float) -> dict:
     return res
 
 
+def _ci_text(ci) -> str:
+    return f"x{ci[0]:.3f}-x{ci[1]:.3f}" if ci else "n/a (too few pairs)"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="2 repeats, 300 frames, a 20 s long run")
@@ -252,14 +323,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--long-seconds", type=float, default=150.0, help="length of the 1080p run (default 150 s)")
     ap.add_argument("--work", default=os.path.join(tempfile.gettempdir(), "uavtune_record_bench"),
                     help="work folder (generated videos are kept and reused)")
-    ap.add_argument("--skip", action="append", default=[], choices=["overhead", "video", "jpegs", "size", "memory"],
+    ap.add_argument("--skip", action="append", default=[], choices=["overhead", "video", "jpegs", "breakdown", "size", "memory"],
                     help="leave a part out (video: the referenced-VP9 overhead, whose first run transcodes for "
                          "minutes; jpegs: the JPEG-folder overhead)")
+    ap.add_argument("--opencv-threads", type=int, metavar="N",
+                    help="cv2.setNumThreads(N) for every run (1: the pipeline leaves the second core to the "
+                         "recording, as on a machine with a core to spare)")
     ap.add_argument("--json", metavar="OUT", help="also write the figures as JSON")
     a = ap.parse_args(argv)
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
-    figures: dict = {"cpus": os.cpu_count(), "loadavg_start": os.getloadavg()}
+    figures: dict = {"cpus": os.cpu_count(), "loadavg_start": os.getloadavg(), "opencv_threads": a.opencv_threads}
+    if a.opencv_threads is not None:
+        cv2.setNumThreads(a.opencv_threads)
     for part, kind, key, extra in (("overhead", "mp4v", "overhead", ""), ("video", "vp9", "overhead_video", " (the video file itself included)"),
                                    ("jpegs", "jpegs", "overhead_jpegs", "")):
         if part in a.skip:
@@ -268,9 +344,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[overhead] {o['source']}: without --rrd {o['plain_s']:.2f} s ({o['plain_ms_per_frame']:.1f} ms/frame), "
               f"with --rrd {o['rrd_s']:.2f} s ({o['rrd_ms_per_frame']:.1f} ms/frame): wall x{o['ratio_wall']:.3f} "
               f"(fastest runs x{o['ratio_wall_min']:.3f}; median of the pairs' ratios x{o['ratio_wall_paired']:.3f}, "
-              f"pairs x{o['ratio_wall_paired_range'][0]:.2f}-x{o['ratio_wall_paired_range'][1]:.2f}), "
+              f"pairs x{o['ratio_wall_paired_range'][0]:.2f}-x{o['ratio_wall_paired_range'][1]:.2f}, "
+              f"90 % interval of that median {_ci_text(o['ratio_wall_paired_ci90'])}), "
               f"CPU x{o['ratio_cpu']:.3f} (median of {o['repeats']}; "
               f"runs {o['all_plain_s']} / {o['all_rrd_s']}); {o['rrd_kb_per_frame']:.1f} KB/frame{extra}", flush=True)
+    if "breakdown" not in a.skip:
+        b = figures["breakdown"] = bench_breakdown(work, a.quick)
+        own = b.get("log", 0) + b.get("encode", 0) + b.get("send_images", 0)
+        print(f"[breakdown] thread CPU per frame, ms (mp4v source, {b['frames']} frames): pipeline thread "
+              f"Recorder.log {b.get('log', 0):.2f} (the columnar flushes, most of them inside it, {b.get('flush', 0):.2f}); encoder "
+              f"thread: JPEG {b.get('encode', 0):.2f}, sending the frames {b.get('send_images', 0):.2f}; together "
+              f"{own:.2f} = {own / b['plain_cpu_ms_per_frame'] * 100:.0f} % of the plain run's process CPU "
+              f"({b['plain_cpu_ms_per_frame']:.1f} ms/frame, median of 3 runs)", flush=True)
     if "size" not in a.skip:
         s = figures["size"] = bench_size(work, a.quick)
         for k in ("every1", "every5"):

@@ -551,3 +551,22 @@ def test_jpeg_folder_frames_are_logged_as_their_own_files(flight, tmp_path):
     assert s.image_mode == "jpeg"
     blobs = _image_blobs(tmp_path / "j.rrd")
     assert sorted(blobs) == list(range(8)) and blobs[0] != (folder / "000000.jpg").read_bytes()
+
+
+def test_benchmark_interval_of_the_median_covers_it():
+    """record_bench's interval of the median (the overhead figure's 90 % interval): the ranks of
+    the textbook table (n = 10 -> 2nd..9th value, coverage 97.9 %; 3rd..8th would be 89.1 %),
+    too few values -> None, and drawn samples whose true median is known fall inside it at the
+    promised rate."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("record_bench", Path(__file__).resolve().parents[1]
+                                                  / "benchmarks" / "record_bench.py")
+    rb = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rb)
+    assert rb.median_ci([float(v) for v in range(10, 0, -1)]) == (2.0, 9.0)
+    assert rb.median_ci([3.0, 1.0, 2.0, 5.0, 4.0]) == (1.0, 5.0)     # 1 - 2/32 = 93.8 %
+    assert rb.median_ci([1.0, 2.0, 3.0, 4.0]) is None                 # best: 1 - 2/16 = 87.5 %
+    rng = np.random.default_rng(1)
+    hits = sum(lo <= 1.2 <= hi for lo, hi in (rb.median_ci(list(1.2 + rng.standard_normal(9) * 0.05))
+                                              for _ in range(2000)))
+    assert 0.90 <= hits / 2000 <= 0.99          # exact coverage for n = 9: 1 - 2 * 10/512 = 96.1 %
