@@ -249,12 +249,25 @@ COMMANDS = {"run": cmd_run, "params": cmd_params, "presets": cmd_presets, "sampl
             "serve": cmd_serve, "bench": cmd_bench, "view": cmd_view}
 
 
+def _quiet_opencv() -> None:
+    """OpenCV's own warnings off (errors stay), unless ``OPENCV_LOG_LEVEL`` says otherwise: they
+    repeat what uavtune's one-line errors say, in OpenCV's words ("VIDEOIO(FFMPEG): backend is
+    generally available but can't be used to capture by name" for a file that is no video).
+    FFmpeg's messages about a damaged file ("moov atom not found", "Error at MB") are left: they
+    say what is wrong with the user's file, which a concealed decoding error otherwise hides."""
+    if "OPENCV_LOG_LEVEL" in os.environ:
+        return
+    import cv2
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     ap = _parser()
     if not argv:
         argv = ["serve"]
     a = ap.parse_args(argv)
+    _quiet_opencv()
     if a.cmd is None:
         ap.print_help()
         return 2

@@ -168,3 +168,14 @@ def test_console_script_exit_code_and_pipe_is_quiet(flight, tmp_path):
     p = subprocess.run([str(exe), "run", "missing.mp4", "--pipeline", "groundspeed.corners", "--altitude", "3"],
                        capture_output=True, text=True)
     assert p.returncode == 2 and p.stderr.count("\n") == 1
+    # a truncated MP4 (its index cut off): uavtune's error last, OpenCV's own warnings gone (its
+    # "[ WARN:...] ... can't be used to capture by name" said the same in its words); FFmpeg's own
+    # word on the file ("moov atom not found") may stay above it
+    cut = tmp_path / "cut.mp4"
+    cut.write_bytes((flight / "flight.mp4").read_bytes()[:4000])
+    env = {k: v for k, v in os.environ.items() if k != "OPENCV_LOG_LEVEL"}
+    p = subprocess.run([str(exe), "run", str(cut), "--pipeline", "groundspeed.corners", "--altitude", "3"],
+                       capture_output=True, text=True, env=env)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and lines[-1].startswith("uavtune: error: ") and "cut.mp4" in lines[-1]
+    assert not [ln for ln in lines if "WARN" in ln], p.stderr
