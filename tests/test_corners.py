@@ -192,3 +192,42 @@ def test_tails_are_aligned_with_track_ids(texture):
         assert np.allclose(tail[-1], pt)
         assert 1 <= len(tail) <= 4
     assert max(len(t) for t in r.tails) == 4
+
+
+def test_tail_store_matches_a_deque_per_track():
+    """TailStore (one float32 block for all tails) against the plain model it replaced, a deque of
+    the last `width` positions per track: random appends, new and dropped tracks, more than the
+    initial 64 rows, width changes that keep the newest positions, and tails that do not change
+    when the store does."""
+    from collections import deque
+    from pipelines.groundspeed.common import TailStore
+    rng = np.random.default_rng(3)
+    store, model, width = TailStore(4), {}, 4
+    handed, next_id = [], 0
+    for step in range(120):
+        if step % 37 == 36:                         # the GUI's tail_length slider moved
+            width = int(rng.integers(1, 9))
+            store.set_width(width)
+            model = {i: deque(d, maxlen=width) for i, d in model.items()}
+        born = int(rng.integers(0, 40))                 # new tracks (ids are unique, as the tracker's)
+        live = sorted(model) + list(range(next_id, next_id + born))
+        next_id += born
+        ids = [i for i in live if rng.random() < 0.9]
+        xy = rng.normal(size=(len(ids), 2)).astype(np.float32) * 100
+        store.append(ids, xy)
+        for i, p in zip(ids, xy):
+            model.setdefault(i, deque(maxlen=width)).append(p.copy())
+        got = store.tails(ids)
+        for i, t in zip(ids, got):
+            assert t.dtype == np.float32 and np.array_equal(t, np.array(model[i], np.float32).reshape(-1, 2))
+        handed.append((got, [np.array(model[i], np.float32).reshape(-1, 2) for i in ids]))
+        keep = [i for i in ids if rng.random() < 0.8]
+        store.keep_only(keep)
+        model = {i: model[i] for i in keep}
+        assert len(store) == len(model) and all(i in store for i in keep)
+        probe = np.array(ids[:5] + [next_id + 7], np.int64)
+        assert store.missing(probe) == [k for k, i in enumerate(probe.tolist()) if i not in model]
+    assert max(len(g) for g, _ in handed) > 64                       # the block grew
+    for got, want in handed:                                          # earlier tails unchanged
+        assert all(np.array_equal(g, w) for g, w in zip(got, want))
+    assert store.tails([999999])[0].shape == (0, 2)

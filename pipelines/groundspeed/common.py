@@ -87,3 +87,99 @@ def lsq_similarity(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         qq = float((a0[:, 0] * b0[:, 1] - a0[:, 1] * b0[:, 0]).sum()) / den
     R = np.array([[pp, -qq], [qq, pp]])
     return np.column_stack((R, mb - R @ ma))
+
+
+def _int_list(ids) -> list[int]:
+    return ids.astype(np.int64, copy=False).tolist() if isinstance(ids, np.ndarray) else [int(i) for i in ids]
+
+
+class TailStore:
+    """The last ``width`` positions of every live track, for the overlay's tails.
+
+    One float32 block (rows x width x 2) with a row per track id and a count per row, instead of
+    a deque of Python tuples per track: the tails of ~200 tracks cost 2.65 ms per 960x540
+    groundspeed.corners step that way (step time at tail_length 12 minus at 0, medians of
+    interleaved runs; ~20 % of the step), 0.66 ms this way.
+    A row's positions are kept oldest first from column 0; a full row shifts left by one."""
+
+    def __init__(self, width: int = 1):
+        self.width = max(1, int(width))
+        self._buf = np.zeros((64, self.width, 2), np.float32)
+        self._n = np.zeros(64, np.int64)
+        self._row: dict[int, int] = {}
+        self._free: list[int] = list(range(63, -1, -1))
+
+    def __len__(self) -> int:
+        return len(self._row)
+
+    def __contains__(self, track_id: int) -> bool:
+        return int(track_id) in self._row
+
+    def set_width(self, width: int) -> None:
+        """Keep the last ``width`` positions of every track from now on (the newest ones stay)."""
+        width = max(1, int(width))
+        if width == self.width:
+            return
+        new = np.zeros((len(self._buf), width, 2), np.float32)
+        for r in self._row.values():
+            n = int(self._n[r])
+            m = min(n, width)
+            new[r, :m] = self._buf[r, n - m:n]
+            self._n[r] = m
+        self._buf, self.width = new, width
+
+    def _rows_for(self, ids: list[int]) -> np.ndarray:
+        """The rows of ``ids``, a new row for a new id."""
+        get = self._row.get
+        rows = [get(i) for i in ids]
+        if None in rows:
+            for k, r in enumerate(rows):
+                if r is None:
+                    if not self._free:
+                        self._grow()
+                    r = rows[k] = self._row[ids[k]] = self._free.pop()
+                    self._n[r] = 0
+        return np.array(rows, np.int64)
+
+    def _grow(self) -> None:
+        old = len(self._buf)
+        self._buf = np.concatenate([self._buf, np.zeros_like(self._buf)])
+        self._n = np.concatenate([self._n, np.zeros(old, np.int64)])
+        self._free.extend(range(2 * old - 1, old - 1, -1))
+
+    def append(self, ids, xy) -> None:
+        """Add position ``xy[k]`` (N x 2) to track ``ids[k]``'s tail (a new id starts one)."""
+        ids = _int_list(ids)
+        if not ids:
+            return
+        rows = self._rows_for(ids)
+        n = self._n[rows]
+        full = rows[n >= self.width]
+        if len(full):
+            self._buf[full, :-1] = self._buf[full, 1:]
+        col = np.minimum(n, self.width - 1)
+        self._buf[rows, col] = np.asarray(xy, np.float32).reshape(-1, 2)
+        self._n[rows] = col + 1
+
+    def tails(self, ids) -> list[np.ndarray]:
+        """The tails of ``ids`` (each k x 2 float32, oldest first; empty for an unknown id): views
+        into one copy made here, so they do not change when the store does."""
+        get = self._row.get
+        rows = np.array([get(i, -1) for i in _int_list(ids)], np.int64)
+        known = rows >= 0
+        block = self._buf[np.where(known, rows, 0)]
+        counts = np.where(known, self._n[np.where(known, rows, 0)], 0).tolist()
+        return [block[k, :c] for k, c in enumerate(counts)]
+
+    def missing(self, ids) -> list[int]:
+        """The positions k of the ``ids[k]`` that have no tail."""
+        row = self._row
+        return [k for k, i in enumerate(_int_list(ids)) if i not in row]
+
+    def keep_only(self, ids) -> None:
+        """Forget every track not in ``ids``."""
+        alive = set(_int_list(ids))
+        for i in [i for i in self._row if i not in alive]:
+            r = self._row.pop(i)
+            self._n[r] = 0
+            self._free.append(r)

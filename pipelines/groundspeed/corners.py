@@ -33,7 +33,6 @@ assumed nadir (a stabilised gimbal).
 from __future__ import annotations
 
 import math
-from collections import deque
 
 import cv2
 import numpy as np
@@ -41,7 +40,8 @@ import numpy as np
 from ..base import Frame, Pipeline, StageTimer, register
 from ..camera import CameraModel, level_from_camera
 from ..params import Param
-from .common import GroundSpeedResult, lsq_similarity as _lsq_similarity, quality_0_255, velocity_from_translation
+from .common import (GroundSpeedResult, TailStore, lsq_similarity as _lsq_similarity, quality_0_255,
+                     velocity_from_translation)
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -140,7 +140,7 @@ class CornersGroundSpeed(Pipeline):
         self._prev_alt: float | None = None
         self._n_fits = 0
         self._next_id = 0
-        self._tails: dict[int, deque] = {}
+        self._tails = TailStore()
         self._last_flow = (0.0, 0.0)
         self._global = GlobalShift()
 
@@ -359,23 +359,15 @@ class CornersGroundSpeed(Pipeline):
         # tails: ``res.tails[k]`` is the history of ``res.track_ids[k]`` ending at ``res.points[k]``
         L = int(p["tail_length"])
         if L > 0:
-            def push(i: int, xy) -> None:
-                dq = self._tails.get(i)
-                if dq is None or dq.maxlen != L + 1:
-                    dq = deque(dq or (), maxlen=L + 1)
-                    self._tails[i] = dq
-                dq.append((float(xy[0]), float(xy[1])))
-
-            for i, xy in zip(res.track_ids, res.points):
-                push(int(i), xy)
-            res.tails = [np.array(self._tails[int(i)], np.float32) for i in res.track_ids]
-            alive = set(int(i) for i in ids_keep)
-            for k in [k for k in self._tails if k not in alive]:
-                del self._tails[k]
+            tails = self._tails
+            tails.set_width(L + 1)
+            tails.append(res.track_ids, res.points)
+            res.tails = tails.tails(res.track_ids)
+            tails.keep_only(ids_keep)
             pts_in = (cur_keep.reshape(-1, 2) + 0.5) * inv - 0.5
-            for i, xy in zip(ids_keep, pts_in):
-                if int(i) not in self._tails:          # just detected: its tail starts here
-                    push(int(i), xy)
+            new = tails.missing(ids_keep)
+            if new:                                    # just detected: their tails start here
+                tails.append(np.asarray(ids_keep)[new], pts_in[new])
         if "corner_response" in self.want:
             resp = cv2.cornerMinEigenVal(gray, int(p["block_size"]))
             resp = cv2.normalize(np.sqrt(np.maximum(resp, 0)), None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
