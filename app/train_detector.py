@@ -56,7 +56,6 @@ videos only; IoU 0.3):
 | the same, ``--min-box 1.5 1`` (smaller far boxes kept as labels) | 0.857 | 0.16 | drones 0.87 (precision 0.74 at confidence 0.3, against 0.92); terrain 0.97 but horizon 0.60, far 0.35 (boxes still 1.2x too large); AP at IoU 0.3 0.97; not shipped |
 | the same after the label fix of session 5 (below) | 0.879 | 0.82 | drones 0.96 (R 0.95 P 0.95 at confidence 0.35); far 0.59 (from 0.44), horizon 0.72, terrain 0.83, AP at IoU 0.3 0.96; the centre bias (-0.9 px in x at 640x480) gone, far boxes still 1.4x too wide; the bird in 145 of 153 frames at 0.35; shipped in session 5 |
 | the same, ``--ignore-small 1`` (dropped drones become ignore regions, not background) | 0.871 | 0.89 | drones 0.95; terrain 0.92 but far 0.18 (AP at IoU 0.3 0.64); the bird in 88 of 153 frames at 0.4; on 782 boxes of seven harder scenes (far, horizon, terrain, other seeds, every 2nd frame) AP50 0.70 against 0.74 without it: not shipped |
-
 | **defaults: the same with ``--real-box-weight 0.25``** (session 6, below) | **0.924** | 0.24 | **drones 0.89** (P 0.82 at confidence 0.35; R 0.85 P 0.86 at the app's 0.4); terrain 0.94, far 0.98, horizon 0.74, AP at IoU 0.3 0.96; size x0.95 / x1.00 (far x1.22 / x1.13); the bird in 60 % of its frames at 0.4 (the model before: 73 %); **shipped since session 6** |
 
 The label style (session 6). Far boxes 1.4x too wide, and in both directions, pointed at the data,
@@ -234,7 +233,8 @@ def render_scene(args) -> tuple[list[np.ndarray], list[np.ndarray]]:
 
 def renderer_digest() -> str:
     """12 hex digits of a hash of the code that makes the generated scenes (the renderer modules, the
-    camera model they project with, and this module's scene functions): a ``--render-cache`` file made by other code is never reused."""
+    camera model they project with, and this module's scene functions): a ``--render-cache`` file
+    made by other code is never reused."""
     import hashlib
     import inspect
     from app import formation, synth

@@ -159,13 +159,13 @@ def bench_overhead(work: Path, repeats: int, quick: bool, kind: str = "mp4v") ->
     n = sum(1 for _ in open(work / "o.csv")) - 1
     pw, rw = statistics.median(p[0] for p in plain), statistics.median(r[0] for r in rec)
     pc, rc = statistics.median(p[1] for p in plain), statistics.median(r[1] for r in rec)
+    pairs = [r[0] / p[0] for p, r in zip(plain, rec)]
     return {"source": desc, "frames": n, "repeats": repeats,
             "plain_s": pw, "rrd_s": rw, "ratio_wall": rw / pw, "ratio_cpu": rc / pc,
             "ratio_wall_min": min(r[0] for r in rec) / min(p[0] for p in plain),
-            "ratio_wall_paired": statistics.median(r[0] / p[0] for p, r in zip(plain, rec)),
-            "ratio_wall_paired_range": [min(r[0] / p[0] for p, r in zip(plain, rec)),
-                                        max(r[0] / p[0] for p, r in zip(plain, rec))],
-            "ratio_wall_paired_ci90": median_ci([r[0] / p[0] for p, r in zip(plain, rec)]),
+            "ratio_wall_paired": statistics.median(pairs),
+            "ratio_wall_paired_range": [min(pairs), max(pairs)],
+            "ratio_wall_paired_ci90": median_ci(pairs),
             "plain_ms_per_frame": pw / n * 1e3, "rrd_ms_per_frame": rw / n * 1e3,
             "all_plain_s": [round(p[0], 3) for p in plain], "all_rrd_s": [round(r[0], 3) for r in rec],
             "rrd_kb_per_frame": rrd.stat().st_size / n / 1024}

@@ -167,8 +167,9 @@ class TailStore:
         get = self._row.get
         rows = np.array([get(i, -1) for i in _int_list(ids)], np.int64)
         known = rows >= 0
-        block = self._buf[np.where(known, rows, 0)]
-        counts = np.where(known, self._n[np.where(known, rows, 0)], 0).tolist()
+        safe = np.where(known, rows, 0)
+        block = self._buf[safe]
+        counts = np.where(known, self._n[safe], 0).tolist()
         return [block[k, :c] for k, c in enumerate(counts)]
 
     def missing(self, ids) -> list[int]:
