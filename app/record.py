@@ -129,6 +129,7 @@ import cv2
 import numpy as np
 
 from pipelines.camera import CameraModel, level_from_camera, yaw_matrix
+from pipelines.groundspeed.common import Tails
 
 from .errors import UserError, check_output_path as _check_output_path
 from .session import with_default_files
@@ -266,15 +267,48 @@ def strips_array(strips, lens: np.ndarray | None = None):
         return _NO_STRIPS
     if isinstance(strips, np.ndarray) and strips.ndim == 3:
         lens = np.full(len(strips), strips.shape[1], np.int32)
-        flat = strips.astype(np.float32, copy=False).reshape(-1)
+        flat = strips
     else:
         if lens is None:
             lens = np.fromiter(map(len, strips), np.int32, len(strips))
-        flat = np.concatenate(strips).astype(np.float32, copy=False).reshape(-1)
+        flat = np.concatenate(strips)
+    return strips_from_flat(flat, lens)
+
+
+def strips_from_flat(flat: np.ndarray, lens: np.ndarray):
+    """LineStrip2D components from their points one after another (sum(lens) x 2) and each
+    strip's number of points, as one Arrow array in Rerun's type."""
+    import pyarrow as pa
+    global _STRIP_TYPE
+    if _STRIP_TYPE is None:
+        _STRIP_TYPE = _rr().components.LineStrip2DBatch._ARROW_DATATYPE
     offsets = np.zeros(len(lens) + 1, np.int32)
     np.cumsum(lens, out=offsets[1:])
+    flat = np.ascontiguousarray(flat, np.float32).reshape(-1)
     inner = pa.FixedSizeListArray.from_arrays(pa.array(flat, pa.float32()), type=_STRIP_TYPE.value_type)
     return pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), inner, type=_STRIP_TYPE)
+
+
+_MAT3_TYPE = None
+
+
+def mat3x3_array(mats: np.ndarray):
+    """Mat3x3 components from an (N, 3, 3) array of row-major matrices, as one Arrow array in
+    Rerun's type (column-major); Rerun's own conversion goes matrix by matrix."""
+    import pyarrow as pa
+    global _MAT3_TYPE
+    if _MAT3_TYPE is None:
+        _MAT3_TYPE = _rr().components.TransformMat3x3Batch._ARROW_DATATYPE
+    flat = np.ascontiguousarray(np.asarray(mats, np.float32).reshape(-1, 3, 3).transpose(0, 2, 1)).reshape(-1)
+    return pa.FixedSizeListArray.from_arrays(pa.array(flat, pa.float32()), type=_MAT3_TYPE)
+
+
+def id_labels(ids: np.ndarray):
+    """Text labels of integer ids (decimal), as one Arrow string array, converted in Arrow."""
+    import pyarrow as pa
+    if not (isinstance(ids, np.ndarray) and ids.dtype.kind in "iu"):
+        return ids                                     # already text
+    return pa.array(ids.astype(np.int64, copy=False).reshape(-1)).cast(pa.utf8())
 
 
 def video_fourcc(path: str) -> str | None:
@@ -373,7 +407,8 @@ class ColumnBuffer:
     batch: an (N, k) array, a list, or an Arrow array). A field a row leaves out is sent as an
     empty batch for that row, which clears it, so nothing of an earlier frame (labels, classes)
     carries over to another frame's geometry. Memory: at most ``every`` frames of overlay
-    geometry (no images)."""
+    geometry (no images). A field given as ``Deferred`` is converted here, for all the batch's
+    rows at once (per frame it costs tens of microseconds of numpy and Arrow calls per field)."""
 
     def __init__(self, rec, every: int = 32):
         self.rec = rec
@@ -417,6 +452,8 @@ class ColumnBuffer:
                     data: Any = []
                 elif isinstance(present[0], pa.Array):
                     data = pa.concat_arrays(present)
+                elif isinstance(present[0], Deferred):
+                    data = present[0].fn([v.part for v in present])
                 elif isinstance(present[0], np.ndarray):
                     data = np.concatenate(present)
                 else:
@@ -428,6 +465,59 @@ class ColumnBuffer:
             rows.clear()
         self._frames.clear()
         self._times.clear()
+
+
+class Deferred:
+    """A ColumnBuffer field value of one row converted at flush: ``fn(parts)`` gets the ``part``
+    of every row of the batch that has the field (in row order) and returns the field's values
+    for them all, ``n`` per row (``len``)."""
+    __slots__ = ("fn", "part", "n")
+
+    def __init__(self, fn: Callable[[list], Any], part: Any, n: int):
+        self.fn, self.part, self.n = fn, part, int(n)
+
+    def __len__(self) -> int:
+        return self.n
+
+
+def _cat(fn: Callable[[np.ndarray], Any]) -> Callable[[list], Any]:
+    return lambda parts: fn(np.concatenate(parts))
+
+
+def deferred_ids(ids: np.ndarray) -> Deferred:
+    """Labels: the decimal text of integer ids."""
+    return Deferred(_ID_LABELS, ids, len(ids))
+
+
+def deferred_colors(ids: np.ndarray) -> Deferred:
+    """Colors: ``track_colors`` of the ids."""
+    return Deferred(_TRACK_COLORS, ids, len(ids))
+
+
+def deferred_mat3x3(mats: np.ndarray) -> Deferred:
+    """Mat3x3: (k, 3, 3) row-major matrices."""
+    return Deferred(_MAT3X3, mats, len(mats))
+
+
+def deferred_strips(block: np.ndarray, counts: np.ndarray, kept: np.ndarray | None = None) -> Deferred:
+    """LineStrip2D: the strips of ``block`` (n x width x 2, strip k's first ``counts[k]``
+    points), those where ``kept`` (default all)."""
+    kept = np.ones(len(counts), bool) if kept is None else kept
+    return Deferred(_packed_strips, (block, np.asarray(counts, np.int64), kept), int(np.count_nonzero(kept)))
+
+
+def _packed_strips(parts: list) -> Any:
+    width = max(b.shape[1] for b, _, _ in parts)
+    blocks = [b if b.shape[1] == width else np.pad(b, ((0, 0), (0, width - b.shape[1]), (0, 0))) for b, _, _ in parts]
+    block = np.concatenate(blocks).astype(np.float32, copy=False)
+    counts = np.concatenate([c for _, c, _ in parts])
+    kept = np.concatenate([k for _, _, k in parts])
+    valid = (np.arange(width) < counts[:, None]) & kept[:, None]
+    flat = np.compress(valid.reshape(-1), block.reshape(-1, 2), axis=0)
+    return strips_from_flat(flat, counts[kept])
+
+
+_ID_LABELS, _TRACK_COLORS, _MAT3X3 = _cat(id_labels), _cat(track_colors), _cat(mat3x3_array)
 
 
 @dataclass
@@ -483,16 +573,21 @@ def _log_groundspeed(ctx: FrameContext, res) -> None:
                 class_ids=np.array([CLASS_LOST], np.uint16), radii=r_pt)
 
     tails = res.tails or []
-    lens = np.fromiter(map(len, tails), np.int32, len(tails))
-    keep = np.flatnonzero(lens >= 2)
-    strips = strips_array(tails if len(keep) == len(tails) else [tails[i] for i in keep], lens[keep])
+    if isinstance(tails, Tails):           # TailStore's: all in one block, converted at flush
+        kept = tails.counts >= 2
+        keep = np.flatnonzero(kept)
+        strips: Any = deferred_strips(tails.block, tails.counts, kept)
+    else:
+        lens = np.fromiter(map(len, tails), np.int32, len(tails))
+        keep = np.flatnonzero(lens >= 2)
+        strips = strips_array(tails if len(keep) == len(tails) else [tails[i] for i in keep], lens[keep])
     kw: dict[str, Any] = {}
     if len(keep):
         ids = tail_track_ids(res)
         kw = {"radii": np.array([max(0.75, cam.width / 960)], np.float32), "show_labels": np.array([False])}
         if ids is not None:
             kid = ids[keep]
-            kw.update(labels=list(map(str, kid.tolist())), colors=track_colors(kid))
+            kw.update(labels=deferred_ids(kid), colors=deferred_colors(kid))
     ctx.overlay(E_TRACKS, rr.LineStrips2D, "strips", strips=strips, **kw)
 
     regions = np.asarray(res.regions, np.float32).reshape(-1, 4)
@@ -500,7 +595,7 @@ def _log_groundspeed(ctx: FrameContext, res) -> None:
     ctx.overlay(E_REGIONS, rr.Boxes2D, "half_sizes", half_sizes=half, centers=regions[:, :2] + half,
                 class_ids=np.array([CLASS_REGION], np.uint16))
     matches = np.asarray(res.matches, np.float32).reshape(-1, 2, 2)
-    ctx.overlay(E_MATCHES, rr.LineStrips2D, "strips", strips=strips_array(matches),
+    ctx.overlay(E_MATCHES, rr.LineStrips2D, "strips", strips=deferred_strips(matches, np.full(len(matches), 2)),
                 class_ids=np.array([CLASS_MATCH], np.uint16))
 
     # metrics
@@ -867,8 +962,6 @@ class Recorder:
     def _log_now(self, frame, result) -> None:
         rr = _rr()
         rec = self.rec
-        rec.set_time("frame", sequence=int(frame.index))
-        rec.set_time("time", duration=float(frame.t))
         h, w = frame.image.shape[:2]
         cam = self._camera(w, h)
         tel = frame.telemetry
@@ -877,7 +970,9 @@ class Recorder:
             alt = getattr(result, "altitude_m", None)
 
         # image
-        if self.image_mode == "video":
+        if self.image_mode == "video":          # the one per-frame rec.log: the rest is columnar
+            rec.set_time("frame", sequence=int(frame.index))
+            rec.set_time("time", duration=float(frame.t))
             ts = self._video_ts
             if 0 <= frame.index < len(ts):
                 rec.log(E_IMAGE, rr.VideoFrameReference(nanoseconds=int(ts[frame.index]), video_reference=E_VIDEO))
@@ -924,7 +1019,7 @@ class Recorder:
         else:
             R = Ryaw @ level_from_camera(roll, pitch)
         centre = np.array([[self._pos[0], self._pos[1], -float(alt) if alt else 0.0]], np.float32)
-        cols.add(E_CAMERA, rr.Transform3D, translation=centre, mat3x3=R.reshape(1, 3, 3).astype(np.float32))
+        cols.add(E_CAMERA, rr.Transform3D, translation=centre, mat3x3=deferred_mat3x3(R.reshape(1, 3, 3)))
         if v_world is not None:
             cols.add(E_WORLD_VELOCITY, rr.Arrows3D, vectors=(v_world * self.arrow_seconds).reshape(1, 3).astype(np.float32),
                      origins=centre, colors=np.array([_ARROW_COLOR], np.uint8))

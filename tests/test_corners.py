@@ -220,6 +220,9 @@ def test_tail_store_matches_a_deque_per_track():
         got = store.tails(ids)
         for i, t in zip(ids, got):
             assert t.dtype == np.float32 and np.array_equal(t, np.array(model[i], np.float32).reshape(-1, 2))
+        # the block form the recorder takes: row k's first counts[k] positions are tail k
+        assert got.counts.tolist() == [len(t) for t in got] and got.block.shape[:2] == (len(ids), width)
+        assert all(np.array_equal(got.block[k, :c], t) for k, (c, t) in enumerate(zip(got.counts, got)))
         handed.append((got, [np.array(model[i], np.float32).reshape(-1, 2) for i in ids]))
         keep = [i for i in ids if rng.random() < 0.8]
         store.keep_only(keep)

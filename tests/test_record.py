@@ -178,6 +178,76 @@ def test_world_velocity_in_metres(corners_run):
         assert math.isclose(comps["Transform3D:translation"][0][2], -ALT, abs_tol=1e-4)
 
 
+def test_camera_rotation_follows_the_flight_attitude(corners_run, flight):
+    """world/camera's Transform3D per frame is the synthetic flight's true camera attitude
+    (app/synth.py: yaw_matrix(yaw) @ level_from_camera(roll, pitch)), read back from Rerun's
+    column-major Mat3x3."""
+    from pipelines.camera import level_from_camera, yaw_matrix
+    truth = {int(r["frame"]): r for r in read_csv(flight / "truth.csv")}
+    poses = by_frame(load(corners_run[1])["world/camera"])
+    assert sorted(poses) == sorted(truth)
+    for f, comps in poses.items():
+        t = truth[f]
+        want = yaw_matrix(float(t["yaw_deg"])) @ level_from_camera(float(t["roll_deg"]), float(t["pitch_deg"]))
+        got = np.array(comps["Transform3D:mat3x3"][0], np.float64).reshape(3, 3).T     # columns -> matrix
+        assert np.allclose(got, want, atol=1e-4), f
+        assert not np.allclose(got, got.T, atol=1e-2), "yaw 10 deg: a transposed layout would show"
+
+
+def test_deferred_fields_equal_rerun_conversions(tmp_path):
+    """ColumnBuffer's batch conversions (strips from a block of tails, id labels, track colours,
+    3x3 matrices) give what Rerun's own per-value conversions give, frame by frame, across a
+    change of the tails' width in the middle of a batch."""
+    rng = np.random.default_rng(5)
+    out = tmp_path / "d.rrd"
+    rec = rr.RecordingStream("uavtune-test")
+    rec.save(out)
+    cols = record.ColumnBuffer(rec, every=4)
+    want = {}
+    for f in range(7):
+        width = 3 if f < 2 else 6                           # the tail_length slider moved
+        n = int(rng.integers(0, 7)) if f != 3 else 0
+        block = rng.normal(size=(n, width, 2)).astype(np.float32) * 100
+        counts = rng.integers(0, width + 1, n)
+        kept = counts >= 2
+        ids = rng.integers(0, 10**6, n)[kept]
+        ang = rng.uniform(-3, 3, 3)
+        mat = np.asarray(yaw_pitch_roll(*ang), np.float32).reshape(1, 3, 3)
+        cols.start_frame(f, f / 10)
+        if n:
+            cols.add("tracks", rr.LineStrips2D, strips=record.deferred_strips(block, counts, kept),
+                     labels=record.deferred_ids(ids), colors=record.deferred_colors(ids))
+        else:
+            cols.add("tracks", rr.LineStrips2D, strips=record.strips_array([]))
+        cols.add("pose", rr.Transform3D, mat3x3=record.deferred_mat3x3(mat))
+        cols.end_frame()
+        want[f] = ([block[k, :counts[k]] for k in np.flatnonzero(kept)], ids, mat[0])
+    cols.flush()
+    rec.flush()
+    rec.disconnect()
+    data = load(out)
+    tracks, poses = by_frame(data["tracks"]), by_frame(data["pose"])
+    assert sorted(tracks) == sorted(poses) == list(range(7))
+    for f, (strips, ids, mat) in want.items():
+        got = tracks[f]
+        assert len(got["LineStrips2D:strips"]) == len(strips)
+        for g, w in zip(got["LineStrips2D:strips"], strips):
+            assert np.array_equal(np.array(g, np.float32).reshape(-1, 2), w)
+        if len(strips):
+            assert got["LineStrips2D:labels"] == [str(int(i)) for i in ids]
+            assert got["LineStrips2D:colors"] == rr.components.ColorBatch(record.track_colors(ids)).pa_array.to_pylist()
+        assert poses[f]["Transform3D:mat3x3"] == rr.components.TransformMat3x3Batch(mat).pa_array.to_pylist()
+
+
+def yaw_pitch_roll(a: float, b: float, c: float) -> np.ndarray:
+    """A rotation matrix (not symmetric, so a transposed layout shows)."""
+    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+    rz = np.array([[ca, -sa, 0], [sa, ca, 0], [0, 0, 1]])
+    ry = np.array([[cb, 0, sb], [0, 1, 0], [-sb, 0, cb]])
+    rx = np.array([[1, 0, 0], [0, cc, -sc], [0, sc, cc]])
+    return rz @ ry @ rx
+
+
 def test_points_inliers_equal_csv_n_points(corners_run):
     csv_path, rrd = corners_run
     pts = by_frame(load(rrd)["camera/overlay/points"])

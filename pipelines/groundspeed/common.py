@@ -93,6 +93,15 @@ def _int_list(ids) -> list[int]:
     return ids.astype(np.int64, copy=False).tolist() if isinstance(ids, np.ndarray) else [int(i) for i in ids]
 
 
+class Tails(list):
+    """``GroundSpeedResult.tails`` as TailStore hands them out: a list of (k x 2) float32 arrays
+    (views into ``block``, N x width x 2, oldest first; ``counts[k]`` positions are valid in row
+    k), so that a consumer can take them all at once instead of array by array (the recorder
+    does, app/record.py ``deferred_strips``)."""
+    block: np.ndarray
+    counts: np.ndarray
+
+
 class TailStore:
     """The last ``width`` positions of every live track, for the overlay's tails.
 
@@ -161,7 +170,7 @@ class TailStore:
         self._buf[rows, col] = np.asarray(xy, np.float32).reshape(-1, 2)
         self._n[rows] = col + 1
 
-    def tails(self, ids) -> list[np.ndarray]:
+    def tails(self, ids) -> Tails:
         """The tails of ``ids`` (each k x 2 float32, oldest first; empty for an unknown id): views
         into one copy made here, so they do not change when the store does."""
         get = self._row.get
@@ -169,8 +178,10 @@ class TailStore:
         known = rows >= 0
         safe = np.where(known, rows, 0)
         block = self._buf[safe]
-        counts = np.where(known, self._n[safe], 0).tolist()
-        return [block[k, :c] for k, c in enumerate(counts)]
+        counts = np.where(known, self._n[safe], 0)
+        out = Tails(block[k, :c] for k, c in enumerate(counts.tolist()))
+        out.block, out.counts = block, counts
+        return out
 
     def missing(self, ids) -> list[int]:
         """The positions k of the ``ids[k]`` that have no tail."""
