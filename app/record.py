@@ -253,7 +253,7 @@ def blobs_array(blobs):
     return pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), pa.array(flat, pa.uint8()), type=_BLOB_TYPE)
 
 
-def strips_array(strips, lens: np.ndarray | None = None):
+def strips_array(strips):
     """LineStrip2D components (a sequence of (k, 2) arrays, or an (N, k, 2) array) as one Arrow
     array built in numpy, directly in Rerun's type: Rerun's own conversion goes strip by strip,
     ~5 ms per frame for a few hundred tracks."""
@@ -266,13 +266,8 @@ def strips_array(strips, lens: np.ndarray | None = None):
             _NO_STRIPS = pa.array([], _STRIP_TYPE)
         return _NO_STRIPS
     if isinstance(strips, np.ndarray) and strips.ndim == 3:
-        lens = np.full(len(strips), strips.shape[1], np.int32)
-        flat = strips
-    else:
-        if lens is None:
-            lens = np.fromiter(map(len, strips), np.int32, len(strips))
-        flat = np.concatenate(strips)
-    return strips_from_flat(flat, lens)
+        return strips_from_flat(strips, np.full(len(strips), strips.shape[1], np.int32))
+    return strips_from_flat(np.concatenate(strips), np.fromiter(map(len, strips), np.int32, len(strips)))
 
 
 def strips_from_flat(flat: np.ndarray, lens: np.ndarray):
@@ -453,7 +448,10 @@ class ColumnBuffer:
                 elif isinstance(present[0], pa.Array):
                     data = pa.concat_arrays(present)
                 elif isinstance(present[0], Deferred):
-                    data = present[0].fn([v.part for v in present])
+                    fn = present[0].fn
+                    if not all(isinstance(v, Deferred) and v.fn is fn for v in present):
+                        raise RuntimeError(f"recording {entity}: field {name} mixes deferred and other values")
+                    data = fn([v.part for v in present])
                 elif isinstance(present[0], np.ndarray):
                     data = np.concatenate(present)
                 else:
@@ -577,10 +575,14 @@ def _log_groundspeed(ctx: FrameContext, res) -> None:
         kept = tails.counts >= 2
         keep = np.flatnonzero(kept)
         strips: Any = deferred_strips(tails.block, tails.counts, kept)
-    else:
-        lens = np.fromiter(map(len, tails), np.int32, len(tails))
-        keep = np.flatnonzero(lens >= 2)
-        strips = strips_array(tails if len(keep) == len(tails) else [tails[i] for i in keep], lens[keep])
+    else:                                  # a plain list (another pipeline's): packed here
+        lens = np.fromiter(map(len, tails), np.int64, len(tails))
+        kept = lens >= 2
+        keep = np.flatnonzero(kept)
+        block = np.zeros((len(tails), int(lens.max(initial=0)), 2), np.float32)
+        for k in keep:
+            block[k, :lens[k]] = np.asarray(tails[k], np.float32).reshape(-1, 2)
+        strips = deferred_strips(block, lens, kept)
     kw: dict[str, Any] = {}
     if len(keep):
         ids = tail_track_ids(res)

@@ -20,6 +20,7 @@
 second core to the recording, as a machine with a core to spare would (the plain run is slower).
 The overhead lines also give a distribution-free 90 % interval of the median of the pairs'
 ratios (``median_ci``): the figure and how far this machine's noise lets it be trusted.
+``--pool A.json B.json ...`` pools the pairs of several runs' ``--json`` outputs (``pool_runs``).
 2. Size: KB per frame of the recording (file size / frames) and of its JPEG frames, at JPEG
    quality 75, with every frame and with ``image_every=5``. For reference, the JPEG size at
    quality 75 of real aerial photos (../shared/data/aerial/brighton_beach, resized to 960x540)
@@ -127,6 +128,24 @@ def median_ci(values: list[float], level: float = 0.90) -> tuple[float, float] |
             break
         k += 1
     return (x[k - 1], x[n - k]) if k >= 1 else None
+
+
+OVERHEAD_KEYS = ("overhead", "overhead_video", "overhead_jpegs")
+
+
+def pool_runs(figures: list[dict]) -> dict:
+    """The pairs of several runs' ``--json`` figures pooled per overhead kind: on a noisy machine
+    one run's 9-15 pairs leave a wide interval; pairs of runs made hours apart measure the same
+    ratio (each pair is its own baseline), so together they narrow it. Per kind: runs, pairs,
+    the median of the pairs' ratios and its 90 % interval (``median_ci``)."""
+    out: dict = {}
+    for key in OVERHEAD_KEYS:
+        runs = [f[key] for f in figures if key in f]
+        pairs = [r / p for o in runs for p, r in zip(o["all_plain_s"], o["all_rrd_s"])]
+        if pairs:
+            out[key] = {"source": runs[0]["source"], "runs": len(runs), "pairs": len(pairs),
+                        "ratio_wall_paired": statistics.median(pairs), "ratio_wall_paired_ci90": median_ci(pairs)}
+    return out
 
 
 def _timed(argv: list[str]) -> tuple[float, float]:
@@ -330,7 +349,23 @@ def main(argv: list[str] | None = None) -> int:
                     help="cv2.setNumThreads(N) for every run (1: the pipeline leaves the second core to the "
                          "recording, as on a machine with a core to spare)")
     ap.add_argument("--json", metavar="OUT", help="also write the figures as JSON")
+    ap.add_argument("--pool", nargs="+", metavar="JSON",
+                    help="run nothing: pool the overhead pairs of earlier --json outputs (see pool_runs)")
     a = ap.parse_args(argv)
+    if a.pool:
+        figs = []
+        for f in a.pool:
+            try:
+                figs.append(json.loads(Path(f).read_text()))
+            except (OSError, ValueError) as e:
+                raise SystemExit(f"{f}: expected a record_bench.py --json output ({e})") from None
+        pooled = pool_runs(figs)
+        if not pooled:
+            raise SystemExit(f"{', '.join(a.pool)}: no overhead figures in these files")
+        for key, o in pooled.items():
+            print(f"[pooled] {o['source']}: {o['pairs']} pairs of {o['runs']} runs, median of the pairs' ratios "
+                  f"x{o['ratio_wall_paired']:.3f}, 90 % interval {_ci_text(o['ratio_wall_paired_ci90'])}")
+        return 0
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
     figures: dict = {"cpus": os.cpu_count(), "loadavg_start": os.getloadavg(), "opencv_threads": a.opencv_threads}

@@ -239,6 +239,31 @@ def test_deferred_fields_equal_rerun_conversions(tmp_path):
         assert poses[f]["Transform3D:mat3x3"] == rr.components.TransformMat3x3Batch(mat).pa_array.to_pylist()
 
 
+def test_tails_as_a_plain_list_are_recorded_too(tmp_path):
+    """A result whose tails are a plain list (not TailStore's block): the strips of two or more
+    points are logged, with their track ids, one-point tails are left out."""
+    from pipelines.camera import CameraModel
+    from pipelines.groundspeed.common import GroundSpeedResult
+    out = tmp_path / "l.rrd"
+    rec = rr.RecordingStream("uavtune-test")
+    rec.save(out)
+    cols = record.ColumnBuffer(rec)
+    tails = [np.array([[1, 2], [3, 4], [5, 6]], np.float32), np.array([[7, 8]], np.float32),
+             np.array([[9, 10], [11, 12]], np.float32)]
+    res = GroundSpeedResult(frame=0, t_s=0.0, points=np.array([t[-1] for t in tails]), track_ids=np.array([4, 5, 6]),
+                            tails=tails)
+    cam = CameraModel(width=64, height=48, fx=50.0, fy=50.0, cx=32.0, cy=24.0)
+    cols.start_frame(0, 0.0)
+    record._log_groundspeed(record.FrameContext(rec, cols, None, cam, 10.0, 1.0, set()), res)
+    cols.end_frame()
+    cols.flush()
+    rec.flush()
+    rec.disconnect()
+    got = by_frame(load(out)["camera/overlay/tracks"])[0]
+    assert [np.array(g, np.float32).tolist() for g in got["LineStrips2D:strips"]] == [tails[0].tolist(), tails[2].tolist()]
+    assert got["LineStrips2D:labels"] == ["4", "6"]
+
+
 def yaw_pitch_roll(a: float, b: float, c: float) -> np.ndarray:
     """A rotation matrix (not symmetric, so a transposed layout shows)."""
     ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
@@ -640,3 +665,13 @@ def test_benchmark_interval_of_the_median_covers_it():
     hits = sum(lo <= 1.2 <= hi for lo, hi in (rb.median_ci(list(1.2 + rng.standard_normal(9) * 0.05))
                                               for _ in range(2000)))
     assert 0.90 <= hits / 2000 <= 0.99          # exact coverage for n = 9: 1 - 2 * 10/512 = 96.1 %
+    # pooling runs: the ratios of every run's pairs together, each kind on its own
+    run_a = {"overhead": {"source": "s", "all_plain_s": [10.0, 8.0], "all_rrd_s": [11.0, 10.0]},
+             "overhead_video": {"source": "v", "all_plain_s": [5.0], "all_rrd_s": [5.5]}}
+    run_b = {"overhead": {"source": "s", "all_plain_s": [9.0, 4.0, 6.0], "all_rrd_s": [9.9, 6.0, 6.3]}}
+    pooled = rb.pool_runs([run_a, run_b])
+    ratios = [1.1, 1.25, 1.1, 1.5, 1.05]
+    assert pooled["overhead"]["pairs"] == 5 and pooled["overhead"]["runs"] == 2
+    assert pooled["overhead"]["ratio_wall_paired"] == pytest.approx(sorted(ratios)[2])
+    assert pooled["overhead"]["ratio_wall_paired_ci90"] == pytest.approx(rb.median_ci(ratios))
+    assert pooled["overhead_video"]["pairs"] == 1 and "overhead_jpegs" not in pooled
