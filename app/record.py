@@ -30,7 +30,12 @@ depends only on its input.
 ``camera/overlay/runway``     (runway) ``LineStrips2D``: outline (closed), threshold, centre
                               lines, labelled; ``camera/overlay/markers``: flight-path marker and
                               touchdown; ``metrics/n_matches``, ``n_inliers``, ``mse``, ``ok``
-``camera/overlay/detections`` (neighbours) ``Boxes2D``, label ``#track score``;
+``camera/overlay/detections`` (neighbours) ``Boxes2D``, label ``#track score``: the boxes a track
+                              took and those scoring at least ``confidence``;
+``camera/overlay/weak``       (neighbours) ``Boxes2D``, label = score: the rest, the boxes down to
+                              ``low_confidence`` the Kalman tracker's second stage gets (class 8,
+                              grey; hidden in the default blueprint, like the GUI's "Untracked
+                              detections": on textured ground they bury the tracks);
 ``world/neighbours``          (neighbours) ``Points3D`` in the body frame of seeds/002 (X forward,
                               Y left, Z up; a static ``Transform3D`` turns it into the world
                               axes), labels = track ids; ``metrics/range_m``, ``n_tracks``, ...
@@ -624,8 +629,15 @@ def _groundspeed_views():
 E_RUNWAY = "camera/overlay/runway"
 E_MARKERS = "camera/overlay/markers"
 E_DETECTIONS = "camera/overlay/detections"
+E_WEAK = "camera/overlay/weak"
 E_NEIGHBOURS = "world/neighbours"
-CLASS_RUNWAY, CLASS_DETECTION, CLASS_TRACK = 5, 6, 7
+CLASS_RUNWAY, CLASS_DETECTION, CLASS_TRACK, CLASS_WEAK = 5, 6, 7, 8
+_CLASSES += [
+    (CLASS_RUNWAY, "runway", (0, 210, 255)),
+    (CLASS_DETECTION, "detection (no track)", (255, 190, 0)),
+    (CLASS_TRACK, "tracked UAV", (60, 220, 90)),
+    (CLASS_WEAK, "weak detection (below confidence, no track)", (170, 170, 170)),
+]
 
 #: world (X right, Y back, Z down) from the body frame of seeds/002 (X forward, Y left, Z up)
 WORLD_FROM_BODY = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -685,16 +697,24 @@ def _log_neighbours(ctx: FrameContext, res) -> None:
     if len(tid) != len(boxes):
         tid = np.zeros(len(boxes), np.int64)
     half = (boxes[:, 2:] - boxes[:, :2]) / 2
+    has_scores = len(scores) == len(boxes)
     labels = [(f"#{int(i)} " if i > 0 else "") + f"{sc:.2f}" for i, sc in zip(tid, scores)] \
-        if len(scores) == len(boxes) else [f"#{int(i)}" if i > 0 else "" for i in tid]
+        if has_scores else [f"#{int(i)}" if i > 0 else "" for i in tid]
+    conf = float(getattr(res, "confidence", 0.0) or 0.0)
+    above = scores >= conf if has_scores else np.ones(len(boxes), bool)
+    strong = above | (tid > 0)
     cls = np.where(tid > 0, CLASS_TRACK, CLASS_DETECTION).astype(np.uint16)
-    ctx.overlay(E_DETECTIONS, rr.Boxes2D, "half_sizes", half_sizes=half, centers=boxes[:, :2] + half,
-                labels=labels, class_ids=cls)
+    s, w = np.flatnonzero(strong), np.flatnonzero(~strong)
+    ctx.overlay(E_DETECTIONS, rr.Boxes2D, "half_sizes", half_sizes=half[s], centers=boxes[s, :2] + half[s],
+                labels=[labels[k] for k in s], class_ids=cls[s])
+    ctx.overlay(E_WEAK, rr.Boxes2D, "half_sizes", half_sizes=half[w], centers=boxes[w, :2] + half[w],
+                labels=[labels[k] for k in w], class_ids=np.array([CLASS_WEAK], np.uint16))
     seen = [t for t in getattr(res, "tracks", []) if getattr(t, "seen", False)]
     xyz = np.array([t.xyz_m for t in seen], np.float32).reshape(-1, 3)
     ctx.overlay(E_NEIGHBOURS, rr.Points3D, "positions", positions=xyz,
                 labels=[str(int(t.track_id)) for t in seen], class_ids=np.full(len(seen), CLASS_TRACK, np.uint16))
-    ctx.add("metrics/n_detections", rr.Scalars, scalars=np.array([float(len(boxes))]))
+    # as the GUI's HUD counts them: the boxes at or above confidence (app/overlay_neighbours.py)
+    ctx.add("metrics/n_detections", rr.Scalars, scalars=np.array([float(np.count_nonzero(above))]))
     ctx.add("metrics/n_tracks", rr.Scalars, scalars=np.array([float(len(seen))]))
     if seen:
         ctx.add("metrics/range_m", rr.Scalars, scalars=np.array([float(min(t.range_m for t in seen))]))
@@ -725,6 +745,7 @@ class Family:
     views: Callable[[], list]
     overlay_entities: tuple[str, ...]
     mount: str = "nadir"
+    hidden_entities: tuple[str, ...] = ()     # in the recording, not shown by the default blueprint
 
 
 def _generic_views():
@@ -737,7 +758,8 @@ FAMILIES: dict[str, Family] = {
     "groundspeed.": Family(_log_groundspeed, _groundspeed_views,
                            (E_VELOCITY, E_POINTS, E_LOST, E_TRACKS, E_REGIONS, E_MATCHES)),
     "runway": Family(_log_runway, _runway_views, (E_RUNWAY, E_MARKERS, E_POINTS), "forward"),
-    "neighbours": Family(_log_neighbours, _neighbours_views, (E_DETECTIONS, E_NEIGHBOURS), "forward"),
+    "neighbours": Family(_log_neighbours, _neighbours_views, (E_DETECTIONS, E_WEAK, E_NEIGHBOURS), "forward",
+                         hidden_entities=(E_WEAK,)),
 }
 _GENERIC = Family(lambda ctx, res: None, _generic_views, ())
 
@@ -753,7 +775,9 @@ def _blueprint(family: Family):
     import rerun.blueprint as rrb
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial2DView(origin="camera", name="camera + overlay"),
+            rrb.Spatial2DView(origin="camera", name="camera + overlay",
+                              overrides={f"/{e}": rrb.EntityBehavior(visible=False)
+                                         for e in family.hidden_entities}),
             rrb.Vertical(
                 rrb.Spatial3DView(origin="world", name="world"),
                 rrb.Tabs(*family.views(), rrb.TextDocumentView(origin="session", name="preset / camera")),
@@ -1203,7 +1227,8 @@ def _csp(grpc_port: int) -> str:
     return ("default-src 'self'; "
             "script-src 'self' 'unsafe-inline' 'unsafe-eval' 'wasm-unsafe-eval' blob:; "
             "worker-src 'self' blob:; style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; "
-            "font-src 'self' data:; connect-src " + " ".join(connect))
+            # a referenced video (AssetVideo) reaches the viewer's decoder as a data: / blob: URL
+            "media-src 'self' data: blob:; font-src 'self' data:; connect-src " + " ".join(connect))
 
 
 class WebViewer:

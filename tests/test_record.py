@@ -479,8 +479,11 @@ def test_neighbours_family(tmp_path):
     for f in _frames(3):
         tracks = [SimpleNamespace(track_id=7, seen=True, xyz_m=(10.0 + f.index, 1.0, 2.0), range_m=10.3 + f.index),
                   SimpleNamespace(track_id=9, seen=f.index != 1, xyz_m=(20.0, -3.0, 0.5), range_m=20.2)]
-        det = SimpleNamespace(boxes=np.array([[10, 10, 50, 30], [100, 50, 120, 60]], float), scores=np.array([0.9, 0.4]))
-        rec.log(f, SimpleNamespace(ok=True, detections=det, det_track_ids=np.array([7, 0]), tracks=tracks))
+        det = SimpleNamespace(boxes=np.array([[10, 10, 50, 30], [100, 50, 120, 60], [200, 100, 210, 104],
+                                              [0, 0, 8, 8]], float), scores=np.array([0.9, 0.4, 0.15, 0.12]))
+        # box 3 continues track 9 from the second stage (below confidence); box 4 no track took
+        rec.log(f, SimpleNamespace(ok=True, detections=det, det_track_ids=np.array([7, 0, 9, 0]), tracks=tracks,
+                                   confidence=0.3))
     rec.close(True)
     data = load(tmp_path / "n.rrd")
     nb = by_frame(data["world/neighbours"])
@@ -488,7 +491,19 @@ def test_neighbours_family(tmp_path):
     assert np.allclose(nb[2]["Points3D:positions"][0], [12.0, 1.0, 2.0])
     assert "Transform3D:mat3x3" in data["world/neighbours"]["static"]      # body frame -> world axes
     boxes = by_frame(data["camera/overlay/detections"])[0]
-    assert np.allclose(boxes["Boxes2D:centers"], [[30, 20], [110, 55]]) and boxes["Boxes2D:labels"][0].startswith("#7")
+    assert np.allclose(boxes["Boxes2D:centers"], [[30, 20], [110, 55], [205, 102]])
+    assert boxes["Boxes2D:labels"] == ["#7 0.90", "0.40", "#9 0.15"]
+    assert boxes["Boxes2D:class_ids"] == [record.CLASS_TRACK, record.CLASS_DETECTION, record.CLASS_TRACK]
+    weak = by_frame(data["camera/overlay/weak"])[0]
+    assert np.allclose(weak["Boxes2D:centers"], [[4, 4]]) and weak["Boxes2D:labels"] == ["0.12"]
+    assert [c["Scalars:scalars"][0] for _, _, c in data["metrics/n_detections"]["rows"]] == [2.0, 2.0, 2.0]
+    # the default blueprint hides the weak boxes (as the GUI does by default)
+    reader = RrdReader(str(tmp_path / "n.rrd"))
+    hidden = {ch.entity_path.split("/overrides/", 1)[1].rsplit("/", 1)[0]
+              for ch in reader.stream(store=reader.blueprints()[0])
+              if "/overrides/" in ch.entity_path and "EntityBehavior:visible" in ch.to_record_batch().schema.names
+              and ch.to_record_batch().column("EntityBehavior:visible").to_pylist() == [[False]]}
+    assert hidden == {"camera/overlay/weak"}
     assert [c["Scalars:scalars"][0] for _, _, c in data["metrics/range_m"]["rows"]] == pytest.approx([10.3, 11.3, 12.3])
 
 
@@ -582,6 +597,8 @@ def test_web_viewer_serves_locally_with_csp(corners_run):
             csp = r.headers["Content-Security-Policy"]
         assert r.status == 200 and b"<html" in body.lower()
         assert "connect-src 'self' http://127.0.0.1:" in csp and "tel.rerun.io" not in csp
+        # the viewer plays a referenced video from a data: URL (without it: a spinner in its place)
+        assert "media-src 'self' data: blob:" in csp
         assert v.proc.poll() is None
     assert v.proc.poll() is not None
 
