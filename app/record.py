@@ -686,9 +686,11 @@ def _log_runway(ctx: FrameContext, res) -> None:
 
 def _log_neighbours(ctx: FrameContext, res) -> None:
     """``neighbours``: detections as Boxes2D (label: the track id when associated, and the
-    score), the tracks seen in this frame as Points3D in ``world/neighbours`` (the observer's body
-    frame of seeds/002, X forward, Y left, Z up, under a static rotation into the world axes),
-    labels = track ids, and metrics n_detections / n_tracks / range_m (nearest track)."""
+    score; the weak ones, below ``confidence`` and taken by no track, in their own entity), the
+    tracks seen in this frame as Points3D in ``world/neighbours`` (the observer's body frame of
+    seeds/002, X forward, Y left, Z up, under a static rotation into the world axes), labels =
+    track ids, and metrics n_detections (at or above ``confidence``) / n_tracks / range_m
+    (nearest track)."""
     rr = _rr()
     det = getattr(res, "detections", None)
     boxes = np.asarray(getattr(det, "boxes", np.zeros((0, 4))), np.float32).reshape(-1, 4)
