@@ -137,10 +137,19 @@ def draw_neighbours(image_bgr: np.ndarray, result: Any, style: Any = None) -> np
     return img
 
 
+def above_confidence(det, confidence: float) -> np.ndarray:
+    """Which of a frame's detections score at least ``confidence`` (the rest are the weak boxes
+    the Kalman tracker's second stage also gets, down to low_confidence); all when they carry
+    no scores. The HUD counts these, and so does the recording's ``metrics/n_detections``."""
+    n_det = len(np.asarray(getattr(det, "boxes", np.zeros((0, 4)))).reshape(-1, 4)) if det is not None else 0
+    scores = np.asarray(getattr(det, "scores", [])).reshape(-1)
+    return scores >= confidence if len(scores) == n_det else np.ones(n_det, bool)
+
+
 def detections_text(det, confidence: float) -> str:
     """The HUD's count of a frame's detections: those at or above ``confidence`` apart from the weak
     ones the Kalman tracker's second stage also gets (down to low_confidence), or the HUD would say
     "6 detection(s)" above a frame with one box drawn."""
     n_det = len(det) if det is not None else 0
-    n_strong = int((np.asarray(det.scores) >= confidence).sum()) if n_det else 0
+    n_strong = int(np.count_nonzero(above_confidence(det, confidence)))
     return f"{n_strong} detection(s)" + (f" (+{n_det - n_strong} weak)" if n_det > n_strong else "")

@@ -34,8 +34,10 @@ depends only on its input.
                               took and those scoring at least ``confidence``;
 ``camera/overlay/weak``       (neighbours) ``Boxes2D``, label = score: the rest, the boxes down to
                               ``low_confidence`` the Kalman tracker's second stage gets (class 8,
-                              grey; hidden in the default blueprint, like the GUI's "Untracked
-                              detections": on textured ground they bury the tracks);
+                              grey; hidden in the default blueprint: on textured ground they
+                              bury the tracks. The GUI's "Untracked detections", off by default,
+                              hide every untracked box; the recording keeps those scoring at
+                              least ``confidence`` in view: they show a UAV before it is confirmed);
 ``world/neighbours``          (neighbours) ``Points3D`` in the body frame of seeds/002 (X forward,
                               Y left, Z up; a static ``Transform3D`` turns it into the world
                               axes), labels = track ids; ``metrics/range_m``, ``n_tracks``, ...
@@ -137,6 +139,7 @@ from pipelines.camera import CameraModel, level_from_camera, yaw_matrix
 from pipelines.groundspeed.common import Tails
 
 from .errors import UserError, check_output_path as _check_output_path
+from .overlay_neighbours import above_confidence
 from .session import with_default_files
 
 APP_ID = "uavtune"
@@ -306,8 +309,6 @@ def mat3x3_array(mats: np.ndarray):
 def id_labels(ids: np.ndarray):
     """Text labels of integer ids (decimal), as one Arrow string array, converted in Arrow."""
     import pyarrow as pa
-    if not (isinstance(ids, np.ndarray) and ids.dtype.kind in "iu"):
-        return ids                                     # already text
     return pa.array(ids.astype(np.int64, copy=False).reshape(-1)).cast(pa.utf8())
 
 
@@ -702,8 +703,7 @@ def _log_neighbours(ctx: FrameContext, res) -> None:
     has_scores = len(scores) == len(boxes)
     labels = [(f"#{int(i)} " if i > 0 else "") + f"{sc:.2f}" for i, sc in zip(tid, scores)] \
         if has_scores else [f"#{int(i)}" if i > 0 else "" for i in tid]
-    conf = float(getattr(res, "confidence", 0.0) or 0.0)
-    above = scores >= conf if has_scores else np.ones(len(boxes), bool)
+    above = above_confidence(det, float(getattr(res, "confidence", 0.0) or 0.0))
     strong = above | (tid > 0)
     cls = np.where(tid > 0, CLASS_TRACK, CLASS_DETECTION).astype(np.uint16)
     s, w = np.flatnonzero(strong), np.flatnonzero(~strong)
@@ -715,7 +715,6 @@ def _log_neighbours(ctx: FrameContext, res) -> None:
     xyz = np.array([t.xyz_m for t in seen], np.float32).reshape(-1, 3)
     ctx.overlay(E_NEIGHBOURS, rr.Points3D, "positions", positions=xyz,
                 labels=[str(int(t.track_id)) for t in seen], class_ids=np.full(len(seen), CLASS_TRACK, np.uint16))
-    # as the GUI's HUD counts them: the boxes at or above confidence (app/overlay_neighbours.py)
     ctx.add("metrics/n_detections", rr.Scalars, scalars=np.array([float(np.count_nonzero(above))]))
     ctx.add("metrics/n_tracks", rr.Scalars, scalars=np.array([float(len(seen))]))
     if seen:

@@ -130,16 +130,14 @@ def median_ci(values: list[float], level: float = 0.90) -> tuple[float, float] |
     return (x[k - 1], x[n - k]) if k >= 1 else None
 
 
-OVERHEAD_KEYS = ("overhead", "overhead_video", "overhead_jpegs")
-
-
 def pool_runs(figures: list[dict]) -> dict:
     """The pairs of several runs' ``--json`` figures pooled per overhead kind: on a noisy machine
     one run's 9-15 pairs leave a wide interval; pairs of runs made hours apart measure the same
     ratio (each pair is its own baseline), so together they narrow it. Per kind: runs, pairs,
     the median of the pairs' ratios and its 90 % interval (``median_ci``)."""
     out: dict = {}
-    for key in OVERHEAD_KEYS:
+    keys = dict.fromkeys(k for f in figures for k in f if k.startswith("overhead"))   # main()'s order
+    for key in keys:
         runs = [f[key] for f in figures if key in f]
         pairs = [r / p for o in runs for p, r in zip(o["all_plain_s"], o["all_rrd_s"])]
         if pairs:
