@@ -22,9 +22,12 @@ def augment(
     rng: np.random.Generator,
     min_wh: tuple[float, float] = MIN_BOX,
     dropped: list | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+    others: np.ndarray | None = None,
+):
     """Scale/shift/flip, exposure, blur, noise. Boxes smaller than ``min_wh`` afterwards leave the
-    labels; with a ``dropped`` list they are appended to it (the caller may make them "ignore")."""
+    labels; with a ``dropped`` list they are appended to it (the caller may make them "ignore").
+    ``others`` (boxes of things that are not targets: a bird, an aeroplane) follow the same
+    transform and are returned third, whatever their size, while any part is in the image."""
     H, W = img.shape[:2]
     s = float(np.exp(rng.uniform(math.log(0.6), math.log(1.5))))
     tx = rng.uniform(-0.25, 0.25) * W + (1 - s) * W / 2
@@ -35,23 +38,16 @@ def augment(
     out = cv2.warpAffine(
         img, M, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(PAD, PAD, PAD)
     )
-    b = boxes.copy()
+    b = _move(boxes, a, M[0, 2], s, ty, W, H)
     if len(b):
-        # warpAffine maps pixel CENTRES (a pixel's centre at an integer); boxes are in pixel EDGES
-        # (pixel i spans [i, i + 1]): edge -> centre (-0.5), M, centre -> edge (+0.5). Edges sent
-        # through M as they are would put a flipped label 0.5 + 0.5 s px left of its drone (about
-        # 1 px) and a scaled one 0.5 (1 - s) px off: a centre bias the model learns, which costs
-        # the boxes of a few pixels IoU (far AP50 0.44 without this correction, 0.59 with it)
-        xs = (b[:, [0, 2]] - 0.5) * a + M[0, 2] + 0.5
-        b[:, 0], b[:, 2] = xs.min(1), xs.max(1)
-        b[:, [1, 3]] = (b[:, [1, 3]] - 0.5) * s + ty + 0.5
-        b[:, [0, 2]] = b[:, [0, 2]].clip(0, W)
-        b[:, [1, 3]] = b[:, [1, 3]].clip(0, H)
         wh = b[:, 2:] - b[:, :2]
         big = (wh[:, 0] >= min_wh[0]) & (wh[:, 1] >= min_wh[1])
         if dropped is not None:
             dropped.extend(b[~big & (wh[:, 0] > 0) & (wh[:, 1] > 0)])
         b = b[big]
+    if others is not None:
+        o = _move(others, a, M[0, 2], s, ty, W, H)
+        others = o[(o[:, 2] > o[:, 0]) & (o[:, 3] > o[:, 1])]
     x = out.astype(np.float32)
     if rng.random() < 0.3:
         k = float(rng.uniform(0.4, 1.3))
@@ -64,7 +60,26 @@ def augment(
         x += rng.normal(0, rng.uniform(1, 8), x.shape).astype(np.float32)
     if rng.random() < 0.15:
         x = np.repeat(x.mean(2, keepdims=True), 3, 2)
-    return np.clip(x, 0, 255).astype(np.uint8), b
+    img_out = np.clip(x, 0, 255).astype(np.uint8)
+    return (img_out, b) if others is None else (img_out, b, others)
+
+
+def _move(boxes: np.ndarray, a: float, tx: float, s: float, ty: float, W: int, H: int) -> np.ndarray:
+    """Boxes (pixel edges) through x' = a x + tx, y' = s y + ty (pixel centres), clipped to W x H."""
+    b = np.asarray(boxes, np.float32).reshape(-1, 4).copy()
+    if not len(b):
+        return b
+    # warpAffine maps pixel CENTRES (a pixel's centre at an integer); boxes are in pixel EDGES
+    # (pixel i spans [i, i + 1]): edge -> centre (-0.5), M, centre -> edge (+0.5). Edges sent
+    # through M as they are would put a flipped label 0.5 + 0.5 s px left of its drone (about
+    # 1 px) and a scaled one 0.5 (1 - s) px off: a centre bias the model learns, which costs
+    # the boxes of a few pixels IoU (far AP50 0.44 without this correction, 0.59 with it)
+    xs = (b[:, [0, 2]] - 0.5) * a + tx + 0.5
+    b[:, 0], b[:, 2] = xs.min(1), xs.max(1)
+    b[:, [1, 3]] = (b[:, [1, 3]] - 0.5) * s + ty + 0.5
+    b[:, [0, 2]] = b[:, [0, 2]].clip(0, W)
+    b[:, [1, 3]] = b[:, [1, 3]].clip(0, H)
+    return b
 
 
 def crop(
@@ -76,13 +91,17 @@ def crop(
     p_target: float = 0.8,
     min_wh: tuple[float, float] = MIN_BOX,
     dropped: list | None = None,
+    others: np.ndarray | None = None,
 ):
     """A cw x ch training crop (origin on the CROP_GRID grid), around a target with probability p_target.
+    ``others`` (non-targets, see augment) are places to crop around as well: a crop of a bird clip
+    is centred on the bird, a hard negative.
     With a ``dropped`` list: its boxes (frame coordinates) are moved into the crop in place, and the
     boxes the crop leaves out of the labels (too small, or less than 40 % inside) are added to it."""
     H, W = img.shape[:2]
-    if len(boxes) and rng.random() < p_target:
-        b = boxes[int(rng.integers(len(boxes)))]
+    focus = boxes if others is None or not len(others) else np.concatenate([boxes.reshape(-1, 4), others])
+    if len(focus) and rng.random() < p_target:
+        b = focus[int(rng.integers(len(focus)))]
         cx, cy = (b[0] + b[2]) / 2, (b[1] + b[3]) / 2
         x0 = int(np.clip(cx - rng.uniform(0.15, 0.85) * cw, 0, W - cw))
         y0 = int(np.clip(cy - rng.uniform(0.15, 0.85) * ch, 0, H - ch))

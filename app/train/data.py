@@ -4,8 +4,9 @@ Generated scenes (uavtune.synth.formation) are rendered at the network input siz
 background, camera pitch, field of view, 1-5 quadcopters at 1.3-40 m, motion blur and noise, plus
 bird-like dark blobs and streaks as unlabelled distractors; every choice comes from the seed, and
 the renders run in spawned worker processes, so a data set is the same on every run. Real frames
-come from the training videos of the drone-detection dataset of Svanström et al. (CC0, in the
-public data folder UAVTUNE_DATA), letterboxed to the input size with their labels scaled.
+come from the training split (uavtune.train.splits) of the drone-detection dataset of Svanström et
+al. (CC0, in the public data folder UAVTUNE_DATA), letterboxed to the input size with their labels
+scaled: drone clips give targets, bird / aeroplane / helicopter clips give real negatives.
 Boxes are (x1, y1, x2, y2) in continuous pixel-edge coordinates (pixel i spans [i, i + 1]).
 """
 
@@ -19,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from uavtune.train.recipe import DRONES_DIR, IN_H, IN_W, PAD, TRAIN_VIDEOS
+from uavtune.train.recipe import DRONES_DIR, IN_H, IN_W, PAD
 
 
 # -- generated scenes ----------------------------------------------------------------------------
@@ -194,12 +195,19 @@ def read_video(path: Path) -> list[np.ndarray]:
     return frames
 
 
-def real_set(videos=TRAIN_VIDEOS, every: int = 2, data_dir: Path = DRONES_DIR):
-    """Frames of the training CC0 videos at the network size (640x512 -> 320x256), boxes scaled."""
-    imgs, boxes = [], []
-    for v in videos:
+def real_set(videos, every: int = 3, data_dir: Path = DRONES_DIR, log=print):
+    """Frames of CC0 clips at the network size (640x512 -> 320x256): (images, drone boxes, other
+    boxes) per frame. In a V_DRONE clip the label is a drone (a training target); in a V_BIRD,
+    V_AIRPLANE or V_HELICOPTER clip it is the thing that is *not* a drone, kept apart as a place
+    to crop around (hard negatives) and never a target. Every ``every``-th frame of each clip."""
+    from uavtune.train.splits import video_class
+
+    imgs, boxes, others = [], [], []
+    t = time.time()
+    for k, v in enumerate(videos):
         fr = read_video(data_dir / "videos" / f"{v}.mp4")
         lab = read_labels(data_dir / "labels" / f"{v}.csv")
+        drone = video_class(v) == "drone"
         for i in range(0, len(fr), every):
             h, w = fr[i].shape[:2]
             s = min(IN_W / w, IN_H / h)
@@ -210,6 +218,10 @@ def real_set(videos=TRAIN_VIDEOS, every: int = 2, data_dir: Path = DRONES_DIR):
             b = lab[i].copy() * s if i < len(lab) else np.zeros((0, 4), np.float32)
             b[:, [0, 2]] += ox
             b[:, [1, 3]] += oy
+            none = np.zeros((0, 4), np.float32)
             imgs.append(canvas)
-            boxes.append(b.astype(np.float32))
-    return imgs, boxes
+            boxes.append(b.astype(np.float32) if drone else none)
+            others.append(none if drone else b.astype(np.float32))
+        if (k + 1) % 20 == 0 or k + 1 == len(videos):
+            log(f"  read {k + 1}/{len(videos)} clips ({len(imgs)} frames, {time.time() - t:.0f} s)")
+    return imgs, boxes, others

@@ -88,11 +88,12 @@ from pathlib import Path
 import numpy as np
 
 from uavtune.resources import default_model
+from uavtune.train import splits
 from uavtune.train.augment import augment, crop
 from uavtune.train.data import add_distractors, generated_set, real_set, renderer_digest
 from uavtune.train.export import export_onnx
 from uavtune.train.model import build_model, ignore_mask, losses, targets
-from uavtune.train.recipe import IN_H, IN_W, L1_WEIGHT, MIN_BOX, REAL_BOX_WEIGHT, STRIDE, TRAIN_VIDEOS
+from uavtune.train.recipe import IN_H, IN_W, L1_WEIGHT, MIN_BOX, REAL_BOX_WEIGHT, STRIDE
 
 
 def main(argv=None) -> int:
@@ -109,7 +110,16 @@ def main(argv=None) -> int:
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--scenes", type=int, default=600, help="generated scenes (frames each: --frames)")
     ap.add_argument("--frames", type=int, default=6)
-    ap.add_argument("--real", type=float, default=0.3, help="share of real CC0 training frames per batch (0 = none)")
+    ap.add_argument("--real", type=float, default=0.4, help="share of real CC0 training frames per batch (0 = none)")
+    ap.add_argument(
+        "--negatives",
+        type=float,
+        default=0.4,
+        help="share of the real frames drawn from the bird / aeroplane / helicopter clips of the training "
+        "split (real negatives; their crops are centred on the bird or aircraft as often as drone crops "
+        "on the drone: hard negatives)",
+    )
+    ap.add_argument("--real-every", type=int, default=3, help="every N-th frame of each training clip is read")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--lr", type=float, default=4e-3)
     ap.add_argument(
@@ -223,10 +233,17 @@ def main(argv=None) -> int:
                 counts=np.array([len(b) for b in g_boxes], np.int64),
             )
             os.replace(tmp, cache)
-    r_imgs, r_boxes = ([], [])
+    r_imgs, r_boxes, r_others = ([], [], [])
     if a.real > 0:
-        r_imgs, r_boxes = real_set()
-        log(f"real CC0 training frames: {len(r_imgs)} from {', '.join(TRAIN_VIDEOS)}")
+        clips = splits.videos("train")
+        if not clips:
+            print(f"no CC0 clips in {splits.DRONES_DIR}: give --real 0 or set UAVTUNE_DATA", file=sys.stderr)
+            return 2
+        log(f"reading {len(clips)} CC0 clips of the training split (every {a.real_every}th frame)")
+        r_imgs, r_boxes, r_others = real_set(clips, a.real_every, log=log)
+        pos = [j for j, o in enumerate(r_others) if not len(o)]  # frames of drone clips
+        neg = [j for j, o in enumerate(r_others) if len(o)]  # frames with a bird / aircraft
+        log(f"real CC0 training frames: {len(pos)} of drone clips, {len(neg)} with a bird or an aircraft")
     net, Export = build_model(a.stride)
     nparam = sum(p.numel() for p in net.parameters())
     log(f"model: {nparam} parameters")
@@ -254,9 +271,11 @@ def main(argv=None) -> int:
         xs, hms, regs, wts, igs = [], [], [], [], []
         for _ in range(a.batch):
             real = bool(r_imgs) and rng.random() < a.real
+            others = None
             if real:
-                j = int(rng.integers(len(r_imgs)))
-                img, bx = r_imgs[j], r_boxes[j]
+                pool = neg if neg and rng.random() < a.negatives else pos
+                j = pool[int(rng.integers(len(pool)))]
+                img, bx, others = r_imgs[j], r_boxes[j], r_others[j]
                 # generated distractors on real frames too: there the only dark thing in the sky is
                 # always the drone (0 = off, and then no random number is drawn: other recipes repeat)
                 if a.real_distractors > 0 and rng.random() < a.real_distractors:
@@ -266,8 +285,11 @@ def main(argv=None) -> int:
                 j = int(rng.integers(len(g_imgs)))
                 img, bx = g_imgs[j], g_boxes[j]
             dropped = [] if a.ignore_small else None
-            im, b = augment(img, bx, rng, a.min_box, dropped)
-            im, b = crop(im, b, rng, a.crop[0], a.crop[1], a.target_crop, a.min_box, dropped)
+            if others is not None:
+                im, b, others = augment(img, bx, rng, a.min_box, dropped, others)
+            else:
+                im, b = augment(img, bx, rng, a.min_box, dropped)
+            im, b = crop(im, b, rng, a.crop[0], a.crop[1], a.target_crop, a.min_box, dropped, others)
             hm, reg, wt = targets(b, a.crop[1] // a.stride, a.crop[0] // a.stride, a.stride)
             if real:
                 wt = wt * np.float32(a.real_box_weight)
@@ -301,7 +323,8 @@ def main(argv=None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     note = (
         f"uavtune tiny UAV detector: python -m uavtune.train.detector --seed {a.seed} --steps {a.steps} "
-        f"--scenes {a.scenes} --frames {a.frames} --real {a.real} --batch {a.batch} --lr {a.lr} "
+        f"--scenes {a.scenes} --frames {a.frames} --real {a.real} --negatives {a.negatives:g} "
+        f"--real-every {a.real_every} --batch {a.batch} --lr {a.lr} "
         f"--crop {a.crop[0]} {a.crop[1]} --target-crop {a.target_crop:g} --stride {a.stride} "
         f"--min-box {a.min_box[0]:g} {a.min_box[1]:g} --ring-share {a.ring_share:g}"
         + (f" --l1 {a.l1:g}" if a.l1 != L1_WEIGHT else "")

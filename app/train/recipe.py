@@ -31,9 +31,6 @@ L1_WEIGHT = 0.5
 REAL_BOX_WEIGHT = 0.25
 #: the drone-detection dataset of Svanström et al. (CC0) in the public data folder (UAVTUNE_DATA)
 DRONES_DIR = public_data_dir() / "drones" / "svanstrom"
-TRAIN_VIDEOS = ("V_DRONE_001", "V_DRONE_010", "V_DRONE_030")
-#: held out for benchmarks/detector_eval.py, never read by the training
-HELDOUT_VIDEOS = ("V_DRONE_002", "V_DRONE_013", "V_DRONE_060", "V_BIRD_001")
 #: the pre-processing and layout the ONNX file declares (metadata key ``uavtune``): no sidecar needed
 METADATA = {
     "layout": "yolov8",
