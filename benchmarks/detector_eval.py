@@ -2,7 +2,7 @@
 
 Run with
 
-    python -m uavtune.benchmarks.detector_eval [--model samples/uav_detector.onnx] [--quick] [--json OUT]
+    python -m uavtune.benchmarks.detector_eval [--model F.onnx] [--split test|val] [--quick] [--json OUT]
 
 1. AP50 (VOC all-point) on generated held-out scenes (also AP at IoU 0.3 and the median size ratio of
    matched boxes, which tell finding from localising): uavtune.synth.formation at 640x480 with seeds and
@@ -11,13 +11,13 @@ Run with
    and at least 6 x 4 px count; smaller or occluded ones are "ignore" (a detection on them is
    neither a hit nor a false alarm). Truth and detections are both in pixel-centre
    coordinates (truth_rows as cv2.projectPoints gives them; Letterbox.to_frame).
-2. Real CC0 videos held out from training (V_DRONE_002, V_DRONE_013, V_DRONE_060 and the bird-only
-   V_BIRD_001, whose every detection is a false alarm): recall and precision at IoU 0.3 at the
-   pipeline's default confidence 0.3, and the best recall reached at precision >= 0.8 over a
-   threshold sweep, for this model and for YOLOX-nano's class 4 "aeroplane" on the same frames in
-   the same run; pooled over all four videos and over the three drone videos only (a bird a few
-   pixels across is no drone to a single frame, see uavtune.train.detector). Labels: MATLAB
-   1-based top-left -> x - 1, y - 1; label row k = decoded frame k.
+2. The test split of the CC0 clips of Svanström et al. (uavtune.train.splits; ``--split val`` for
+   the split the app's settings are chosen on), every frame, for this model and for YOLOX-nano's
+   class 4 "aeroplane" in the same run: the drone clips' recall and precision and the false UAVs
+   per frame on the bird, aeroplane and helicopter clips, for the boxes the pipeline *reports*
+   (tracked: uavtune.benchmarks.detector_tracks) and for single-frame detections, at the app's
+   settings and as a confidence sweep; matched by the box centre inside the enlarged label (the
+   rule the targets use: the labels are loose) and by IoU 0.3.
 3. Time per frame end to end (pre-processing of the 640x512 frame, inference, decoding + NMS) at
    2 onnxruntime threads, median over frames after a warm-up; also through the whole pipeline step.
    Other load on the machine moves the times: compare numbers within one run.
@@ -35,16 +35,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from uavtune.io.labels import read_drone_labels  # noqa: E402
-from uavtune.pipelines.base import Frame  # noqa: E402
-from uavtune.pipelines.neighbours import Neighbours  # noqa: E402
-from uavtune.pipelines.neighbours.detector import Detector, iou_matrix  # noqa: E402
-from uavtune.resources import bundled_samples_dir, public_data_dir  # noqa: E402
-from uavtune.synth.formation import FormationRenderer, FormationSpec, truth_rows  # noqa: E402
+from uavtune.benchmarks.detector_tracks import app_params, load_clip, match, score
+from uavtune.pipelines.base import Frame
+from uavtune.pipelines.neighbours import Neighbours
+from uavtune.pipelines.neighbours.detector import Detector, iou_matrix
+from uavtune.resources import bundled_samples_dir, public_data_dir
+from uavtune.synth.formation import FormationRenderer, FormationSpec, truth_rows
+from uavtune.train import splits
 
 DRONES = public_data_dir() / "drones" / "svanstrom"
 YOLOX = public_data_dir() / "models" / "yolox_nano" / "yolox_nano.onnx"
-HELDOUT = ("V_DRONE_002", "V_DRONE_013", "V_DRONE_060", "V_BIRD_001")
 
 
 def heldout_scenes(quick: bool) -> dict[str, FormationSpec]:
@@ -168,97 +168,61 @@ def eval_generated(det: Detector, quick: bool, step: int = 5) -> dict:
     return out
 
 
-def pr_at(records, thr_conf: float):
-    """records: list of (scores, hit flags, n_truth) per frame -> tp, fp, fn."""
-    tp = fp = n = 0
-    for s, h, nt in records:
-        k = s >= thr_conf
-        tp += int(h[k].sum())
-        fp += int((~h[k]).sum())
-        n += nt
-    return tp, fp, n - tp
+#: confidence thresholds of the sweeps (the app's choice for the shipped model: uavtune.session)
+SWEEP = (0.3, 0.35, 0.4, 0.45, 0.5, 0.6)
 
 
-def _pooled(records, conf: float) -> dict:
-    """Recall / precision of pooled per-frame records at ``conf``, and the best recall among the
-    confidence thresholds 0.05..0.95 whose precision is >= 0.8."""
-    tp, fp, fn = pr_at(records, conf)
-    best = (0.0, None, None)
-    for t in np.arange(0.05, 0.96, 0.01):
-        a, b, c = pr_at(records, float(t))
-        p, r = a / max(a + b, 1), a / max(a + c, 1)
-        if p >= 0.8 and r > best[0]:
-            best = (r, p, float(t))
-    return {
-        "recall": tp / max(tp + fn, 1),
-        "precision": tp / max(tp + fp, 1),
-        "tp": tp,
-        "fp": fp,
-        "fn": fn,
-        "conf": conf,
-        "best_recall_at_p80": best[0],
-        "its_precision": best[1],
-        "at_conf": best[2],
+def frame_scores(clips, conf: float) -> dict:
+    """Single-frame detections (no tracker) at ``conf`` against the labels of the clips: recall /
+    precision on the drone clips by both rules (detector_tracks.match) and false boxes per frame on
+    the clips without a drone, per class."""
+    acc = {"iou": [0, 0, 0], "centre": [0, 0, 0]}
+    false = {c: [0, 0] for c in splits.CLASSES if c != "drone"}
+    for c in clips:
+        for d, t in zip(c.dets, c.truth):
+            b = d.boxes[d.scores >= conf]
+            if c.cls == "drone":
+                for rule in acc:
+                    r = match(b, t, rule)
+                    for j in range(3):
+                        acc[rule][j] += r[j]
+            else:
+                false[c.cls][0] += len(b)
+                false[c.cls][1] += 1
+    out = {
+        rule: {"recall": tp / max(tp + fn, 1), "precision": tp / max(tp + fp, 1), "tp": tp, "fp": fp, "fn": fn}
+        for rule, (tp, fp, fn) in acc.items()
     }
+    out["false_per_frame"] = {c: (n / f if f else None) for c, (n, f) in false.items()}
+    return out
 
 
-#: confidence thresholds of the sweep printed for the drone videos (the app's choice: uavtune.session)
-SWEEP = (0.3, 0.35, 0.4, 0.45, 0.5)
-
-
-def eval_real(models: dict[str, tuple[Detector, list | None]], every: int, quick: bool, conf: float = 0.3) -> dict:
-    res = {m: {} for m in models}
-    pooled: dict[str, list] = {m: [] for m in models}  # (video, record) pairs
-    for v in HELDOUT:
-        labels = read_drone_labels(DRONES / "labels" / f"{v}.csv")
-        cap = cv2.VideoCapture(str(DRONES / "videos" / f"{v}.mp4"))
-        recs = {m: [] for m in models}
-        i = -1
-        while True:
-            ok, img = cap.read()
-            if not ok:
-                break
-            i += 1
-            if i % every:
-                continue
-            if quick and i >= 150:
-                break
-            lab = labels.get(i + 1) if not v.startswith("V_BIRD") else None
-            truth = np.asarray([lab] if lab is not None else [], float).reshape(-1, 4)
-            for m, (det, cls) in models.items():
-                d = det.detect(img, confidence=0.05, classes=cls, nms_iou=0.45)
-                h, _ = match_frame(d.boxes, d.scores, truth, np.zeros((0, 4)), 0.3)
-                recs[m].append((d.scores, h, len(truth)))
-        cap.release()
-        for m in models:
-            tp, fp, fn = pr_at(recs[m], conf)
-            res[m][v] = {
-                "recall": tp / max(tp + fn, 1) if tp + fn else None,
-                "precision": tp / max(tp + fp, 1) if tp + fp else None,
-                "tp": tp,
-                "fp": fp,
-                "fn": fn,
-            }
-            pooled[m] += [(v, r) for r in recs[m]]
-    for m in models:
-        res[m]["all"] = _pooled([r for _, r in pooled[m]], conf)
-        drones = [r for v, r in pooled[m] if not v.startswith("V_BIRD")]
-        res[m]["drones only"] = _pooled(drones, conf)
-        birds = [r for v, r in pooled[m] if v.startswith("V_BIRD")]
-        sweep = []
-        for t in SWEEP:
-            tp, fp, fn = pr_at(drones, t)
-            sweep.append(
-                {
-                    "conf": t,
-                    "recall": tp / max(tp + fn, 1),
-                    "precision": tp / max(tp + fp, 1),
-                    "bird_frames": sum(int((sc >= t).any()) for sc, _, _ in birds),
-                    "bird_of": len(birds),
-                }
-            )
-        res[m]["sweep"] = sweep
+def eval_real(models: dict, split: str, quick: bool) -> dict:
+    """Per model: the clips of ``split`` with their cached detections, scored frame by frame and
+    through the pipeline's tracker (detector_tracks), at the app's settings and as a sweep."""
+    names = splits.videos(split)
+    if quick:
+        names = names[::3]
+    res = {}
+    for m, (det, classes, params) in models.items():
+        t = time.time()
+        clips = [load_clip(n, det, classes, 90 if quick else 0) for n in names]
+        conf = float(params.get("confidence", 0.3))
+        res[m] = {
+            "settings": params,
+            "frames": sum(len(c.dets) for c in clips),
+            "clips": len(clips),
+            "single_frame": {f"{q:g}": frame_scores(clips, q) for q in sorted({*SWEEP, conf})},
+            "tracked": {
+                f"{q:g}": _drop_clips(score(clips, dict(params, confidence=q))) for q in sorted({*SWEEP, conf})
+            },
+            "seconds": time.time() - t,
+        }
     return res
+
+
+def _drop_clips(r: dict) -> dict:
+    return {k: v for k, v in r.items() if k != "per_clip"}
 
 
 def timing(model: Path, n: int = 150) -> dict:
@@ -299,7 +263,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", default=str(bundled_samples_dir() / "uav_detector.onnx"))
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--every", type=int, default=2, help="real videos: every k-th frame")
+    ap.add_argument(
+        "--split", default="test", choices=splits.SPLITS, help="the CC0 clips scored (uavtune.train.splits)"
+    )
+    ap.add_argument("--no-yolox", action="store_true", help="leave YOLOX-nano out of the real clips")
     ap.add_argument("--json")
     a = ap.parse_args(argv)
     det = Detector(a.model, threads=2)
@@ -318,35 +285,26 @@ def main(argv=None) -> int:
             f"size x{w:.2f} / x{h:.2f}"
         )
     t = time.time()
-    models = {"uav_detector": (det, None)}
-    if YOLOX.is_file():
-        models["yolox_nano aeroplane"] = (Detector(YOLOX, threads=2), [4])
-    out["real"] = r = eval_real(models, a.every, a.quick)
-    print(f"\n2. held-out CC0 videos, IoU 0.3, confidence 0.3, every {a.every}. frame ({time.time() - t:.0f} s)")
-    fmt = lambda x: "  -  " if x is None else f"{x:.3f}"  # noqa: E731
-    for v in HELDOUT + ("all", "drones only"):
-        row = "   " + f"{v:12s}"
-        for m in models:
-            q = r[m][v]
-            row += f" | {m}: R {fmt(q['recall'])} P {fmt(q['precision'])} (tp {q['tp']} fp {q['fp']} fn {q['fn']})"
-        print(row)
-    for m in models:
-        for pool, what in (
-            ("all", "all four videos (the bird's every detection a false alarm)"),
-            ("drones only", "the three drone videos"),
-        ):
-            q = r[m][pool]
-            print(
-                f"   {m}, {what}: best recall at precision >= 0.8: {q['best_recall_at_p80']:.3f}"
-                + (f" (P {q['its_precision']:.3f} at confidence {q['at_conf']:.2f})" if q["at_conf"] else "")
-            )
-        print(
-            f"   {m}, sweep on the three drone videos (R / P) and the bird video's frames with a detection: "
-            + "; ".join(
-                f"{q['conf']:.2f}: {q['recall']:.3f} / {q['precision']:.3f}, bird {q['bird_frames']}/{q['bird_of']}"
-                for q in r[m]["sweep"]
-            )
-        )
+    models = {"uav_detector": (det, None, app_params(Path(a.model)))}
+    if YOLOX.is_file() and not a.no_yolox:
+        models["yolox_nano aeroplane"] = (Detector(YOLOX, threads=2), [4], {"classes": "4"})
+    out["real"] = r = eval_real(models, a.split, a.quick)
+    print(
+        f"\n2. the {a.split} split of the CC0 clips ({time.time() - t:.0f} s): drone clips recall / precision "
+        "(centre rule; IoU 0.3 in brackets), clips without a drone: false UAVs per frame"
+    )
+    for m, q in r.items():
+        conf = float(q["settings"].get("confidence", 0.3))
+        print(f"   {m}: {q['clips']} clips, {q['frames']} frames; app settings {q['settings']}")
+        for kind in ("tracked", "single_frame"):
+            for c, v in q[kind].items():
+                ce, io = v["centre"], v["iou"]
+                fpf = ", ".join(f"{k} {x:.3f}" for k, x in v["false_per_frame"].items() if x is not None)
+                mark = " <- app" if abs(float(c) - conf) < 1e-9 else ""
+                print(
+                    f"     {kind:12s} confidence {float(c):.2f}: R {ce['recall']:.3f} P {ce['precision']:.3f} "
+                    f"(IoU: R {io['recall']:.3f} P {io['precision']:.3f}); false per frame {fpf}{mark}"
+                )
     out["timing"] = tm = timing(Path(a.model))
     print(
         f"\n3. time per {tm['frame']} frame, 2 threads: detector end to end {tm['detector_ms']:.2f} ms "

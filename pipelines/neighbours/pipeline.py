@@ -238,6 +238,24 @@ PARAMS = [
             unit="frames",
             help="detections before a track is reported (paper: 1 = at once)",
         ),
+        Int(
+            "confirm_window",
+            0,
+            0,
+            120,
+            step=1,
+            unit="frames",
+            help="a new track needs min_hits detections within its first this many frames "
+            "(M of N; 0 = min_hits: no miss allowed)",
+        ),
+        Float(
+            "track_confidence",
+            0.0,
+            0.0,
+            1.0,
+            step=0.01,
+            help="a track is reported only when the mean score of its detections reaches this (0 = off)",
+        ),
     ),
     *stage(
         "locate",
@@ -362,6 +380,8 @@ class Neighbours(Pipeline):
             gate_px=float(p["gate_px"]),
             lost_timeout_s=float(p["lost_timeout_s"]),
             min_hits=int(p["min_hits"]),
+            confirm_window=int(p["confirm_window"]),
+            track_confidence=float(p["track_confidence"]),
             high=float(p["confidence"]),
             low=float(p["low_confidence"]),
         )

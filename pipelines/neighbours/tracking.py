@@ -29,6 +29,27 @@ box overlapping a track's box of this frame or its prediction (IoU >= 0.3, or it
 box) is a duplicate detection and starts nothing (the thesis' "multiple detections of the same
 UAV"); two tracks whose boxes overlap at IoU > 0.7 are one UAV: the one with fewer hits goes.
 ``min_hits`` applies to the thesis' filter too (1 = the thesis: a UAV counts from its first box).
+
+The temporal cue (both filters; beyond the thesis). A single frame does not tell a bird, a speck of
+cloud or a bush from a drone a few pixels across; what a track does over a few frames does:
+
+* **M of N confirmation** (the classic radar rule): a new track is reported once it has ``min_hits``
+  detections within its first ``confirm_window`` frames. Clutter that flickers (found in one frame,
+  lost in the next) never collects them; a steady target is reported from its ``min_hits``-th
+  frame. A tentative Kalman track that can no longer reach ``min_hits`` in its window is dropped
+  (``confirm_window = min_hits``: dropped at its first miss, as in ByteTrack).
+* **A track score**: a running mean of the track's detection scores (exponential, weight
+  ``TRACK_SCORE_WEIGHT`` = 0.25 on the newest: about the last four detections). A track is
+  confirmed, and a confirmed one reported, only while its score reaches ``track_confidence``. The
+  Kalman tracker's second stage keeps a track alive on boxes below ``confidence``; a false alarm
+  (a cloud, a bush, a bird) lives mostly on such boxes, while a drone the detector is sure of in
+  most frames keeps a high score. A confirmed track whose score falls below is hidden, not
+  dropped: it keeps its id and is reported again when its score recovers. A tentative track whose
+  window ends below the score is dropped and may start again.
+
+On the validation split of the CC0 clips (uavtune.benchmarks.detector_tracks --split val --grid),
+with the detector the app ships, reporting by the score (not only confirming by it) is what
+removes the false UAVs that the low stage keeps alive: see docs/detector.md for the figures.
 """
 
 from __future__ import annotations
@@ -39,6 +60,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .layouts import iou_matrix
+
+#: weight of the newest detection in the track score (an exponential running mean)
+TRACK_SCORE_WEIGHT = 0.25
 
 
 @dataclass(eq=False)  # compared by identity (the fields hold arrays)
@@ -54,6 +78,8 @@ class Track:
     seen: bool = True  # updated by a detection in the current frame
     det_index: int = -1  # index of that detection in the frame's list, else -1
     confirmed: bool = False
+    frames: int = 1  # frames the track has lived through (its first included)
+    track_score: float = 0.0  # running mean of its detections' scores (TRACK_SCORE_WEIGHT)
     # Kalman state (KalmanTracker only)
     x: np.ndarray | None = None
     P: np.ndarray | None = None
@@ -69,11 +95,23 @@ def _centres(boxes: np.ndarray) -> np.ndarray:
 
 
 class _Base:
-    def __init__(self, *, max_uavs: int = 5, gate_px: float = 60.0, lost_timeout_s: float = 1.0, min_hits: int = 1):
+    def __init__(
+        self,
+        *,
+        max_uavs: int = 5,
+        gate_px: float = 60.0,
+        lost_timeout_s: float = 1.0,
+        min_hits: int = 1,
+        confirm_window: int = 0,
+        track_confidence: float = 0.0,
+    ):
         self.max_uavs = int(max_uavs)
         self.gate_px = float(gate_px)
         self.lost_timeout_s = float(lost_timeout_s)
         self.min_hits = max(1, int(min_hits))
+        #: frames within which a new track needs ``min_hits`` detections (at least min_hits)
+        self.confirm_window = max(self.min_hits, int(confirm_window))
+        self.track_confidence = float(track_confidence)
         self.reset()
 
     def reset(self) -> None:
@@ -83,17 +121,37 @@ class _Base:
         self.merged = 0  # extra boxes merged into a UAV that already had one (last frame)
 
     def _confirm(self, tr: Track) -> None:
-        if not tr.confirmed and tr.hits >= self.min_hits:
+        if (
+            not tr.confirmed
+            and tr.hits >= self.min_hits
+            and tr.frames <= self.confirm_window
+            and tr.track_score >= self.track_confidence - 1e-12
+        ):
             tr.confirmed = True
             tr.track_id = self._next_id
             self._next_id += 1
+
+    def _hopeless(self, tr: Track) -> bool:
+        """A tentative track that can no longer be confirmed in its window (M of N, module docstring)."""
+        if tr.confirmed:
+            return False
+        left = self.confirm_window - tr.frames
+        return left <= 0 or tr.hits + left < self.min_hits
 
     def _expire(self, t: float) -> None:
         self.tracks = [tr for tr in self.tracks if t - tr.last_t <= self.lost_timeout_s + 1e-9]
 
     def confirmed(self) -> list[Track]:
-        """The UAVs to report: confirmed tracks (seen this frame or held until the timeout)."""
-        return sorted((tr for tr in self.tracks if tr.confirmed), key=lambda tr: tr.track_id)
+        """The UAVs to report: confirmed tracks (seen this frame or held until the timeout) whose
+        track score reaches ``track_confidence``."""
+        lim = self.track_confidence - 1e-12
+        return sorted((tr for tr in self.tracks if tr.confirmed and tr.track_score >= lim), key=lambda tr: tr.track_id)
+
+    @staticmethod
+    def _scored(tr: Track, score: float) -> None:
+        """A detection of score ``score`` joined the track: one more hit, the track score updated."""
+        tr.hits += 1
+        tr.track_score += TRACK_SCORE_WEIGHT * (float(score) - tr.track_score)
 
 
 class SeedFilter(_Base):
@@ -108,6 +166,7 @@ class SeedFilter(_Base):
         for tr in self.tracks:
             tr.seen = False
             tr.det_index = -1
+            tr.frames += 1
         self.ignored = self.merged = 0
         order = np.lexsort((np.arange(len(scores)), -scores))  # best box first
         cen = _centres(boxes)
@@ -127,7 +186,7 @@ class SeedFilter(_Base):
                         True,
                         int(i),
                     )
-                    tr.hits += 1
+                    self._scored(tr, scores[i])
                     self._confirm(tr)
                     continue
             # near no known UAV: a new one, or ignored at the maximum. A box close to a UAV created
@@ -141,9 +200,10 @@ class SeedFilter(_Base):
             if len(self.tracks) >= self.max_uavs:
                 self.ignored += 1
                 continue
-            tr = Track(0, boxes[i].copy(), float(scores[i]), t, t, det_index=int(i))
+            tr = Track(0, boxes[i].copy(), float(scores[i]), t, t, det_index=int(i), track_score=float(scores[i]))
             self.tracks.append(tr)
             self._confirm(tr)
+        self.tracks = [tr for tr in self.tracks if not self._hopeless(tr)]
         return self.confirmed()
 
 
@@ -218,7 +278,7 @@ class KalmanTracker(_Base):
         s = self._size(z)
         x = np.r_[z, np.zeros(4)]
         P = np.diag(np.r_[np.full(4, (2 * _W_POS * s) ** 2), np.full(4, (10 * _W_VEL * s * 30.0) ** 2)])
-        return Track(0, box.copy(), float(score), t, t, x=x, P=P, det_index=i)
+        return Track(0, box.copy(), float(score), t, t, x=x, P=P, det_index=i, track_score=float(score))
 
     def _cost(self, tracks: list[Track], boxes: np.ndarray) -> np.ndarray:
         if not tracks or not len(boxes):
@@ -259,6 +319,7 @@ class KalmanTracker(_Base):
         for tr in self.tracks:
             tr.seen = False
             tr.det_index = -1
+            tr.frames += 1
             self._predict(tr, dt)
         hi = np.flatnonzero(scores >= self.high)
         lo = np.flatnonzero((scores >= self.low) & (scores < self.high))
@@ -268,12 +329,13 @@ class KalmanTracker(_Base):
             self._hit(self.tracks[a], boxes[hi[b]], scores[hi[b]], t, int(hi[b]))
         # stage 2: the remaining tracks against the low boxes
         rest = [self.tracks[i] for i in un_t]
-        m2, un_t2, _ = self._assign(rest, boxes[lo])
+        m2, _, _ = self._assign(rest, boxes[lo])
         for a, b in m2:
             self._hit(rest[a], boxes[lo[b]], scores[lo[b]], t, int(lo[b]))
-        # tentative tracks that missed are dropped (ByteTrack); confirmed ones coast
-        missed = {id(rest[i]) for i in un_t2}
-        self.tracks = [tr for tr in self.tracks if not (id(tr) in missed and not tr.confirmed)]
+        # tentative tracks that can no longer be confirmed in their window are dropped (M of N; with
+        # confirm_window = min_hits at their first miss, as in ByteTrack); the others and confirmed
+        # ones coast on their prediction
+        self.tracks = [tr for tr in self.tracks if not self._hopeless(tr)]
         # unmatched high boxes start tracks (best first), up to max_uavs; a box overlapping a known
         # UAV (its box of this frame or its prediction) is a duplicate detection of it (the thesis'
         # Fig. 5.7), not a new UAV
@@ -312,7 +374,7 @@ class KalmanTracker(_Base):
     def _hit(self, tr: Track, box: np.ndarray, score: float, t: float, i: int) -> None:
         self._update(tr, box)
         tr.score, tr.last_t, tr.seen, tr.det_index = float(score), t, True, i
-        tr.hits += 1
+        self._scored(tr, score)
         self._confirm(tr)
 
 

@@ -128,6 +128,41 @@ def test_training_augmentation_keeps_labels_on_their_pixels():
     assert np.all(np.percentile(np.abs(e), 90, axis=0) < 0.3), np.percentile(np.abs(e), 90, axis=0)
 
 
+def test_hard_negatives_follow_their_pixels_and_draw_the_crop():
+    """A bird's box (not a target) goes through the same transform as a drone's, is kept at any size,
+    and a crop of its frame is centred near it as often as a drone crop is near the drone."""
+    from uavtune.train.augment import augment, crop
+
+    ys, xs = np.mgrid[0:256, 0:320] + 0.5
+    errs, inside = [], 0
+    for k in range(200):
+        r = np.random.default_rng(2000 + k)
+        img = np.full((256, 320, 3), 114, np.uint8)
+        x1, y1, w, h = int(r.integers(110, 190)), int(r.integers(90, 150)), int(r.integers(2, 6)), 2
+        img[y1 : y1 + h, x1 : x1 + w] = 255
+        bird = np.array([[x1, y1, x1 + w, y1 + h]], np.float32)
+        none = np.zeros((0, 4), np.float32)
+        out, b, o = augment(img, none, np.random.default_rng(k), others=bird)
+        assert len(b) == 0
+        if len(o) != 1 or o[0, 2] - o[0, 0] < 1:
+            continue
+        g = out.astype(np.float32).mean(2)
+        bg, top = np.median(g), np.sort(g.ravel())[-2]
+        m = np.clip((g - bg) / max(top - bg, 1e-6), 0, 1)
+        m[m < 0.2] = 0
+        errs.append(
+            ((m * xs).sum() / m.sum() - (o[0, 0] + o[0, 2]) / 2, (m * ys).sum() / m.sum() - (o[0, 1] + o[0, 3]) / 2)
+        )
+        c, tb = crop(out, b, np.random.default_rng(k), 192, 160, 1.0, others=o)
+        assert c.shape == (160, 192, 3) and len(tb) == 0
+        # the crop holds the bird: its bright pixels are in the crop
+        inside += int(c.astype(np.float32).mean(2).max() > bg + 0.5 * (top - bg))
+    e = np.asarray(errs)
+    assert len(e) >= 150
+    assert np.all(np.abs(np.median(e, 0)) < 0.15), np.median(e, 0)
+    assert inside >= 0.95 * len(e), (inside, len(e))
+
+
 def test_training_code_exports_the_same_layout(tmp_path):
     pytest.importorskip("torch", reason="torch is only in the 'train' extra")
     pytest.importorskip("onnx", reason="the export writes metadata with the onnx package")

@@ -161,3 +161,73 @@ def test_kalman_keeps_ids_of_crossing_targets():
 def test_make_tracker_rejects_unknown():
     with pytest.raises(ValueError):
         make_tracker("sort")
+
+
+# -- the temporal rule: M of N confirmation and the track score ---------------------------------------
+@pytest.mark.parametrize("kind", ["kalman", "seed"])
+def test_a_flickering_blob_is_never_confirmed(kind):
+    # found every other frame (the typical speck of cloud or a bird's wing catching the light)
+    tr = make_tracker(kind, max_uavs=5, gate_px=40, lost_timeout_s=1.0, min_hits=3, confirm_window=4)
+    reported = set()
+    for k in range(60):
+        boxes = [box(100 + 0.5 * k, 80)] if k % 2 == 0 else []
+        reported |= set(step(tr, k / 30, boxes))
+    assert reported == set()
+
+
+@pytest.mark.parametrize("kind", ["kalman", "seed"])
+def test_a_steady_target_is_confirmed_on_its_min_hits_th_frame(kind):
+    tr = make_tracker(kind, max_uavs=5, gate_px=40, lost_timeout_s=1.0, min_hits=3, confirm_window=4)
+    first = None
+    for k in range(10):
+        if step(tr, k / 30, [box(100 + 2 * k, 80)]) and first is None:
+            first = k
+    assert first == 2  # frames 0, 1, 2: three detections
+
+
+def test_m_of_n_lets_a_target_miss_a_frame_before_it_is_confirmed():
+    # 3 detections within 4 frames with a miss between: confirmed with the window, dropped without
+    seq = [[box(100, 80)], [], [box(102, 80)], [box(104, 80)], [box(106, 80)]]
+    with_window = KalmanTracker(max_uavs=5, gate_px=40, min_hits=3, confirm_window=4)
+    strict = KalmanTracker(max_uavs=5, gate_px=40, min_hits=3)
+    got = [(bool(step(with_window, k / 30, b)), bool(step(strict, k / 30, b))) for k, b in enumerate(seq)]
+    assert [g[0] for g in got] == [False, False, False, True, True]  # 3rd hit on frame 3
+    # without a window the track dies at its miss; the one started on frame 2 has its 3rd hit on frame 4
+    assert [g[1] for g in got] == [False, False, False, False, True]
+
+
+@pytest.mark.parametrize("kind", ["kalman", "seed"])
+def test_track_confidence_keeps_weak_tracks_out_and_sure_ones_in(kind):
+    tr = make_tracker(kind, max_uavs=5, gate_px=40, min_hits=3, confirm_window=5, track_confidence=0.55)
+    weak, sure = box(100, 80), box(300, 200)
+    out = {}
+    for k in range(20):
+        # the weak one scores just above the detection threshold, the sure one well above
+        out = step(tr, k / 30, [weak, sure], [0.45, 0.8])
+    assert len(out) == 1
+    (only,) = out.values()
+    assert abs(only.centre[0] - 300) < 3 and abs(only.centre[1] - 200) < 3
+
+
+def test_without_the_temporal_rule_the_tracker_behaves_as_before():
+    # confirm_window 0 (= min_hits) and track_confidence 0: a tentative track dies at its first miss
+    tr = KalmanTracker(max_uavs=5, gate_px=40, min_hits=2)
+    assert not step(tr, 0.0, [box(100, 80)])
+    assert not step(tr, 1 / 30, [])
+    assert not step(tr, 2 / 30, [box(100, 80)])  # a new tentative track, not the old one's 2nd hit
+    assert step(tr, 3 / 30, [box(100, 80)])
+
+
+def test_a_track_living_on_weak_boxes_is_hidden_and_comes_back_with_its_id():
+    # Kalman's low stage keeps a confirmed track alive on boxes below confidence; the track score
+    # hides it while they last and shows it again, same id, once the detector is sure again
+    tr = KalmanTracker(max_uavs=5, gate_px=40, min_hits=2, track_confidence=0.5, high=0.4, low=0.1)
+    shown = []
+    for k in range(40):
+        s = 0.8 if k < 10 or k >= 25 else 0.2
+        shown.append(step(tr, k / 30, [box(100 + k, 80)], [s]))
+    assert all(len(x) == 1 for x in shown[1:10])
+    first_id = next(iter(shown[5]))
+    hidden = [k for k in range(10, 25) if not shown[k]]
+    assert hidden and hidden[0] <= 13 and hidden[-1] == 24  # hidden within a few weak boxes, until they end
+    assert set(shown[-1]) == {first_id}  # back, the same UAV

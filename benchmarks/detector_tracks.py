@@ -1,0 +1,251 @@
+"""Tracked UAVs against the labelled CC0 clips: what a user of the ``neighbours`` pipeline sees.
+
+    python -m uavtune.benchmarks.detector_tracks [--split test|val] [--model F.onnx] [--quick] [--json OUT]
+
+Each clip of the split (uavtune.train.splits: by blocks of consecutive clips, every class in every
+split) runs through the ``neighbours`` pipeline frame by frame at 30 fps, detector and tracker, at
+the app's settings for the model (uavtune.session), and the **reported** UAVs (confirmed tracks
+seen in the frame: the rows of the CSV, the boxes the overlay draws) are scored:
+
+* **drone clips**: recall (labelled drones with a reported UAV on them) and precision (reported
+  UAVs on a labelled drone). A frame whose label is empty has no drone in view: every UAV
+  reported there is a false one. Two matching rules side by side: IoU >= 0.3, and the reported
+  box's centre inside the label enlarged by 25 % on each side (at least 4 px). The labels of the
+  data set are drawn loosely around small drones (1.5-5x the drone's extent for drones of a few
+  pixels), so a correct tight box often has an IoU under 0.3 with them; **the targets use the
+  centre rule**.
+* **bird, aeroplane and helicopter clips**: false tracked UAVs per frame (every reported UAV is
+  one), per class.
+
+The detector runs once per frame at a low threshold and its boxes are kept, so the sweep (the
+pipeline again at other ``confidence`` values, and the temporal rule's ``min_hits`` /
+``confirm_window`` / ``track_confidence``) replays the very same detections through the
+pipeline's own thresholds and tracker. YOLOX-nano's class "aeroplane" (COCO 4) runs beside it in
+the same run when its file is in the public data folder (``models/yolox_nano``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from uavtune.io.labels import read_drone_labels
+from uavtune.pipelines.base import Context, Frame
+from uavtune.pipelines.neighbours import Neighbours
+from uavtune.pipelines.neighbours.detector import Detections, Detector, iou_matrix
+from uavtune.resources import default_model, public_data_dir
+from uavtune.train import splits
+
+DRONES = public_data_dir() / "drones" / "svanstrom"
+YOLOX = public_data_dir() / "models" / "yolox_nano" / "yolox_nano.onnx"
+#: the lowest threshold the cached detections are kept from (no setting of the sweep goes lower)
+FLOOR = 0.05
+#: the centre rule's enlargement of a label: a quarter of its size on each side, at least this many px
+ENLARGE, ENLARGE_MIN_PX = 0.25, 4.0
+FPS = 30.0
+
+
+@dataclass
+class Clip:
+    name: str
+    cls: str
+    truth: list[np.ndarray]  # per frame: (0 or 1, 4) box, pixel-centre convention
+    dets: list[Detections]  # per frame, scores >= FLOOR
+    shape: tuple[int, int]
+
+
+def centre_inside(boxes: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """(n, m) bool: the centre of box i lies inside truth box j enlarged by ENLARGE (ENLARGE_MIN_PX)."""
+    b = np.asarray(boxes, float).reshape(-1, 4)
+    t = np.asarray(truth, float).reshape(-1, 4)
+    cx, cy = (b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2
+    mx = np.maximum(ENLARGE * (t[:, 2] - t[:, 0]), ENLARGE_MIN_PX)
+    my = np.maximum(ENLARGE * (t[:, 3] - t[:, 1]), ENLARGE_MIN_PX)
+    return (
+        (cx[:, None] >= t[None, :, 0] - mx)
+        & (cx[:, None] <= t[None, :, 2] + mx)
+        & (cy[:, None] >= t[None, :, 1] - my)
+        & (cy[:, None] <= t[None, :, 3] + my)
+    )
+
+
+def match(boxes: np.ndarray, truth: np.ndarray, rule: str) -> tuple[int, int, int]:
+    """(tp, fp, fn) of one frame: each truth box takes at most one reported box (greedy, best first)."""
+    n, m = len(boxes), len(truth)
+    if not n or not m:
+        return 0, n, m
+    if rule == "iou":
+        q = iou_matrix(np.asarray(boxes, float), np.asarray(truth, float))
+        ok = q >= 0.3
+    else:
+        q = -np.hypot(*(_centres(boxes)[:, None, :] - _centres(truth)[None, :, :]).transpose(2, 0, 1))
+        ok = centre_inside(boxes, truth)
+    tp = 0
+    used_b, used_t = set(), set()
+    for flat in np.argsort(-np.where(ok, q, -np.inf), axis=None, kind="stable"):
+        i, j = divmod(int(flat), m)
+        if not ok[i, j] or i in used_b or j in used_t:
+            continue
+        used_b.add(i)
+        used_t.add(j)
+        tp += 1
+    return tp, n - tp, m - tp
+
+
+def _centres(b) -> np.ndarray:
+    b = np.asarray(b, float).reshape(-1, 4)
+    return np.column_stack(((b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2))
+
+
+def load_clip(name: str, det: Detector, classes: list[int] | None, max_frames: int = 0) -> Clip:
+    lab = read_drone_labels(DRONES / "labels" / f"{name}.csv")
+    cls = splits.video_class(name)
+    cap = cv2.VideoCapture(str(DRONES / "videos" / f"{name}.mp4"))
+    truth, dets, shape = [], [], (0, 0)
+    i = 0
+    while not max_frames or i < max_frames:
+        ok, img = cap.read()
+        if not ok:
+            break
+        shape = img.shape[:2]
+        b = lab.get(i + 1) if cls == "drone" else None  # label i + 1 = decoded frame i
+        # labels are in pixel edges, reported boxes in pixel centres
+        truth.append(np.asarray([b], float).reshape(-1, 4) - 0.5 if b is not None else np.zeros((0, 4)))
+        dets.append(det.detect(img, confidence=FLOOR, classes=classes, nms_iou=0.45))
+        i += 1
+    cap.release()
+    return Clip(name, cls, truth, dets, shape)
+
+
+def replay(clip: Clip, params: dict) -> list[np.ndarray]:
+    """The reported UAVs' boxes per frame: the pipeline on the clip's cached detections."""
+    queue = iter(clip.dets)
+    p = Neighbours(params, Context(extra={"detector": lambda _img: next(queue)}))
+    h, w = clip.shape
+    blank = np.zeros((h, w, 3), np.uint8)
+    out = []
+    for i in range(len(clip.dets)):
+        res = p.step(Frame(i, i / FPS, blank))
+        out.append(np.asarray([t.box for t in res.tracks if t.seen], float).reshape(-1, 4))
+    return out
+
+
+def score(clips: list[Clip], params: dict) -> dict:
+    """Recall / precision on drone clips (both rules), false tracked UAVs per frame per other class."""
+    acc = {"iou": [0, 0, 0], "centre": [0, 0, 0]}
+    false = {c: [0, 0] for c in splits.CLASSES if c != "drone"}  # reported UAVs, frames
+    per_clip = {}
+    for c in clips:
+        rep = replay(c, params)
+        if c.cls == "drone":
+            k = {"iou": [0, 0, 0], "centre": [0, 0, 0]}
+            for boxes, t in zip(rep, c.truth):
+                for rule in k:
+                    r = match(boxes, t, rule)
+                    for j in range(3):
+                        k[rule][j] += r[j]
+                        acc[rule][j] += r[j]
+            per_clip[c.name] = k["centre"]
+        else:
+            n = sum(len(b) for b in rep)
+            false[c.cls][0] += n
+            false[c.cls][1] += len(rep)
+            per_clip[c.name] = [n, len(rep)]
+    out = {}
+    for rule, (tp, fp, fn) in acc.items():
+        out[rule] = {"recall": tp / max(tp + fn, 1), "precision": tp / max(tp + fp, 1), "tp": tp, "fp": fp, "fn": fn}
+    out["false_per_frame"] = {c: (n / f if f else None) for c, (n, f) in false.items()}
+    out["per_clip"] = per_clip
+    return out
+
+
+def app_params(model: Path) -> dict:
+    """The settings the app runs this model with (uavtune.session), for the replay (an injected
+    detector: the model itself is not loaded again)."""
+    from uavtune import pipelines
+    from uavtune.session import app_defaults
+
+    same = Path(model).resolve() == default_model().resolve()
+    p = app_defaults("neighbours") if same else pipelines.get_pipeline("neighbours").param_set().defaults()
+    p.pop("model", None)
+    return p
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m uavtune.benchmarks.detector_tracks", description=__doc__.split("\n\n")[0]
+    )
+    ap.add_argument("--split", default="test", choices=splits.SPLITS)
+    ap.add_argument("--model", default=str(default_model()))
+    ap.add_argument("--quick", action="store_true", help="the first 90 frames of every third clip")
+    ap.add_argument("--grid", action="store_true", help="also sweep the temporal rule (min_hits, window, score)")
+    ap.add_argument("--no-yolox", action="store_true", help="leave YOLOX-nano out")
+    ap.add_argument("--json")
+    a = ap.parse_args(argv)
+    names = splits.videos(a.split)
+    if not names:
+        print(f"no labelled clips in {DRONES}: set UAVTUNE_DATA", file=sys.stderr)
+        return 2
+    if a.quick:
+        names = names[::3]
+    models: dict[str, tuple[Detector, list[int] | None, dict]] = {
+        "uav_detector": (Detector(a.model, threads=2), None, app_params(Path(a.model)))
+    }
+    if YOLOX.is_file() and not a.no_yolox:
+        models["yolox_nano aeroplane"] = (Detector(YOLOX, threads=2), [4], {"classes": "4"})
+    out: dict = {"split": a.split, "clips": names}
+    t0 = time.time()
+    for m, (det, classes, params) in models.items():
+        clips = [load_clip(n, det, classes, 90 if a.quick else 0) for n in names]
+        nfr = sum(len(c.dets) for c in clips)
+        print(f"\n{m}: {len(clips)} clips of the {a.split} split, {nfr} frames ({time.time() - t0:.0f} s)")
+        res = {"app": score(clips, params), "settings": params, "sweep": []}
+        _print(f"{m} at the app's settings {_short(params)}", res["app"])
+        base = float(params.get("confidence", 0.3))
+        for conf in sorted({0.3, 0.35, 0.4, 0.45, 0.5, 0.6, base}):
+            q = dict(params, confidence=conf)
+            r = score(clips, q)
+            res["sweep"].append({"confidence": conf, **{k: v for k, v in r.items() if k != "per_clip"}})
+            _print(f"  confidence {conf:.2f}", r, brief=True)
+        if a.grid and m == "uav_detector":
+            res["grid"] = []
+            for mh, win in ((2, 0), (3, 0), (3, 5), (5, 8), (8, 12)):
+                for tc in (0.0, 0.45, 0.5, 0.55, 0.6):
+                    q = dict(params, min_hits=mh, confirm_window=win, track_confidence=tc)
+                    r = score(clips, q)
+                    res["grid"].append({"min_hits": mh, "confirm_window": win, "track_confidence": tc, **r})
+                    _print(f"  min_hits {mh} window {win or mh} track_confidence {tc:.2f}", r, brief=True)
+        out[m] = res
+        t0 = time.time()
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=2, default=float))
+    return 0
+
+
+def _short(p: dict) -> str:
+    keys = ("confidence", "min_hits", "confirm_window", "track_confidence", "classes")
+    return "(" + ", ".join(f"{k} {p[k]}" for k in keys if k in p and p[k] not in ("", None)) + ")"
+
+
+def _print(title: str, r: dict, brief: bool = False) -> None:
+    c, i = r["centre"], r["iou"]
+    fpf = r["false_per_frame"]
+    fs = ", ".join(f"{k} {v:.3f}" for k, v in fpf.items() if v is not None)
+    print(
+        f"{title}: drones R {c['recall']:.3f} P {c['precision']:.3f} (centre rule; IoU 0.3: R {i['recall']:.3f} "
+        f"P {i['precision']:.3f}); false UAVs per frame: {fs}"
+    )
+    if not brief:
+        worst = sorted(((v[1], k) for k, v in r["per_clip"].items() if k.startswith("V_DRONE")), reverse=True)[:3]
+        print("   most false UAVs on drone clips: " + ", ".join(f"{k} ({n})" for n, k in worst))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
