@@ -128,7 +128,8 @@ def _parser() -> argparse.ArgumentParser:
 
     be = sub.add_parser("bench", help="benchmarks that print figures")
     be.add_argument(
-        "what", choices=["groundspeed", "runway", "neighbours", "record", "gui", "telemetry", "batch", "tune"]
+        "what",
+        choices=["groundspeed", "runway", "neighbours", "detector", "record", "gui", "telemetry", "batch", "tune"],
     )
     be.add_argument("--quick", action="store_true", help="fewer, shorter flights")
 
@@ -426,6 +427,7 @@ def _check_host(host: str) -> None:
 BENCH_MODULES = {
     "runway": "runway_bench",
     "neighbours": "neighbours_bench",
+    "detector": "detector_eval",
     "record": "record_bench",
     "gui": "gui_latency",
     "telemetry": "telemetry_bench",

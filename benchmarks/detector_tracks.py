@@ -10,7 +10,8 @@ seen in the frame: the rows of the CSV, the boxes the overlay draws) are scored:
 * **drone clips**: recall (labelled drones with a reported UAV on them) and precision (reported
   UAVs on a labelled drone). A frame whose label is empty has no drone in view: every UAV
   reported there is a false one. Two matching rules side by side: IoU >= 0.3, and the reported
-  box's centre inside the label enlarged by 25 % on each side (at least 4 px). The labels of the
+  box's centre inside the label grown by a fifth of its size on each side, at least 2 px
+  (uavtune.pipelines.neighbours.matching, the rule the tuner scores with too). The labels of the
   data set are drawn loosely around small drones (1.5-5x the drone's extent for drones of a few
   pixels), so a correct tight box often has an IoU under 0.3 with them; **the targets use the
   centre rule**.
@@ -40,6 +41,7 @@ from uavtune.io.labels import read_drone_labels
 from uavtune.pipelines.base import Context, Frame
 from uavtune.pipelines.neighbours import Neighbours
 from uavtune.pipelines.neighbours.detector import Detections, Detector, iou_matrix
+from uavtune.pipelines.neighbours.matching import match_counts
 from uavtune.resources import default_model, public_data_dir
 from uavtune.train import splits
 
@@ -47,8 +49,6 @@ DRONES = public_data_dir() / "drones" / "svanstrom"
 YOLOX = public_data_dir() / "models" / "yolox_nano" / "yolox_nano.onnx"
 #: the lowest threshold the cached detections are kept from (no setting of the sweep goes lower)
 FLOOR = 0.05
-#: the centre rule's enlargement of a label: a quarter of its size on each side, at least this many px
-ENLARGE, ENLARGE_MIN_PX = 0.25, 4.0
 FPS = 30.0
 
 
@@ -61,47 +61,29 @@ class Clip:
     shape: tuple[int, int]
 
 
-def centre_inside(boxes: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """(n, m) bool: the centre of box i lies inside truth box j enlarged by ENLARGE (ENLARGE_MIN_PX)."""
-    b = np.asarray(boxes, float).reshape(-1, 4)
-    t = np.asarray(truth, float).reshape(-1, 4)
-    cx, cy = (b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2
-    mx = np.maximum(ENLARGE * (t[:, 2] - t[:, 0]), ENLARGE_MIN_PX)
-    my = np.maximum(ENLARGE * (t[:, 3] - t[:, 1]), ENLARGE_MIN_PX)
-    return (
-        (cx[:, None] >= t[None, :, 0] - mx)
-        & (cx[:, None] <= t[None, :, 2] + mx)
-        & (cy[:, None] >= t[None, :, 1] - my)
-        & (cy[:, None] <= t[None, :, 3] + my)
-    )
-
-
 def match(boxes: np.ndarray, truth: np.ndarray, rule: str) -> tuple[int, int, int]:
-    """(tp, fp, fn) of one frame: each truth box takes at most one reported box (greedy, best first)."""
+    """(tp, fp, fn) of one frame, each truth box taking at most one box: ``rule`` "centre" is the
+    pipeline's matching rule (uavtune.pipelines.neighbours.matching: the centre inside the label
+    grown by a fifth of its size, at least 2 px, on each side), "iou" pairs at IoU >= 0.3, best first."""
     n, m = len(boxes), len(truth)
     if not n or not m:
         return 0, n, m
-    if rule == "iou":
-        q = iou_matrix(np.asarray(boxes, float), np.asarray(truth, float))
-        ok = q >= 0.3
-    else:
-        q = -np.hypot(*(_centres(boxes)[:, None, :] - _centres(truth)[None, :, :]).transpose(2, 0, 1))
-        ok = centre_inside(boxes, truth)
+    if rule == "centre":
+        tp, fn, fp = match_counts(boxes, truth)
+        return tp, fp, fn
+    q = iou_matrix(np.asarray(boxes, float), np.asarray(truth, float))
     tp = 0
     used_b, used_t = set(), set()
-    for flat in np.argsort(-np.where(ok, q, -np.inf), axis=None, kind="stable"):
+    for flat in np.argsort(-q, axis=None, kind="stable"):
         i, j = divmod(int(flat), m)
-        if not ok[i, j] or i in used_b or j in used_t:
+        if q[i, j] < 0.3:
+            break
+        if i in used_b or j in used_t:
             continue
         used_b.add(i)
         used_t.add(j)
         tp += 1
     return tp, n - tp, m - tp
-
-
-def _centres(b) -> np.ndarray:
-    b = np.asarray(b, float).reshape(-1, 4)
-    return np.column_stack(((b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2))
 
 
 def load_clip(name: str, det: Detector, classes: list[int] | None, max_frames: int = 0) -> Clip:
@@ -166,6 +148,39 @@ def score(clips: list[Clip], params: dict) -> dict:
     return out
 
 
+#: the grid of the temporal rule and thresholds searched on the validation split (``--grid``)
+GRID_CONFIDENCE = (0.3, 0.4, 0.5)
+GRID_HITS = ((2, 0), (3, 5), (5, 8))  # (min_hits, confirm_window)
+GRID_TRACK = (0.0, 0.4, 0.5, 0.6, 0.7)
+#: the app's settings are the grid point with the fewest false UAVs per frame (its worst class)
+#: among those whose drone recall and precision (centre rule) both reach this
+PICK_FLOOR = 0.92
+
+
+def grid(clips: list[Clip], params: dict) -> list[dict]:
+    rows = []
+    for conf in GRID_CONFIDENCE:
+        for mh, win in GRID_HITS:
+            for tc in GRID_TRACK:
+                q = dict(params, confidence=conf, min_hits=mh, confirm_window=win, track_confidence=tc)
+                r = score(clips, q)
+                rows.append({"confidence": conf, "min_hits": mh, "confirm_window": win, "track_confidence": tc, **r})
+                _print(f"  confidence {conf:.2f} min_hits {mh} window {win or mh} track_confidence {tc:.2f}", r, True)
+    return rows
+
+
+def pick(rows: list[dict]) -> dict | None:
+    ok = [r for r in rows if min(r["centre"]["recall"], r["centre"]["precision"]) >= PICK_FLOOR]
+    if not ok:
+        return None
+
+    def worst(r):
+        return max(v for v in r["false_per_frame"].values() if v is not None)
+
+    best = min(ok, key=lambda r: (round(worst(r), 4), -r["centre"]["recall"]))
+    return {k: best[k] for k in ("confidence", "min_hits", "confirm_window", "track_confidence")}
+
+
 def app_params(model: Path) -> dict:
     """The settings the app runs this model with (uavtune.session), for the replay (an injected
     detector: the model itself is not loaded again)."""
@@ -187,6 +202,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="the first 90 frames of every third clip")
     ap.add_argument("--grid", action="store_true", help="also sweep the temporal rule (min_hits, window, score)")
     ap.add_argument("--no-yolox", action="store_true", help="leave YOLOX-nano out")
+    ap.add_argument("--only-yolox", action="store_true", help="YOLOX-nano alone (the reference, for another run)")
     ap.add_argument("--json")
     a = ap.parse_args(argv)
     names = splits.videos(a.split)
@@ -200,6 +216,8 @@ def main(argv=None) -> int:
     }
     if YOLOX.is_file() and not a.no_yolox:
         models["yolox_nano aeroplane"] = (Detector(YOLOX, threads=2), [4], {"classes": "4"})
+    if a.only_yolox:
+        models.pop("uav_detector")
     out: dict = {"split": a.split, "clips": names}
     t0 = time.time()
     for m, (det, classes, params) in models.items():
@@ -215,13 +233,13 @@ def main(argv=None) -> int:
             res["sweep"].append({"confidence": conf, **{k: v for k, v in r.items() if k != "per_clip"}})
             _print(f"  confidence {conf:.2f}", r, brief=True)
         if a.grid and m == "uav_detector":
-            res["grid"] = []
-            for mh, win in ((2, 0), (3, 0), (3, 5), (5, 8), (8, 12)):
-                for tc in (0.0, 0.45, 0.5, 0.55, 0.6):
-                    q = dict(params, min_hits=mh, confirm_window=win, track_confidence=tc)
-                    r = score(clips, q)
-                    res["grid"].append({"min_hits": mh, "confirm_window": win, "track_confidence": tc, **r})
-                    _print(f"  min_hits {mh} window {win or mh} track_confidence {tc:.2f}", r, brief=True)
+            res["grid"] = grid(clips, params)
+            best = pick(res["grid"])
+            print(
+                "  the pick (fewest false UAVs per frame, worst class, with drone recall and precision >= "
+                f"{PICK_FLOOR} by the centre rule): " + (_short(best) if best else "none reaches the floor")
+            )
+            res["pick"] = best
         out[m] = res
         t0 = time.time()
     if a.json:

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from tests.helpers import DATA, ROOT  # noqa: E402
+from uavtune.pipelines.base import Frame
 from uavtune.pipelines.neighbours import Neighbours  # noqa: E402
 from uavtune.pipelines.neighbours.detector import Detector, iou_matrix  # noqa: E402
 from uavtune.session import DEFAULT_FILES, Inputs, build_session  # noqa: E402
@@ -218,3 +219,53 @@ def test_the_default_model_runs_at_its_own_confidence(tmp_path):
     import uavtune.pipelines as pipelines
 
     assert app_defaults("groundspeed.corners") == pipelines.get_pipeline("groundspeed.corners").param_set().defaults()
+
+
+def _reported(clip: str, public_data, frames: int = 60):
+    """The UAVs the app reports (pipeline at its settings for the shipped model) on the first frames
+    of a CC0 clip, with the clip's labels."""
+    import cv2
+
+    from uavtune.io.labels import read_drone_labels
+    from uavtune.pipelines.neighbours.matching import centre_hits
+    from uavtune.session import app_defaults
+
+    video = public_data(f"drones/svanstrom/videos/{clip}.mp4")
+    labels = read_drone_labels(public_data(f"drones/svanstrom/labels/{clip}.csv"))
+    p = Neighbours(dict(app_defaults("neighbours"), model=str(MODEL), threads=2))
+    cap = cv2.VideoCapture(str(video))
+    out = []
+    for i in range(frames):
+        ok, img = cap.read()
+        assert ok
+        res = p.step(Frame(i, i / 30.0, img))
+        boxes = np.asarray([t.box for t in res.tracks if t.seen], float).reshape(-1, 4)
+        lab = labels.get(i + 1)
+        on = (
+            centre_hits(boxes, np.asarray([lab], float) - 0.5).any(1) if lab is not None else np.zeros(len(boxes), bool)
+        )
+        out.append((lab is not None, int(on.sum()), int((~on).sum())))
+    cap.release()
+    return out
+
+
+def test_the_shipped_model_reports_the_drone_of_a_test_clip(public_data):
+    # the first drone clip of the test split (uavtune.train.splits), never seen in training
+    from uavtune.train import splits
+
+    clip = "V_DRONE_008"
+    assert splits.split_of(splits.clips())[clip] == "test"
+    rows = _reported(clip, public_data)
+    labelled = [r for r in rows if r[0]]
+    assert len(labelled) >= 50
+    assert sum(r[1] > 0 for r in labelled) >= 0.8 * len(labelled)  # recall of reported UAVs
+    assert sum(r[2] for r in rows) <= 3  # reported UAVs on no drone, over 60 frames
+
+
+def test_the_shipped_model_reports_no_uav_on_a_bird_of_a_test_clip(public_data):
+    from uavtune.train import splits
+
+    clip = "V_BIRD_021"  # the first bird clip of the test split
+    assert splits.split_of(splits.clips())[clip] == "test"
+    rows = _reported(clip, public_data)
+    assert sum(r[2] + r[1] for r in rows) <= 3  # every reported UAV is a false one here
