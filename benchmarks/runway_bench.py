@@ -272,7 +272,7 @@ def whole(quick: bool, seeds=None) -> int:
     seeds = seeds or ((201,) if quick else (201, 202, 203, 204))
     n = 90 if quick else 180
     configs = [(m, {"matcher": m}) for m in WHOLE_MATCHERS] + list(WHOLE_VARIANTS)
-    rows = {m: {"e": [], "d": [], "t": []} for m, _ in configs}
+    rows = {m: {"e": [], "d": [], "t": [], "m": []} for m, _ in configs}
     print(f"Whole approaches (960 x 540, {n} frames each, one reference at the start; default settings)")
     print("  (each approach rendered once; every configuration runs on the same frames)")
     for sd in seeds:
@@ -294,10 +294,14 @@ def whole(quick: bool, seeds=None) -> int:
                 t = time.perf_counter()
                 res = pipe.step(Frame(i, i / spec.fps, img))
                 rows[m]["t"].append((time.perf_counter() - t) * 1e3)
-                rows[m]["e"].append(
-                    runway_error(res.H if res.ok else None, r.truth_h(i), rw.corners, spec.width, spec.height)
-                )
+                e = runway_error(res.H if res.ok else None, r.truth_h(i), rw.corners, spec.width, spec.height)
+                rows[m]["e"].append(e)
                 rows[m]["d"].append(dist[i])
+                if res.ok and res.keyframe_H is not None:
+                    # the matching's own error: the estimate with its key-frame's H replaced by the truth
+                    Hm = res.H @ np.linalg.inv(res.keyframe_H) @ r.truth_h(res.keyframe)
+                    e = runway_error(Hm, r.truth_h(i), rw.corners, spec.width, spec.height)
+                rows[m]["m"].append(e)
     head = f"{'matcher':21s}{'estimate':>9s}{'median':>8s}{'<1px':>6s}{'<3px':>6s}"
     head += "".join(f"{b[2]:>15s}" for b in DISTANCE_BINS) + f"{'ms med':>8s}"
     print(head)
@@ -311,10 +315,22 @@ def whole(quick: bool, seeds=None) -> int:
             b = (d >= lo) & (d < hi)
             line += f"{np.median(e[b]):>8.2f} ({np.isfinite(e[b]).mean():>4.0%})" if b.any() else f"{'-':>15s}"
         print(line + f"{np.median(rows[m]['t']):>8.1f}")
+        if m in WHOLE_MATCHERS:
+            em = np.array(rows[m]["m"])[keep]
+            line = f"{'  matching alone':30s}{np.median(em):>8.2f}{np.mean(em < 1):>6.0%}{np.mean(em < 3):>6.0%}"
+            for lo, hi, _ in DISTANCE_BINS:
+                b = (d >= lo) & (d < hi)
+                line += f"{np.median(em[b]):>8.2f}{'':7s}" if b.any() else f"{'-':>15s}"
+            print(line)
     print(
         "error: the visible runway outline's vertices (frame px); a frame without an estimate counts as a miss; "
         f"OpenCV threads {cv2.getNumThreads()}"
     )
+    print(
+        "matching alone: the same with the key-frame's own H replaced by the truth (what the frame's matches "
+        "against its key-frame add; the rest is the key-frame chain's)"
+    )
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     print("targets (ncc, orb): median <= 0.5 px, >= 98 % within 3 px, an estimate on >= 99 % of frames")
     return 0
 
@@ -358,6 +374,7 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-oxford", action="store_true")
     ap.add_argument("--skip-approach", action="store_true")
     ap.add_argument("--skip-whole", action="store_true", help="skip the whole approaches")
+    ap.add_argument("--seeds", help="whole approaches: these seeds of whole_approach (comma-separated) instead")
     ap.add_argument(
         "--threads",
         type=int,
@@ -377,7 +394,14 @@ def main(argv=None) -> int:
         sample()
         print()
     if not a.skip_whole:
-        whole(a.quick)
+        seeds = None
+        if a.seeds:
+            try:
+                seeds = tuple(int(x) for x in a.seeds.split(","))
+            except ValueError:
+                print(f"error: --seeds {a.seeds!r}: expected comma-separated integers", file=sys.stderr)
+                return 2
+        whole(a.quick, seeds)
     return 0
 
 

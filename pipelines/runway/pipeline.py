@@ -382,6 +382,7 @@ class RunwayAlignment(Pipeline):
         H0a = H0 @ anchor.Hi  # anchor pixels -> frame pixels
         res.mode = "track" if tracking else ("re-acquire" if reacquire else "acquire")
         res.keyframe = anchor.index
+        res.keyframe_H = None if anchor.is_reference else anchor.H.copy()
         # ORB / SIFT find the view when there is no prediction; when tracking (and refine_ncc)
         # the prediction is what they would give, and the pre-warped NCC pass alone follows it
         features_first = feature and not (tracking and p["refine_ncc"])

@@ -24,6 +24,9 @@ class RunwayResult:
     ok: bool = False
     mode: str = ""  # "acquire", "track", "re-acquire" (after a loss) or "reference"
     keyframe: int = -1  # the frame the matches were made against: -1 = the reference, else a key-frame
+    # that key-frame's own H (reference px -> key-frame px; None for the reference): the estimate is
+    # H = (H keyframe_H^-1) keyframe_H, so its error splits into the matching's and the key-frame's
+    keyframe_H: np.ndarray | None = None
     scale: float | None = None  # the frame's linear scale against the reference at the aim point
     drift_px: float | None = None  # a key-frame built this frame: how far the drift check moved its aim point (px)
     n_reference: int = 0  # ... and the reference's own corners among that check's inliers

@@ -76,6 +76,28 @@ def test_four_times_scale_change_is_tracked_within_a_pixel(sequence, matcher):
     assert max(errs) < 1.0 and errs[-1] < 1.0
 
 
+@pytest.mark.parametrize("matcher", ["ncc", "orb"])
+def test_error_splits_into_the_matching_and_the_key_frame(sequence, matcher):
+    """Each result carries its key-frame's own H: with that H replaced by the exact truth, what is
+    left is the error of the frame's matches against the key-frame, which on the zoom is a
+    fraction of the total (the chain's hand-overs carry the rest)."""
+    ref, frames, truth = sequence
+    pipe = pipelines.get_pipeline("runway")({"matcher": matcher}, Context(extra={"reference": ref}))
+    results = [pipe.step(Frame(i, i / 30, img)) for i, img in enumerate(frames)]
+    assert results[0].keyframe == -1 and results[0].keyframe_H is None
+    on_key = [(i, r) for i, r in enumerate(results) if r.keyframe >= 0]
+    assert len(on_key) >= 10
+    for i, r in on_key:
+        assert r.keyframe < i
+        own = frame_error(r.keyframe_H, truth[r.keyframe])  # the key-frame's own error, in its pixels
+        alone = frame_error(r.H @ np.linalg.inv(r.keyframe_H) @ truth[r.keyframe], truth[i])
+        assert own < 1.0 and alone < 0.15, f"frame {i}: key-frame {r.keyframe} own {own:.3f}, matching {alone:.3f}"
+    # the same key-frame index always carries the same H
+    by_key = {}
+    for _, r in on_key:
+        assert np.allclose(by_key.setdefault(r.keyframe, r.keyframe_H), r.keyframe_H)
+
+
 def test_without_key_frames_the_zoom_is_lost(sequence):
     """The same zoom against the reference alone: the estimate is lost before 4x (so the test
     above measures what the key-frames do)."""
