@@ -49,6 +49,15 @@ frame shows (9 matched at 450 m on an 800 m approach) and a reference pixel is s
 pixels there; pooling the previous key-frame's matches with the current one's (median 0.83 ->
 1.57 px on an approach the defaults were chosen on); more frequent key-frames (``key_inliers``
 150: 0.83 -> 1.22 px there), as every hand-over adds its error.
+
+Where a late frame's error comes from (docs/runway.md has the figures): not from the matching
+against the key-frame (with every key-frame's H exact the same matching holds the runway within
+0.11-0.12 px, median, to the flare) but from the chain: each hand-over passes its key-frame's
+error on, and a later frame magnifies it by its scale against that key-frame (50-100x against
+the reference at the bottom of a frame 100 m out). More corners, corners spread over a grid, a
+second pass for a new key-frame, pooling older anchors and direct image alignment
+(``cv2.findTransformECC``) were measured and none was better on every approach; the result's
+``keyframe_H`` lets the benchmark split the error into the two parts.
 """
 
 from __future__ import annotations
