@@ -39,15 +39,15 @@ DEFAULT_FILES: dict[tuple[str, str], Path] = {
 
 #: Parameters that go with a default file, applied when that file is the one used and the
 #: parameter was not given (sample, preset, --set): the shipped detector's scores are its own. The
-#: declared confidence 0.3 suits COCO exports such as YOLOX-nano. For the shipped model (trained
-#: with --real-box-weight 0.25) the sweep on the held-out drone videos
-#: (benchmarks/detector_eval.py, every 2nd frame, IoU 0.3) gives 0.30 R 0.893 P 0.736, 0.35 R 0.886
-#: P 0.815, 0.40 R 0.848 P 0.862, 0.45 R 0.751 P 0.879, 0.50 R 0.648 P 0.896. 0.4 is chosen: at
-#: 0.35 the precision is at the edge of the 0.8 bound, and the false boxes above 0.35 are mostly
-#: one bush in front of trees (V_DRONE_013) that a tracker turns into a false neighbour for seconds;
-#: 0.4 keeps 85 % of the drones.
+#: declared confidence 0.3 and the temporal rule off suit COCO exports such as YOLOX-nano. For the
+#: shipped model they are chosen on the validation split of the CC0 clips, never on the test split
+#: (``python -m uavtune.benchmarks.detector_tracks --split val --grid``: the grid point with the
+#: fewest false UAVs per frame on the bird / aeroplane / helicopter clips, worst class, among those
+#: whose drone recall and precision both reach 0.92): confidence 0.5, min_hits 5 within 8 frames,
+#: track score 0.4 gave recall 0.922, precision 0.999 and 0.26 / 0.37 / 0.22 false UAVs per frame
+#: there, against 0.984 / 0.930 and 1.20 / 1.12 / 1.12 at the declared defaults.
 DEFAULT_FILE_PARAMS: dict[tuple[str, str], dict[str, Any]] = {
-    ("neighbours", "model"): {"confidence": 0.4},
+    ("neighbours", "model"): {"confidence": 0.5, "min_hits": 5, "confirm_window": 8, "track_confidence": 0.4},
 }
 
 
