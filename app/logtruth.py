@@ -87,15 +87,26 @@ class TruthLog:
         self.sample = {} if self.enabled or family.truth_primary is None else sample_truth(sess, family.truth_primary)
         self.est: list[float] = []
         self.truth: list[float] = []
+        self._last_t: float | None = None
+        self._last: dict[str, float] = {}
+
+    def _rows(self, frame_t: float) -> dict[str, float]:
+        """The log's truth for the frame at video time ``frame_t``, interpolated once per frame:
+        the summary (:meth:`add`) and the CSV cells (:meth:`cells`) of a frame share it."""
+        if self._last_t != frame_t:
+            rows = truth_rows(self.sess.telemetry, np.array([frame_t - self.half]))
+            self._last = {k: float(v[0]) for k, v in rows.items()}
+            self._last_t = frame_t
+        return self._last
 
     def cells(self, frame_t: float) -> list[str]:
         from uavtune.io.csvnum import num
 
-        rows = truth_rows(self.sess.telemetry, np.array([frame_t - self.half]))
+        rows = self._rows(frame_t)
         out = []
         for k in _KEYS:
             v = rows.get(k)
-            out.append("" if v is None or not np.isfinite(v[0]) else num(float(v[0])))
+            out.append("" if v is None or not np.isfinite(v) else num(v))
         return out
 
     @property
@@ -108,8 +119,7 @@ class TruthLog:
         _, v = self.family.primary(res)
         self.est.append(math.nan if v is None else float(v))
         if self.enabled:
-            rows = truth_rows(self.sess.telemetry, np.array([frame.t - self.half]))
-            self.truth.append(float(rows.get(self.family.truth_primary, [math.nan])[0]))
+            self.truth.append(self._rows(frame.t).get(self.family.truth_primary, math.nan))
         else:
             self.truth.append(self.sample.get(frame.index, math.nan))
 

@@ -103,6 +103,33 @@ def test_offset_in_seconds_and_a_log_too_short(dji_flight, tmp_path, capsys):
     assert "--telemetry-offset soon" in capsys.readouterr().err
 
 
+def test_truth_cells_are_the_log_read_once_per_frame(dji_flight, tmp_path, monkeypatch):
+    import uavtune.logtruth as logtruth
+    from uavtune.io.csvnum import num
+    from uavtune.io.truth import truth_rows
+
+    calls = []
+
+    def counted(tab, t):
+        calls.append(len(t))
+        return truth_rows(tab, t)
+
+    monkeypatch.setattr(logtruth, "truth_rows", counted)
+    out = tmp_path / "o.csv"
+    args = ["run", str(dji_flight / "flight.mp4"), "--pipeline", "groundspeed.corners", "--quiet"]
+    args += ["--camera", str(dji_flight / "camera.json"), "--telemetry-offset", str(SHIFT_S), "--csv", str(out)]
+    assert main(args) == 0
+    rows = _read(out)
+    assert len(rows) == int(8.0 * FPS) and len(calls) == len(rows)  # one interpolation per frame, not two
+    tab = from_srt(dji_flight / "flight.SRT")
+    tab.offset_s = SHIFT_S
+    for r in rows:  # the cells are the log at the middle of the frame's interval, read independently here
+        ref = truth_rows(tab, np.array([int(r["frame"]) / FPS - 0.5 / FPS]))
+        assert r["truth_t_s"] == num(float(ref["t_log_s"][0]))
+        assert r["truth_speed_mps"] == num(float(ref["speed_mps"][0]))
+        assert r["truth_vn_mps"] == num(float(ref["vn_mps"][0])) and r["truth_ve_mps"] == num(float(ref["ve_mps"][0]))
+
+
 def test_log_without_height_names_the_file(dji_flight, tmp_path, capsys):
     srt = tmp_path / "abs.SRT"
     srt.write_text(
