@@ -41,11 +41,14 @@ def process(
     on_result: Callable[[Any, Any], None] | None = None,
     extra_columns: tuple[str, ...] = (),
     extra_cells: Callable[[Any], list[str]] | None = None,
+    prefetch: int = 4,
 ) -> RunStats:
     """Run ``sess``'s pipeline over its whole source (see the module docstring). Closes the
     source and the recorder (``close(ok)``) in every case; ``frames`` is 0 when none decoded.
     ``on_result(frame, result)`` sees every result; ``extra_columns`` and ``extra_cells(frame)`` add
-    cells after the family's own on every CSV row (the flight log's truth)."""
+    cells after the family's own on every CSV row (the flight log's truth). ``prefetch`` frames are
+    decoded ahead on a reader thread (:meth:`uavtune.session.Session.frames`); 0 decodes inline, for
+    a caller whose processes already fill the cores."""
     family = family_for(sess.pipeline_name)
     stats = RunStats()
     tmp = out = None
@@ -58,7 +61,7 @@ def process(
             fd, tmp = temp_beside(csv_path)
             out = os.fdopen(fd, "w", newline="")
             out.write(",".join(tuple(family.csv_columns) + tuple(extra_columns)) + "\n")
-        for frame in sess.frames():
+        for frame in sess.frames(prefetch):
             res = pipe.step(frame)
             stats.frames += 1
             if getattr(res, "ok", False):

@@ -52,13 +52,15 @@ def run_batch(
         shutil.copyfile(job.preset, out / "preset.json")
     done = {f.name: doc for f in flights if (doc := cached(f, job, out)) is not None}
     todo = [f for f in flights if f.name not in done]
-    bar = Progress(len(todo), label="batch", enabled=None if not quiet else False)
+    bar = Progress(len(todo), label="batch", enabled=None if not quiet else False, unit="flights")
+    if bar.enabled and engine == "local":
+        bar.frames_total = _frame_count(todo, job.fps)
     docs = dict(done)
     try:
         if engine == "ray":
             results = run_ray(todo, job, str(out), address)
         elif engine == "local":
-            results = run_local(todo, job, str(out), jobs)
+            results = run_local(todo, job, str(out), jobs, on_frames=bar.frames)
         else:
             raise UserError(f"--engine {engine}: expected local or ray")
         for doc in results:
@@ -83,6 +85,26 @@ def run_batch(
         if d["row"]["status"] != "ok" and not quiet:
             print(f"  {d['row']['flight']}: {d['row']['reason']}", file=sys.stderr)
     return 0 if n_failed == 0 else 2
+
+
+def _frame_count(flights: list, fps: float | None) -> int | None:
+    """The frames of all ``flights`` (the progress bar's total; None when a source cannot say: the bar
+    then counts frames without a total). Opening a video reads its header, not its frames."""
+    from uavtune.io.sources import open_source
+
+    total = 0
+    for f in flights:
+        try:
+            src = open_source(f.source, fps=fps)
+        except UserError:
+            continue  # the flight fails with its reason when it runs
+        try:
+            total += len(src)
+        except TypeError:
+            return None
+        finally:
+            src.close()
+    return total
 
 
 def read_flight(out_dir: str, name: str) -> dict:

@@ -17,6 +17,7 @@ import hashlib
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -102,14 +103,21 @@ def cached(flight: Flight, job: Job, out_dir: Path) -> dict | None:
     return doc
 
 
-def run_flight(flight: Flight, job: Job, out_dir: str) -> dict:
-    """Run one flight (see the module docstring); returns the flight.json document."""
+def run_flight(
+    flight: Flight, job: Job, out_dir: str, *, decode_ahead: bool = True, on_frame: Callable[[], None] | None = None
+) -> dict:
+    """Run one flight (see the module docstring); returns the flight.json document.
+
+    ``decode_ahead``: decode on a reader thread while the pipeline runs, as ``uavtune run`` does (one
+    flight then uses more than a core); a pool of workers that already fills the cores passes False,
+    so that each worker stays on one core. It changes no output. ``on_frame()`` is called after
+    every frame (the batch's progress bar)."""
     import cv2
     import numpy as np
 
     from uavtune.families import family_for
     from uavtune.io.truth import error_summary, read_truth
-    from uavtune.logtruth import TruthLog
+    from uavtune.logtruth import TRUTH_COLUMNS, TruthLog
     from uavtune.process import process, quiet_opencv
     from uavtune.session import load_truth
 
@@ -144,7 +152,16 @@ def run_flight(flight: Flight, job: Job, out_dir: str) -> dict:
             recorder = Recorder(sess, d / RESULT_RRD)
         fam = family_for(sess.pipeline_name)
         log = TruthLog(sess, fam)  # a flight log's own velocity, where the telemetry has one
-        stats = process(sess, csv_path=d / RESULT_CSV, recorder=recorder, on_result=log.add if log.enabled else None)
+        stats = process(
+            sess,
+            csv_path=d / RESULT_CSV,
+            recorder=recorder,
+            on_frame=on_frame,
+            on_result=log.add if log.enabled else None,
+            extra_columns=TRUTH_COLUMNS if log.enabled else (),  # the log's truth cells, as `uavtune run` writes
+            extra_cells=(lambda frame: log.cells(frame.t)) if log.enabled else None,
+            prefetch=4 if decode_ahead else 0,
+        )
         if stats.frames == 0:
             raise UserError(f"{flight.source}: no frame could be decoded")
         truth = read_truth(flight.truth) if flight.truth else load_truth(flight.source)

@@ -77,6 +77,58 @@ def test_two_workers_give_the_same_summary(flights, tmp_path):
         assert (one / name / "result.csv").read_bytes() == (two / name / "result.csv").read_bytes()
 
 
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_frame_progress_counts_every_decoded_frame(flights, tmp_path, jobs):
+    import io
+
+    from uavtune.batch.engines import run_local
+    from uavtune.batch.flights import find_flights
+    from uavtune.batch.work import Job
+    from uavtune.progress import Progress
+
+    found = find_flights([str(flights)])
+    ticks: list[int] = []
+    docs = list(run_local(found, Job("groundspeed.corners", None), str(tmp_path), jobs, on_frames=ticks.append))
+    decoded = sum(d["row"].get("decoded", 0) for d in docs)
+    assert decoded == 16 * len(SPEEDS) and sum(ticks) == decoded  # the damaged flight decodes none
+    stream = io.StringIO()
+    bar = Progress(4, label="batch", enabled=True, stream=stream, unit="flights", frames_total=decoded)
+    for n in ticks:
+        bar.frames(n)
+    bar.update(4)
+    bar.close()
+    assert f"4/4 flights [{'#' * 20}] {decoded}/{decoded} frames" in stream.getvalue().splitlines()[-1]
+
+
+def test_a_flight_log_beside_the_video_gives_the_truth_columns_run_writes(tmp_path):
+    import numpy as np
+
+    from uavtune.io.flightlog import from_srt
+    from uavtune.synth.nadir import FlightSpec, write_flight
+    from uavtune.synth.srtlog import srt_text
+
+    fps, seconds = 15.0, 2.0
+    tl = np.arange(0.0, seconds + 1.0, 1 / 30)
+    north, east = 6.0 * tl, 2.0 * tl
+    txt = srt_text(tl, east, north, 30 + 0 * tl, decimals=7)
+    (tmp_path / "log.SRT").write_text(txt)
+    tab = from_srt(tmp_path / "log.SRT")
+    tv = np.arange(-1 / fps, seconds + 1e-9, 1 / (4 * fps))
+    pn, pe = tab.track.position(np.clip(tv, 0, None))
+    h = np.interp(tv, tab.t, tab.columns["altitude_m"])
+    track = tuple(zip(tv.tolist(), pe.tolist(), (-pn).tolist(), h.tolist(), [10.0] * len(tv), strict=True))
+    d = tmp_path / "flights" / "srt"
+    spec = FlightSpec(width=320, height=180, fps=fps, n_frames=int(seconds * fps), track=track, seed=3)
+    write_flight(spec, d, extra={"flight.SRT": txt})
+    out, ref = tmp_path / "out", tmp_path / "ref.csv"
+    assert main(["batch", str(d.parent), "--pipeline", "groundspeed.corners", "--out", str(out), "--quiet"]) == 0
+    run = ["run", str(d / "flight.mp4"), "--pipeline", "groundspeed.corners", "--camera", str(d / "camera.json")]
+    assert main([*run, "--csv", str(ref), "--quiet"]) == 0
+    text = ref.read_text()
+    assert "truth_speed_mps" in text.splitlines()[0]  # the run found the log beside the video
+    assert (out / "srt" / "result.csv").read_text() == text
+
+
 def test_manifest_rows_and_bad_inputs(flights, tmp_path, capsys):
     man = tmp_path / "flights.csv"
     d = flights / "calm"
