@@ -3,8 +3,10 @@
 On N generated nadir flights (640x360, exact truth) with ``groundspeed.corners``, each
 configuration run as its own ``uavtune batch`` process, in rounds whose order alternates:
 
-1. flights per minute of ``--jobs 1`` and ``--jobs 2`` (local engine), and of ``--engine ray`` on
-   a local cluster when Ray is installed; the figure is the median of the rounds' ratios;
+1. flights per minute of ``--jobs 1`` and ``--jobs 2`` (local engine), of ``--jobs 1`` held to one
+   core (the per-worker baseline: ``--jobs 1`` decodes on a reader thread, so it uses more than one
+   core, while each pool worker decodes inline on its own), and of ``--engine ray`` on a local cluster
+   when Ray is installed; the ratios are the medians of the rounds' ratios, with the load average;
 2. peak RSS of the largest process of each batch against one ``uavtune run`` of the same flight;
 3. resume: a batch killed after about half the flights, run again: how many flights were redone
    against how many were unfinished.
@@ -38,11 +40,13 @@ def _uavtune(*args: str) -> list[str]:
     return [sys.executable, "-m", "uavtune.cli", *args]
 
 
-def _measure(cmd: list[str]) -> tuple[float, float]:
+def _measure(cmd: list[str], cpu: int | None = None) -> tuple[float, float]:
     """Wall seconds of a command and the peak RSS (MB) of its largest process, measured from a fresh
-    child process (RUSAGE_CHILDREN is a running maximum, so earlier commands must not count)."""
+    child process (RUSAGE_CHILDREN is a running maximum, so earlier commands must not count).
+    ``cpu``: the command is held to that one core (Linux)."""
+    pin = f"os.sched_setaffinity(0, {{{cpu}}}); " if cpu is not None else ""
     code = (
-        "import resource, subprocess, sys, time; t = time.perf_counter(); "
+        f"import os, resource, subprocess, sys, time; {pin}t = time.perf_counter(); "
         "p = subprocess.run(sys.argv[1:], capture_output=True, text=True); w = time.perf_counter() - t; "
         "sys.stderr.write(p.stderr if p.returncode not in (0, 2) else ''); "
         "print(w, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, p.returncode)"
@@ -76,6 +80,9 @@ def main(argv: list[str] | None = None) -> int:
         _make_flights(flights, n, a.frames)
         base = ["batch", str(flights), "--pipeline", "groundspeed.corners", "--quiet"]
         configs = {"jobs 1": ["--jobs", "1"], "jobs 2": ["--jobs", "2"]}
+        pinned = hasattr(os, "sched_setaffinity") and len(os.sched_getaffinity(0)) >= 2
+        if pinned:
+            configs["jobs 1, one core"] = ["--jobs", "1"]
         if has_ray:  # a local cluster started once, as a user would have one running
             subprocess.run(
                 [
@@ -90,13 +97,15 @@ def main(argv: list[str] | None = None) -> int:
             )
             configs["ray"] = ["--engine", "ray", "--address", "auto"]
         walls: dict[str, list[float]] = {k: [] for k in configs}
+        loads = [os.getloadavg()]
         rss: dict[str, float] = {}
         for r in range(rounds):
             order = list(configs) if r % 2 == 0 else list(reversed(configs))
             for k in order:
                 out = work / f"out-{k.replace(' ', '')}-{r}"
                 cmd = _uavtune(*base, "--out", str(out), *configs[k])
-                wall, mb = _measure(cmd)
+                cpu = sorted(os.sched_getaffinity(0))[r % 2] if k == "jobs 1, one core" else None
+                wall, mb = _measure(cmd, cpu)
                 walls[k].append(wall)
                 rss[k] = max(rss.get(k, 0.0), mb)
                 shutil.rmtree(out)
@@ -116,12 +125,19 @@ def main(argv: list[str] | None = None) -> int:
                 "--quiet",
             )
         )
-        print(f"uavtune batch benchmark: {n} flights of {a.frames} frames at 640x360, {rounds} rounds, 2 CPUs")
+        print(
+            f"uavtune batch benchmark: {n} flights of {a.frames} frames at 640x360, {rounds} rounds, "
+            f"{os.cpu_count()} CPUs, load average {' '.join(f'{x:.2f}' for x in loads[0])} at the start, "
+            f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} at the end"
+        )
         per_min = {k: [n / w * 60 for w in v] for k, v in walls.items()}
         for k in configs:
-            print(f"  {k:7s}: {statistics.median(per_min[k]):6.1f} flights/min (median of {rounds})")
-        ratios = [b / a_ for a_, b in zip(walls["jobs 1"], walls["jobs 2"])]
-        print(f"  jobs 2 / jobs 1: x{statistics.median([1 / r for r in ratios]):.2f} the flights per minute")
+            print(f"  {k:16s}: {statistics.median(per_min[k]):6.1f} flights/min (median of {rounds})")
+        ratios = [a_ / b for a_, b in zip(walls["jobs 1"], walls["jobs 2"])]
+        print(f"  jobs 2 / jobs 1: x{statistics.median(ratios):.2f} the flights per minute")
+        if pinned:
+            ratios = [a_ / b for a_, b in zip(walls["jobs 1, one core"], walls["jobs 2"])]
+            print(f"  jobs 2 / jobs 1 on one core: x{statistics.median(ratios):.2f} the flights per minute")
         if has_ray:
             rr = [b / a_ for a_, b in zip(walls["jobs 2"], walls["ray"])]
             print(f"  ray / jobs 2 wall time: x{statistics.median(rr):.2f} (a running local cluster, 2 CPUs)")
