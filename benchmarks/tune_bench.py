@@ -5,8 +5,13 @@ fast trials run (``uavtune bench tune`` or ``python -m uavtune.benchmarks.tune_b
    ``sample:nadir``; the start, the declared defaults and the tuned preset scored (median and p95
    of the relative speed error against the truth, every frame) on the sample and on three
    generated flights the study never saw (other speeds, yaw rates, altitudes, seeds);
-2. trials per minute with one and with two worker processes on the same study settings;
-3. the overhead of a trial: its wall time against the pipeline's own time over its frames.
+2. the overhead of a trial: its wall time against the pipeline's own time over its frames;
+3. trials per minute, in rounds whose order alternates: one worker process and two (OpenCV on one
+   thread each, the frames decoded once and mapped by the workers), two with Optuna's journal file
+   instead of SQLite, and one plain process with OpenCV's default threads (``--jobs 1``). The rate
+   is the trials finished between the first trial's start and the last one's end (the workers'
+   start-up is reported apart); the ratios are the medians of the rounds' ratios, with the load
+   average beside them.
 """
 
 from __future__ import annotations
@@ -26,6 +31,77 @@ UNSEEN = [
 ]
 
 
+def _rates(work: Path, rounds: int, trials: int) -> tuple[dict, list[float], tuple]:
+    """Trials per minute of each configuration (see the module docstring, 3.), the per-trial
+    overhead of the two-worker runs, and the load averages at the start and the end."""
+    import os
+
+    from uavtune.pipelines import get_pipeline
+    from uavtune.session import Inputs
+    from uavtune.tune.space import choose
+    from uavtune.tune.study import Spec, open_study, run, run_workers
+
+    ps = get_pipeline("groundspeed.corners").param_set()
+    configs = {
+        "1 worker": ("db", 1),
+        "2 workers": ("db", 2),
+        "2 workers, journal file": ("log", 2),
+        "plain process (OpenCV threads)": ("db", 0),
+    }
+    out = {k: {"rate": [], "startup": []} for k in configs}
+    over: list[float] = []
+    load0 = os.getloadavg()
+    for r in range(rounds):
+        for k in list(configs) if r % 2 == 0 else list(reversed(configs)):
+            kind, jobs = configs[k]
+            name = f"rate-{r}-{k.split(' ')[0]}{jobs}"
+            storage = str(work / f"{name}.log") if kind == "log" else f"sqlite:///{work / f'{name}.db'}"
+            spec = Spec(
+                inputs=Inputs(source="sample:nadir", pipeline="groundspeed.corners"),
+                truth=None,
+                names=tuple(p.name for p in choose(ps)),
+                start=tuple(sorted(ps.defaults().items())),
+                objective="pareto",
+                storage=storage,
+                study_name="rate",
+                max_frames=60,
+            )
+            t0 = time.time()
+            if jobs:
+                run_workers(spec, trials, None, r, jobs)
+            else:
+                run(spec, trials, None, r, 1)
+            done = [t for t in open_study(spec, None).trials if t.state.name == "COMPLETE"]
+            first = min(t.datetime_start.timestamp() for t in done)
+            last = max(t.datetime_complete.timestamp() for t in done)
+            out[k]["rate"].append(len(done) / (last - first) * 60)
+            out[k]["startup"].append(first - t0)
+            if jobs == 2:
+                over += [
+                    (t.duration.total_seconds() - t.user_attrs["pipeline_s"]) / t.duration.total_seconds()
+                    for t in done
+                    if "pipeline_s" in t.user_attrs
+                ]
+    return out, over, (load0, os.getloadavg())
+
+
+def _print_rates(work: Path, quick: bool) -> None:
+    rates, over2, starts = _rates(work, rounds=2 if quick else 3, trials=8 if quick else 16)
+    print(f"  per-trial overhead with two worker processes: median {statistics.median(over2):.1%}")
+    loads = [" ".join(f"{x:.2f}" for x in la) for la in starts]
+    print(
+        f"  trials per minute (trials of 60 frames at 960x540, median of the rounds; load average "
+        f"{loads[0]} at the start, {loads[1]} at the end):"
+    )
+    base = rates["1 worker"]
+    for k, v in rates.items():
+        ratio = statistics.median([x / y for x, y in zip(v["rate"], base["rate"])])
+        print(
+            f"    {k:28s} {statistics.median(v['rate']):6.1f} (x{ratio:.2f} of 1 worker); "
+            f"start-up before the first trial {statistics.median(v['startup']):.1f} s"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     import optuna
 
@@ -36,9 +112,13 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(prog="python -m uavtune.benchmarks.tune_bench", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="12 trials, shorter flights")
+    ap.add_argument("--rates", action="store_true", help="only the trials per minute (3.)")
     a = ap.parse_args(argv)
     trials = 12 if a.quick else 40
     work = Path(tempfile.mkdtemp(prefix="uavtune-tune-bench-"))
+    if a.rates:
+        _print_rates(work, a.quick)
+        return 0
     poor = work / "poor.json"
     poor.write_text(json.dumps({"schema": 1, "pipeline": "groundspeed.corners", "params": POOR}))
     flights = []
@@ -121,34 +201,7 @@ def main(argv: list[str] | None = None) -> int:
         f"over {len(done)} trials"
     )
 
-    rates = {}
-    n = 4 if a.quick else 8
-    for jobs in (1, 2):
-        t0 = time.perf_counter()
-        cli(
-            [
-                "tune",
-                "sample:nadir",
-                "--pipeline",
-                "groundspeed.corners",
-                "--trials",
-                str(n),
-                "--jobs",
-                str(jobs),
-                "--seed",
-                "1",
-                "--study",
-                f"sqlite:///{work / f'rate{jobs}.db'}",
-                "--quiet",
-                "--max-frames",
-                "60",
-            ]
-        )
-        rates[jobs] = n / (time.perf_counter() - t0) * 60
-    print(
-        f"  trials per minute: 1 worker {rates[1]:.1f}, 2 workers {rates[2]:.1f} (x{rates[2] / rates[1]:.2f}; "
-        "each run includes its start-up)"
-    )
+    _print_rates(work, a.quick)
     return 0
 
 

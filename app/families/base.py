@@ -47,6 +47,13 @@ class Family:
     frame_error: Callable[[Any, dict], float | None] | None = None
     error_unit: str = ""
     error_cap: float = math.inf
+    #: ``frame_counts(result, truth_row) -> (hits, misses, false)``: for a family that finds objects,
+    #: one frame matched against the truth; the tuner's objective is then pooled over the frames,
+    #: 100 - F1 (%), instead of the 95th percentile of ``frame_error``
+    frame_counts: Callable[[Any, dict], tuple[int, int, int] | None] | None = None
+    #: ``truth_reader(path) -> {frame: truth_row}``: the family's truth file (None: the generators'
+    #: one-row-per-frame ``truth.csv``, uavtune.io.truth.read_truth)
+    truth_reader: Callable[[Any], dict[int, Any]] | None = None
     #: ``scene_objects(result) -> [(track id, (x, y, z), range m)]``: what the 3D view of a forward
     #: camera places around the observer (body frame: X forward, Y left, Z up, metres)
     scene_objects: Callable[[Any], list[tuple[int, tuple[float, float, float], float]]] | None = None

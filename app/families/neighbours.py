@@ -32,6 +32,8 @@ import numpy as np
 
 from uavtune.families.base import Family
 from uavtune.io.csvnum import num as _num
+from uavtune.io.labels import read_box_truth
+from uavtune.pipelines.neighbours.matching import match_counts
 from uavtune.record.columns import FrameContext, _rr
 from uavtune.record.entities import (
     CLASS_DETECTION,
@@ -334,6 +336,26 @@ def scene_objects(res) -> list[tuple[int, tuple[float, float, float], float]]:
     return [(int(t.track_id), tuple(float(v) for v in t.xyz_m), float(t.range_m)) for t in res.tracks if t.seen]
 
 
+def frame_counts(res, truth: dict) -> tuple[int, int, int] | None:
+    """The tracks seen in this frame against its truth boxes (``truth_row``: ``{"boxes", "ignore"}``,
+    uavtune.io.labels.read_box_truth), by the centre rule of uavtune.pipelines.neighbours.matching:
+    (hits, missed truth boxes, false tracks)."""
+    if truth is None or "boxes" not in truth:
+        return None
+    boxes = np.array([t.box for t in getattr(res, "tracks", []) if t.seen], np.float64).reshape(-1, 4)
+    return match_counts(boxes, truth["boxes"], truth.get("ignore"))
+
+
+def frame_error(res, truth: dict) -> float | None:
+    """The frame's misses and false tracks in % of its truth boxes (100 when a frame without a
+    neighbour shows one): the per-frame figure beside the pooled objective."""
+    c = frame_counts(res, truth)
+    if c is None:
+        return None
+    tp, fn, fp = c
+    return 100.0 * min(1.0, (fn + fp) / max(tp + fn, 1))
+
+
 FAMILY = Family(
     name="neighbours",
     prefix="neighbours",
@@ -348,4 +370,9 @@ FAMILY = Family(
     readouts=readouts,
     primary=primary,
     scene_objects=scene_objects,
+    frame_error=frame_error,
+    frame_counts=frame_counts,
+    truth_reader=read_box_truth,
+    error_unit="%",
+    error_cap=100.0,
 )

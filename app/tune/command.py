@@ -10,6 +10,7 @@ sqlite:///tune.db``) to browse every trial.
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -29,7 +30,7 @@ def _fmt(v: float) -> str:
     return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
 
 
-def _plots(study, out: Path, unit: str) -> list[Path]:
+def _plots(study, out: Path, unit: str, name: str = "error p95") -> list[Path]:
     try:
         import matplotlib
 
@@ -44,18 +45,29 @@ def _plots(study, out: Path, unit: str) -> list[Path]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # optuna marks its matplotlib plots experimental
         if len(study.directions) > 1:
-            ax = ovm.plot_pareto_front(study, target_names=[f"error p95 ({unit})", "ms per frame"])
+            ax = ovm.plot_pareto_front(study, target_names=[f"{name} ({unit})", "ms per frame"])
             ax.set_xscale("log")  # a missed frame counts as the cap: without it the front is squeezed
             path = out.with_suffix(".pareto.png")
             ax.figure.savefig(path, dpi=110, bbox_inches="tight")
             written.append(path)
-            ax = ovm.plot_optimization_history(study, target=lambda t: t.values[0], target_name=f"error p95 ({unit})")
+            ax = ovm.plot_optimization_history(study, target=lambda t: t.values[0], target_name=f"{name} ({unit})")
         else:
             ax = ovm.plot_optimization_history(study)
         path = out.with_suffix(".history.png")
         ax.figure.savefig(path, dpi=110, bbox_inches="tight")
         written.append(path)
     return written
+
+
+def objective_name(fam) -> str:
+    """What the tuner minimises for a family: the 95th percentile of the per-frame error, or 100 - F1
+    for a family that finds objects."""
+    return "100 - F1" if fam.frame_counts is not None else "error p95"
+
+
+def trial_error(user_attrs: dict) -> float:
+    """A finished trial's objective (studies stored before ``error`` was written have ``error_p95``)."""
+    return user_attrs.get("error", user_attrs["error_p95"])
 
 
 def tune_command(a) -> int:
@@ -79,7 +91,7 @@ def tune_command(a) -> int:
     fam = family_for(sess.pipeline_name)
     if fam.frame_error is None:
         raise UserError(f"pipeline {sess.pipeline_name}: no tuning objective for its family ({fam.name})")
-    find_truth(a.source, a.truth)  # fails early, with what truth is needed
+    find_truth(a.source, a.truth, fam)  # fails early, with what truth is needed
     ps = sess.pipeline_cls.param_set()
     names = [n.strip() for n in a.params.split(",") if n.strip()] if a.params else None
     params = choose(ps, names, a.stage)
@@ -107,38 +119,47 @@ def tune_command(a) -> int:
     if not best_trials:
         raise UserError("no trial finished (every combination was refused or pruned)")
     start = next((t for t in study.trials if t.number == 0), None)
-    rows = [["trial", f"error median ({fam.error_unit})", "error p95", "coverage", "ms/frame"]]
+    counts = fam.frame_counts is not None  # a family that finds objects: 100 - F1, recall, precision
+    name = objective_name(fam)
+    if counts:
+        header = ["trial", f"{name} ({fam.error_unit})", "recall", "precision", "ms/frame"]
+    else:
+        header = ["trial", f"error median ({fam.error_unit})", "error p95", "coverage", "ms/frame"]
+
+    def cells(tag: str, u: dict) -> list[str]:
+        if counts:
+            pr = [f"{u[k]:.1%}" if k in u else "-" for k in ("recall", "precision")]
+            return [tag, _fmt(trial_error(u)), *pr, _fmt(u["ms_per_frame"])]
+        return [tag, _fmt(u["error_median"]), _fmt(u["error_p95"]), f"{u['coverage']:.0%}", _fmt(u["ms_per_frame"])]
+
+    rows = [header]
     shown = ([start] if start is not None and start not in best_trials else []) + best_trials
     for t in shown:
-        u = t.user_attrs
-        if "error_p95" not in u:
+        if "error_p95" not in t.user_attrs:
             continue
-        tag = f"{t.number}" + (" (start)" if t.number == 0 else "")
-        rows.append(
-            [tag, _fmt(u["error_median"]), _fmt(u["error_p95"]), f"{u['coverage']:.0%}", _fmt(u["ms_per_frame"])]
-        )
+        rows.append(cells(f"{t.number}" + (" (start)" if t.number == 0 else ""), t.user_attrs))
     print(("Pareto front" if a.objective == "pareto" else "best trials") + f" of {len(study.trials)} trials:")
     print(_table(rows))
-    best = min(best_trials, key=lambda t: (t.user_attrs["error_p95"], t.user_attrs["error_median"]))
+    best = min(best_trials, key=lambda t: (trial_error(t.user_attrs), t.user_attrs["error_median"]))
     best_params = {**dict(spec.start), **tidy_all(ps, best.params)}
     print(f"best: trial {best.number}: " + ", ".join(f"{k}={v}" for k, v in sorted(tidy_all(ps, best.params).items())))
     if a.validate:
         vsess = build_session(dataclasses.replace(inputs, source=a.validate))
-        ev = Evaluator(vsess, find_truth(a.validate, None), a.max_frames)
-        vrows = [["trial", "error median", "error p95", "coverage", "ms/frame"]]
+        ev = Evaluator(vsess, find_truth(a.validate, None, fam), a.max_frames)
+        vrows = [header]
         for t in shown:
             s = ev.evaluate({**dict(spec.start), **tidy_all(ps, t.params)})
-            tag = f"{t.number}" + (" (start)" if t.number == 0 else "")
-            vrows.append([tag, _fmt(s.error_median), _fmt(s.error_p95), f"{s.coverage:.0%}", _fmt(s.ms_per_frame)])
+            u = {k: v for k, v in s.as_dict().items() if not math.isnan(v)}
+            vrows.append(cells(f"{t.number}" + (" (start)" if t.number == 0 else ""), u))
         print(f"re-scored on {a.validate}:")
         print(_table(vrows))
     if out is not None:
         note = (
-            f"tuned on {a.source}: trial {best.number} of study {spec.study_name}, error p95 "
-            f"{_fmt(best.user_attrs['error_p95'])} {fam.error_unit}"
+            f"tuned on {a.source}: trial {best.number} of study {spec.study_name}, {name} "
+            f"{_fmt(trial_error(best.user_attrs))} {fam.error_unit}"
         )
         save_preset(out, sess.pipeline_name, best_params, note)
-        written = _plots(study, out, fam.error_unit)
+        written = _plots(study, out, fam.error_unit, name)
         print(f"preset: {out}" + "".join(f"; plot: {p}" for p in written), file=sys.stderr)
     return 0
 

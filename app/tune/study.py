@@ -104,17 +104,21 @@ def open_study(spec: Spec, seed: int | None):
 
 
 class Worker:
-    """Runs trials of one study in this process (decodes the source once)."""
+    """Runs trials of one study in this process: decodes the source once, or maps the frames the
+    study's first process decoded (``frames``: the folder of :func:`~uavtune.tune.objective.save_frames`)."""
 
-    def __init__(self, spec: Spec):
+    def __init__(self, spec: Spec, frames: str | None = None):
+        from uavtune.families import family_for
         from uavtune.session import build_session
-        from uavtune.tune.objective import Evaluator, find_truth
+        from uavtune.tune.objective import Evaluator, find_truth, load_frames
 
         self.spec = spec
         sess = build_session(spec.inputs)
         self.param_set = sess.pipeline_cls.param_set()
         self.params = [self.param_set.by_name[n] for n in spec.names]
-        self.evaluator = Evaluator(sess, find_truth(spec.inputs.source, spec.truth), spec.max_frames)
+        kept = load_frames(Path(frames), sess) if frames else None
+        truth = find_truth(spec.inputs.source, spec.truth, family_for(sess.pipeline_name))
+        self.evaluator = Evaluator(sess, truth, spec.max_frames, kept)
 
     def objective(self, trial):
         from uavtune.tune.space import suggest
@@ -135,61 +139,104 @@ class Worker:
             trial.set_user_attr("refused", str(e))
             return (math.inf, math.inf) if self.spec.objective == "pareto" else math.inf
         for k, v in score.as_dict().items():
-            trial.set_user_attr(k, v)
+            if not math.isnan(v):  # recall and precision only where the family finds objects
+                trial.set_user_attr(k, v)
         if self.spec.objective == "pareto":
-            return score.error_p95, score.ms_per_frame
-        return score.error_p95
+            return score.error, score.ms_per_frame
+        return score.error
 
 
-def work(spec: Spec, n_trials: int | None, timeout: float | None, seed: int | None) -> int:
-    """A worker process: OpenCV on one thread, ``n_trials`` of the shared study."""
+def work(spec: Spec, n_trials: int | None, timeout: float | None, seed: int | None, frames: str | None = None) -> int:
+    """A worker process: OpenCV on one thread, ``n_trials`` of the shared study on the frames
+    mapped from ``frames`` (decoded here when None)."""
     import cv2
 
     from uavtune.process import quiet_opencv
 
     cv2.setNumThreads(1)
     quiet_opencv()
-    worker = Worker(spec)
+    worker = Worker(spec, frames)
     study = open_study(spec, seed)
     study.optimize(worker.objective, n_trials=n_trials, timeout=timeout, catch=())
     return n_trials or 0
 
 
-def run(spec: Spec, trials: int, timeout: float | None, seed: int | None, jobs: int, progress=None):
-    """Run ``trials`` more trials (in ``jobs`` processes); returns the study."""
+def _enqueue_start(study, spec: Spec) -> None:
+    """A new study's first trials: the start, and the declared defaults when they differ."""
+    from uavtune.session import build_session
     from uavtune.tune.space import start_values
 
+    sess = build_session(spec.inputs)
+    sess.source.close()
+    ps = sess.pipeline_cls.param_set()
+    searched = [ps.by_name[n] for n in spec.names]
+    first = start_values(searched, dict(spec.start))
+    study.enqueue_trial(first)
+    defaults = start_values(searched, ps.defaults())
+    if defaults != first:  # the declared defaults are a known-good point: always worth one trial
+        study.enqueue_trial(defaults)
+
+
+def run(spec: Spec, trials: int, timeout: float | None, seed: int | None, jobs: int, progress=None):
+    """Run ``trials`` more trials: in this process (``jobs`` 1, OpenCV's own threads), or in ``jobs``
+    worker processes (:func:`run_workers`); returns the study."""
     study = open_study(spec, seed)
     if not study.trials:
-        from uavtune.session import build_session
-
-        sess = build_session(spec.inputs)
-        sess.source.close()
-        ps = sess.pipeline_cls.param_set()
-        searched = [ps.by_name[n] for n in spec.names]
-        first = start_values(searched, dict(spec.start))
-        study.enqueue_trial(first)
-        defaults = start_values(searched, ps.defaults())
-        if defaults != first:  # the declared defaults are a known-good point: always worth one trial
-            study.enqueue_trial(defaults)
+        _enqueue_start(study, spec)
     if jobs <= 1:
         worker = Worker(spec)
         callbacks = [lambda s, t: progress()] if progress else []
         study.optimize(worker.objective, n_trials=trials, timeout=timeout, callbacks=callbacks)
         return study
-    share = [trials // jobs + (1 if k < trials % jobs else 0) for k in range(jobs)]
-    ctx = multiprocessing.get_context("spawn")
-    from concurrent.futures import ProcessPoolExecutor
+    return run_workers(spec, trials, timeout, seed, jobs, progress)
 
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        futs = [
-            pool.submit(work, spec, n, timeout, None if seed is None else seed + 1 + k)
-            for k, n in enumerate(share)
-            if n
-        ]
-        for f in futs:
-            f.result()
+
+def run_workers(spec: Spec, trials: int, timeout: float | None, seed: int | None, jobs: int, progress=None):
+    """``trials`` more trials in ``jobs`` worker processes sharing the study, OpenCV on one thread in
+    each: the frames are decoded once, here, and every worker maps them (no decoding, one copy in
+    memory); each worker starts once and runs its share of the trials. ``progress()`` is called for
+    every trial finished, as the storage reports them."""
+    import shutil
+    import tempfile
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    from uavtune.session import build_session
+    from uavtune.tune.objective import decode_frames, save_frames
+
+    study = open_study(spec, seed)
+    if not study.trials:
+        _enqueue_start(study, spec)
+    frames = decode_frames(build_session(spec.inputs), spec.max_frames)
+    folder = Path(tempfile.mkdtemp(prefix="uavtune-tune-frames-"))
+    try:
+        save_frames(frames, folder)
+        del frames
+        share = [trials // jobs + (1 if k < trials % jobs else 0) for k in range(jobs)]
+        before = _finished(study)
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            pending = {
+                pool.submit(work, spec, n, timeout, None if seed is None else seed + 1 + k, str(folder))
+                for k, n in enumerate(share)
+                if n
+            }
+            shown = 0
+            while pending:
+                done, pending = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
+                for f in done:
+                    f.result()
+                if progress is not None:
+                    n = _finished(study) - before
+                    for _ in range(n - shown):
+                        progress()
+                    shown = max(shown, n)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
     return open_study(spec, seed)
+
+
+def _finished(study) -> int:
+    return sum(1 for t in study.get_trials(deepcopy=False) if t.state.is_finished())
 
 
 def front(study) -> list:

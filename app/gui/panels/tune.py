@@ -41,6 +41,7 @@ class TunePanel:
         self.spec = None
         self.trials = 0
         self.front: list[dict[str, Any]] = []
+        self.objective_name = "error p95"
         self._poller: threading.Thread | None = None
 
     def build(self, d: Desired) -> None:
@@ -79,6 +80,7 @@ class TunePanel:
 
     # -- running ------------------------------------------------------------------------------
     def start(self) -> None:
+        from uavtune.families import family_for
         from uavtune.resources import user_dir
         from uavtune.session import build_session
         from uavtune.tune.objective import DEFAULT_MAX_FRAMES, find_truth
@@ -93,7 +95,7 @@ class TunePanel:
         try:
             sess = build_session(inputs)
             sess.source.close()
-            find_truth(inputs.source or "", None)
+            find_truth(inputs.source or "", None, family_for(sess.pipeline_name))
             ps = sess.pipeline_cls.param_set()
             stage = None if self.g_stage.value == ALL_STAGES else self.g_stage.value
             params = choose(ps, None, stage)
@@ -115,6 +117,9 @@ class TunePanel:
             study_name=f"workbench:{sess.pipeline_name}:{time.strftime('%Y%m%d-%H%M%S')}:{id(self):x}",
             max_frames=DEFAULT_MAX_FRAMES,
         )
+        from uavtune.tune.command import objective_name
+
+        self.objective_name = objective_name(family_for(sess.pipeline_name))
         self.trials = int(self.g_trials.value)
         self.front = []
         ctx = multiprocessing.get_context("spawn")
@@ -148,6 +153,7 @@ class TunePanel:
 
     def refresh(self, finished: bool = False) -> None:
         """Read the stored study and show it (called by the poller; tests call it directly)."""
+        from uavtune.tune.command import trial_error
         from uavtune.tune.study import front, open_study
 
         study = open_study(self.spec, None)
@@ -157,7 +163,9 @@ class TunePanel:
             {
                 "number": t.number,
                 "params": dict(t.params),
-                **{k: t.user_attrs[k] for k in ("error_p95", "ms_per_frame")},
+                "error": trial_error(t.user_attrs),
+                "ms_per_frame": t.user_attrs["ms_per_frame"],
+                "name": self.objective_name,
             }
             for t in best
         ]
@@ -179,7 +187,9 @@ class TunePanel:
         if not done:
             return
         xs = np.array([t.number for t in done], np.float64)
-        ys = np.array([min(max(t.user_attrs["error_p95"], 1e-3), 1e6) for t in done], np.float64)  # a log axis
+        from uavtune.tune.command import trial_error
+
+        ys = np.array([min(max(trial_error(t.user_attrs), 1e-3), 1e6) for t in done], np.float64)  # a log axis
         best = np.minimum.accumulate(ys)
         data = (xs, ys, best)
         if self.g_plot is None:
@@ -189,7 +199,7 @@ class TunePanel:
                     (
                         uplot.Series(label="trial"),
                         uplot.Series(
-                            label="error p95", stroke="#2f6fdc", width=0, points=uplot.Series_Points(show=True)
+                            label=self.objective_name, stroke="#2f6fdc", width=0, points=uplot.Series_Points(show=True)
                         ),
                         uplot.Series(label="best so far", stroke="#2a9d4b", width=2),
                     ),
@@ -218,6 +228,6 @@ class TunePanel:
 
 
 def _label(f: dict) -> str:
-    e = f["error_p95"]
-    err = "no estimate" if not math.isfinite(e) else f"p95 {e:.3g}"
+    e = f["error"]
+    err = "no estimate" if not math.isfinite(e) else f"{f['name']} {e:.3g}"
     return f"#{f['number']}: {err}, {f['ms_per_frame']:.1f} ms/frame"
