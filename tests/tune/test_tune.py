@@ -116,3 +116,81 @@ def test_bad_input_is_one_line(flight, tmp_path, capsys):
     assert main(["tune", str(d / "flight.mp4"), *base[1:], "--study", "sqlite:////no/such/dir/t.db"]) == 2
     err = capsys.readouterr().err
     assert "folder /no/such/dir does not exist" in err and "Traceback" not in err
+
+
+def test_workers_score_the_mapped_frames_as_decoded_ones(flight, tmp_path):
+    from uavtune.tune.objective import decode_frames, load_frames, save_frames
+
+    d, _ = flight
+    inputs = Inputs(
+        source=str(d / "flight.mp4"),
+        pipeline="groundspeed.corners",
+        camera=str(d / "camera.json"),
+        telemetry=str(d / "telemetry.csv"),
+    )
+    truth = find_truth(inputs.source, None)
+    ps = pipelines.get_pipeline("groundspeed.corners").param_set()
+    params = ps.resolve(POOR)
+    decoded = Evaluator(build_session(inputs), truth).evaluate(params)
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    save_frames(decode_frames(build_session(inputs)), folder)
+    sess = build_session(inputs)
+    mapped = Evaluator(sess, truth, frames=load_frames(folder, sess)).evaluate(params)
+    assert (mapped.error_median, mapped.error_p95, mapped.coverage) == (
+        decoded.error_median,
+        decoded.error_p95,
+        decoded.coverage,
+    )
+
+
+def test_two_workers_share_one_study(flight, tmp_path, monkeypatch):
+    import tempfile
+
+    d, poor = flight
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where the decoded frames are kept meanwhile
+    log = tmp_path / "tune.log"  # Optuna's journal file
+    args = ["tune", str(d / "flight.mp4"), "--pipeline", "groundspeed.corners", "--preset", str(poor)]
+    args += ["--camera", str(d / "camera.json"), "--telemetry", str(d / "telemetry.csv"), "--quiet"]
+    assert main([*args, "--study", str(log), "--jobs", "2", "--trials", "5", "--seed", "3"]) == 0
+    from uavtune.tune.study import storage_for
+
+    (summary,) = optuna.get_all_study_summaries(storage_for(str(log)))
+    trials = optuna.load_study(study_name=summary.study_name, storage=storage_for(str(log))).trials
+    assert [t.state.name for t in trials] == ["COMPLETE"] * 5 and trials[0].params["max_corners"] == 20
+    assert not list(tmp_path.glob("uavtune-tune-frames-*"))  # removed once the workers are done
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGKILL"])
+def test_an_interrupted_study_keeps_every_finished_trial(flight, tmp_path, sig):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    d, poor = flight
+    db = f"sqlite:///{tmp_path / 'tune.db'}"
+    args = ["tune", str(d / "flight.mp4"), "--pipeline", "groundspeed.corners", "--preset", str(poor)]
+    args += ["--camera", str(d / "camera.json"), "--telemetry", str(d / "telemetry.csv"), "--study", db, "--quiet"]
+    proc = subprocess.Popen([sys.executable, "-m", "uavtune.cli", *args, "--trials", "10000", "--seed", "1"])
+
+    def complete() -> dict[int, tuple]:
+        try:
+            storage = optuna.storages.RDBStorage(db)
+            (summary,) = optuna.get_all_study_summaries(storage)
+            trials = optuna.load_study(study_name=summary.study_name, storage=storage).trials
+        except (ValueError, KeyError, RuntimeError, optuna.exceptions.OptunaError):
+            return {}
+        return {t.number: (t.params, t.values) for t in trials if t.state.name == "COMPLETE"}
+
+    deadline = time.monotonic() + 120
+    while len(complete()) < 3 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    os.kill(proc.pid, getattr(signal, sig))
+    proc.wait(30)
+    before = complete()
+    assert len(before) >= 3
+    assert main([*args, "--trials", "2"]) == 0  # resumed
+    after = complete()
+    assert {k: after[k] for k in before} == before and len(after) == len(before) + 2
