@@ -22,6 +22,11 @@ Prints medians / p95 in ms and frames/s. The picture is an image element, not We
 (SwiftShader), tens of ms per frame at desktop window sizes, which only the 3D viewport
 ("Viewport: 3D scene") still pays.
 
+``--tuning`` also measures the slider while the Tune folder's study runs in the tab (started from
+the Tune folder, as a user would, on the same source): blocks of ``--tuning-changes`` changes, in
+rounds that alternate between idle and tuning, so the two figures share the machine's load. The
+study goes to a temporary user folder (``UAVTUNE_HOME``).
+
 ``--trace`` also records a Chrome performance trace of the slider changes and prints the time of
 one WebGL frame in the GPU process (SwiftShader) and how many frames are drawn per change.
 """
@@ -37,6 +42,7 @@ import socket
 import statistics
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -86,12 +92,13 @@ def _drain(proc: subprocess.Popen) -> None:
         SERVER_LINES.append((time.monotonic(), line))
 
 
-def _start_server(source: str, pipeline: str | None) -> tuple[subprocess.Popen, str, float]:
+def _start_server(source: str, pipeline: str | None, home: str) -> tuple[subprocess.Popen, str, float]:
     cmd = [sys.executable, "-m", "uavtune.cli", "serve", source, "--port", str(_free_port())]
     if pipeline:
         cmd += ["--pipeline", pipeline]
     t0 = time.monotonic()
     env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONUNBUFFERED="1", UAVTUNE_DEBUG="1")
+    env["UAVTUNE_HOME"] = home  # the Tune folder's studies: not in the user's folder
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
@@ -114,6 +121,49 @@ def _server_ms(since: float, until: float) -> list[float]:
         m = re.search(r"since request ([\d.]+) ms", line)
         if m and since <= t <= until:
             out.append(float(m.group(1)))
+    return out
+
+
+def _changes(page, n: int, idle_ms: int, start: int = 0) -> list[float]:
+    """``n`` key presses on the focused slider, each until its picture is painted (ms each)."""
+    lat = []
+    for k in range(start, start + n):
+        before = page.evaluate("window.__bg.length")
+        page.keyboard.press("ArrowRight" if k % 2 == 0 else "ArrowLeft")
+        page.wait_for_function(f"window.__bg.length > {before}", timeout=20000)
+        lat.append(
+            page.evaluate(
+                "(() => { const kd = window.__kd[window.__kd.length - 1]; "
+                "return window.__bg.find(t => t > kd) - kd; })()"
+            )
+        )
+        page.wait_for_timeout(idle_ms)
+    return lat
+
+
+def _tuning_blocks(page, slider, rounds: int, n: int, idle_ms: int) -> dict[str, list[float]]:
+    """Slider latency idle and while a study runs (see the module docstring), in alternating rounds."""
+    out: dict[str, list[float]] = {"idle": [], "tuning": []}
+    page.get_by_text("Tune", exact=True).first.click()
+    page.get_by_role("button", name="Start tuning").wait_for(timeout=30000)
+    trials = page.get_by_label("Trials")
+    trials.fill("2000")
+    trials.press("Enter")
+    k = 0
+    for r in range(rounds):
+        for mode in ("tuning", "idle") if r % 2 == 0 else ("idle", "tuning"):
+            if mode == "tuning":
+                page.get_by_role("button", name="Start tuning").click()
+                # the worker is in its trials (not starting up) once the first one is stored
+                page.wait_for_function("/running: [1-9]/.test(document.body.innerText)", timeout=180000, polling=500)
+            slider.focus()
+            page.wait_for_timeout(idle_ms)
+            out[mode] += _changes(page, n, idle_ms, k)
+            k += n
+            if mode == "tuning":
+                page.get_by_role("button", name="Stop").click()
+                page.wait_for_function("/done: /.test(document.body.innerText)", timeout=30000, polling=500)
+                page.wait_for_timeout(1000)
     return out
 
 
@@ -163,6 +213,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--window", default="1280x720", help="browser window WxH")
     ap.add_argument("--play-seconds", type=float, default=3.0, help="measured playback (inside the source)")
     ap.add_argument("--idle-ms", type=int, default=700, help="pause between two changes")
+    ap.add_argument("--tuning", action="store_true", help="also measure the slider while a study runs in the tab")
+    ap.add_argument("--tuning-rounds", type=int, default=2, help="rounds of (tuning, idle) blocks")
+    ap.add_argument("--tuning-changes", type=int, default=20, help="slider changes per block")
     ap.add_argument(
         "--trace",
         metavar="OUT.json",
@@ -181,13 +234,14 @@ def main(argv: list[str] | None = None) -> int:
     w, h = (int(v) for v in a.window.lower().split("x"))
 
     proc = None
+    home = tempfile.mkdtemp(prefix="uavtune-gui-bench-")
     try:
         with sync_playwright() as p:
             # the browser is already open when the server starts, as for a user
             browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": w, "height": h})
             page.add_init_script(HOOKS)
-            proc, url, t_launch = _start_server(a.source, a.pipeline)
+            proc, url, t_launch = _start_server(a.source, a.pipeline, home)
             t_nav = time.monotonic()
             page.goto(url)
             page.wait_for_function("window.__bg.length >= 1", timeout=30000)
@@ -203,25 +257,16 @@ def main(argv: list[str] | None = None) -> int:
             slider = _slider(page, a.param)
             slider.focus()
             page.wait_for_timeout(a.idle_ms)
-            lat = []
             if a.trace:
                 browser.start_tracing(page=page, path=a.trace, categories=["devtools.timeline", "gpu"])
             t_lat0 = time.monotonic()
-            for k in range(a.changes):
-                n = page.evaluate("window.__bg.length")
-                page.keyboard.press("ArrowRight" if k % 2 == 0 else "ArrowLeft")
-                page.wait_for_function(f"window.__bg.length > {n}", timeout=20000)
-                lat.append(
-                    page.evaluate(
-                        "(() => { const kd = window.__kd[window.__kd.length - 1]; "
-                        "return window.__bg.find(t => t > kd) - kd; })()"
-                    )
-                )
-                page.wait_for_timeout(a.idle_ms)
-
+            lat = _changes(page, a.changes, a.idle_ms)
             srv = _server_ms(t_lat0, time.monotonic())
             if a.trace:
                 browser.stop_tracing()
+            load0 = os.getloadavg()
+            blocks = _tuning_blocks(page, slider, a.tuning_rounds, a.tuning_changes, a.idle_ms) if a.tuning else None
+            load1 = os.getloadavg()
 
             # playback (the sample is 150 frames = 5 s at 30 fps: measure inside it)
             fps_1x = _play(page, "1x", a.play_seconds)
@@ -234,6 +279,7 @@ def main(argv: list[str] | None = None) -> int:
                 proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 proc.kill()
+        shutil.rmtree(home, ignore_errors=True)
 
     print(
         f"uavtune GUI benchmark: {a.source}, {a.pipeline}, chromium {a.window} "
@@ -251,6 +297,19 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"    of which server (request received -> picture queued): median {statistics.median(srv):.0f} ms, "
             f"p95 {_pct(srv, 0.95):.0f} ms; the rest is transport, the browser's JPEG decode and paint"
+        )
+    if blocks:
+        idle, tun = blocks["idle"], blocks["tuning"]
+        loads = [" ".join(f"{x:.2f}" for x in la) for la in (load0, load1)]
+        print(
+            f"  while tuning ({a.tuning_rounds} rounds of {a.tuning_changes} changes idle and tuning, alternating; "
+            f"load average {loads[0]} before, {loads[1]} after):"
+        )
+        for name, xs in (("idle", idle), ("tuning", tun)):
+            print(f"    {name:7s} median {statistics.median(xs):.0f} ms, p95 {_pct(xs, 0.95):.0f} ms")
+        print(
+            f"    tuning / idle: x{statistics.median(tun) / statistics.median(idle):.2f} the median, "
+            f"x{_pct(tun, 0.95) / _pct(idle, 0.95):.2f} the p95"
         )
     print(
         f"  playback displayed: {fps_1x[0]:.1f} frames/s at 1x (source 30 fps; {fps_1x[1]:.1f}/s arrived), "

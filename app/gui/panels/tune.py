@@ -24,9 +24,24 @@ OBJECTIVE_LABELS = {"error and time (Pareto front)": "pareto", "error only (prun
 ALL_STAGES = "every stage"
 
 
+#: how much lower the tuning worker's CPU priority is than the workbench's (``os.nice``): on a
+#: machine with few cores the study and the tab's own pipeline want the same cores; a slider
+#: change must not wait behind a trial, while a trial may wait a few milliseconds behind a slider
+#: change. The niced worker still takes every core the tab leaves idle (OpenCV keeps its own
+#: threads), so an idle tab tunes at full speed; only while the picture is being recomputed does
+#: the study yield. Measured with ``python -m uavtune.benchmarks.gui_latency --tuning``.
+TUNE_NICE = 10
+
+
 def _tune_process(spec, trials: int, seed: int | None) -> None:  # runs in the worker process
+    import os
+
     from uavtune.tune.study import run
 
+    try:
+        os.nice(TUNE_NICE)
+    except (AttributeError, OSError):  # no os.nice (Windows), or refused: run at the tab's priority
+        pass
     try:
         run(spec, trials, None, seed, 1)
     except UserError:
