@@ -20,6 +20,11 @@ UAV seen in the frame: ``u_px, v_px`` the box centre and ``w_px, h_px`` its size
 ``x_m, y_m, z_m`` the position in the observer's body frame (X forward, Y left, Z up) and
 ``range_m`` the distance from the camera. Tracks held after a miss are not written: a row is an
 observation of that frame, and a frame without a UAV writes no row.
+
+Tuning (``uavtune tune``): the tracks seen in a frame are matched to its truth boxes (a generated
+formation flight's ``truth.csv`` or a drone video's labels, uavtune.io.labels.read_box_truth) by
+the centre rule of uavtune.pipelines.neighbours.matching; the objective is 100 - F1 pooled over
+the frames, with the recall and the precision beside it.
 """
 
 from __future__ import annotations

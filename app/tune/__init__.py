@@ -7,7 +7,7 @@
   Pareto front, the best trial as a preset, plots.
 
 The objectives are the 95th percentile of the per-frame error (a missed frame counts as the
-family's cap) and the pipeline's milliseconds per frame: a Pareto front shows what accuracy
-costs. ``--objective error`` searches the error alone, with pruning of hopeless trials on the
+family's cap) — for a family that finds objects, 100 - F1 of its boxes pooled over the frames —
+and the pipeline's milliseconds per frame: a Pareto front shows what accuracy costs. ``--objective error`` searches the error alone, with pruning of hopeless trials on the
 frames seen so far (Optuna prunes single-objective studies only).
 """
