@@ -8,6 +8,7 @@
 
 The objectives are the 95th percentile of the per-frame error (a missed frame counts as the
 family's cap) — for a family that finds objects, 100 - F1 of its boxes pooled over the frames —
-and the pipeline's milliseconds per frame: a Pareto front shows what accuracy costs. ``--objective error`` searches the error alone, with pruning of hopeless trials on the
-frames seen so far (Optuna prunes single-objective studies only).
+and the pipeline's milliseconds per frame: a Pareto front shows what accuracy costs.
+``--objective error`` searches the error alone, with pruning of hopeless trials on the frames seen
+so far (Optuna prunes single-objective studies only).
 """
