@@ -40,6 +40,9 @@ def _uavtune(*args: str) -> list[str]:
     return [sys.executable, "-m", "uavtune.cli", *args]
 
 
+CPU_S: list[float] = []  # CPU seconds (user + system, every process) of each measured command
+
+
 def _measure(cmd: list[str], cpu: int | None = None) -> tuple[float, float]:
     """Wall seconds of a command and the peak RSS (MB) of its largest process, measured from a fresh
     child process (RUSAGE_CHILDREN is a running maximum, so earlier commands must not count).
@@ -49,14 +52,15 @@ def _measure(cmd: list[str], cpu: int | None = None) -> tuple[float, float]:
         f"import os, resource, subprocess, sys, time; {pin}t = time.perf_counter(); "
         "p = subprocess.run(sys.argv[1:], capture_output=True, text=True); w = time.perf_counter() - t; "
         "sys.stderr.write(p.stderr if p.returncode not in (0, 2) else ''); "
-        "print(w, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, p.returncode)"
+        "u = resource.getrusage(resource.RUSAGE_CHILDREN); print(w, u.ru_maxrss, p.returncode, u.ru_utime + u.ru_stime)"
     )
     out = subprocess.run(
         [sys.executable, "-c", code, *cmd], capture_output=True, text=True, env=dict(os.environ, CI="1")
     )
-    wall, rss, rc = out.stdout.split()
+    wall, rss, rc, cpu = out.stdout.split()
     if int(rc) not in (0, 2):
         raise SystemExit(f"{' '.join(cmd)} failed:\n{out.stderr[-2000:]}")
+    CPU_S.append(float(cpu))
     return float(wall), float(rss) / 1024.0
 
 
@@ -97,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             configs["ray"] = ["--engine", "ray", "--address", "auto"]
         walls: dict[str, list[float]] = {k: [] for k in configs}
+        cpus: dict[str, list[float]] = {k: [] for k in configs}
         loads = [os.getloadavg()]
         rss: dict[str, float] = {}
         for r in range(rounds):
@@ -107,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
                 cpu = sorted(os.sched_getaffinity(0))[r % 2] if k == "jobs 1, one core" else None
                 wall, mb = _measure(cmd, cpu)
                 walls[k].append(wall)
+                cpus[k].append(CPU_S[-1] / n)
                 rss[k] = max(rss.get(k, 0.0), mb)
                 shutil.rmtree(out)
         one = flights / "f00"
@@ -132,7 +138,12 @@ def main(argv: list[str] | None = None) -> int:
         )
         per_min = {k: [n / w * 60 for w in v] for k, v in walls.items()}
         for k in configs:
-            print(f"  {k:16s}: {statistics.median(per_min[k]):6.1f} flights/min (median of {rounds})")
+            cpu = (
+                f"; {statistics.median(cpus[k]):.2f} CPU s per flight (every process of the batch)"
+                if k != "ray"  # Ray's workers are the cluster's processes, not the batch's
+                else ""
+            )
+            print(f"  {k:16s}: {statistics.median(per_min[k]):6.1f} flights/min (median of {rounds}){cpu}")
         ratios = [a_ / b for a_, b in zip(walls["jobs 1"], walls["jobs 2"])]
         print(f"  jobs 2 / jobs 1: x{statistics.median(ratios):.2f} the flights per minute")
         if pinned:

@@ -48,8 +48,7 @@ def _rates(work: Path, rounds: int, trials: int) -> tuple[dict, list[float], tup
         "2 workers, journal file": ("log", 2),
         "plain process (OpenCV threads)": ("db", 0),
     }
-    out = {k: {"rate": [], "startup": []} for k in configs}
-    over: list[float] = []
+    out = {k: {"rate": [], "startup": [], "over": [], "cpu": []} for k in configs}
     load0 = os.getloadavg()
     for r in range(rounds):
         for k in list(configs) if r % 2 == 0 else list(reversed(configs)):
@@ -76,18 +75,17 @@ def _rates(work: Path, rounds: int, trials: int) -> tuple[dict, list[float], tup
             last = max(t.datetime_complete.timestamp() for t in done)
             out[k]["rate"].append(len(done) / (last - first) * 60)
             out[k]["startup"].append(first - t0)
-            if jobs == 2:
-                over += [
-                    (t.duration.total_seconds() - t.user_attrs["pipeline_s"]) / t.duration.total_seconds()
-                    for t in done
-                    if "pipeline_s" in t.user_attrs
-                ]
-    return out, over, (load0, os.getloadavg())
+            out[k]["over"] += [
+                (t.duration.total_seconds() - t.user_attrs["pipeline_s"]) / t.duration.total_seconds()
+                for t in done
+                if "pipeline_s" in t.user_attrs
+            ]
+            out[k]["cpu"] += [t.user_attrs["cpu_s"] for t in done if "cpu_s" in t.user_attrs]
+    return out, (load0, os.getloadavg())
 
 
 def _print_rates(work: Path, quick: bool) -> None:
-    rates, over2, starts = _rates(work, rounds=2 if quick else 3, trials=8 if quick else 16)
-    print(f"  per-trial overhead with two worker processes: median {statistics.median(over2):.1%}")
+    rates, starts = _rates(work, rounds=2 if quick else 3, trials=8 if quick else 16)
     loads = [" ".join(f"{x:.2f}" for x in la) for la in starts]
     print(
         f"  trials per minute (trials of 60 frames at 960x540, median of the rounds; load average "
@@ -97,9 +95,15 @@ def _print_rates(work: Path, quick: bool) -> None:
     for k, v in rates.items():
         ratio = statistics.median([x / y for x, y in zip(v["rate"], base["rate"])])
         print(
-            f"    {k:28s} {statistics.median(v['rate']):6.1f} (x{ratio:.2f} of 1 worker); "
-            f"start-up before the first trial {statistics.median(v['startup']):.1f} s"
+            f"    {k:31s} {statistics.median(v['rate']):6.1f} (x{ratio:.2f} of 1 worker); start-up before the "
+            f"first trial {statistics.median(v['startup']):.1f} s; per trial: {statistics.median(v['cpu']):.2f} "
+            f"CPU s (x{statistics.median(v['cpu']) / statistics.median(base['cpu']):.2f}), overhead "
+            f"{statistics.median(v['over']):.1%} of its wall time"
         )
+    print(
+        "    (CPU seconds per trial do not depend on the other work on the machine: equal figures for 1 and 2 "
+        "workers mean the workers do not slow each other)"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import math
 import multiprocessing
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -133,6 +134,7 @@ class Worker:
                 if trial.should_prune():
                     raise optuna.TrialPruned()
 
+        cpu0 = time.process_time()
         try:
             score = self.evaluator.evaluate(values, report)
         except UserError as e:  # a combination the pipeline refuses: a failed trial, not a crash
@@ -141,6 +143,7 @@ class Worker:
         for k, v in score.as_dict().items():
             if not math.isnan(v):  # recall and precision only where the family finds objects
                 trial.set_user_attr(k, v)
+        trial.set_user_attr("cpu_s", time.process_time() - cpu0)  # every thread of this process
         if self.spec.objective == "pareto":
             return score.error, score.ms_per_frame
         return score.error
