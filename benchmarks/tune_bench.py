@@ -101,8 +101,8 @@ def _print_rates(work: Path, quick: bool) -> None:
             f"{statistics.median(v['over']):.1%} of its wall time"
         )
     print(
-        "    (CPU seconds per trial do not depend on the other work on the machine: equal figures for 1 and 2 "
-        "workers mean the workers do not slow each other)"
+        "    (CPU seconds per trial: more with two workers than with one means that the processes slow each "
+        "other down on the machine's shared caches and memory; the overhead is the storage and the sampler)"
     )
 
 
