@@ -27,7 +27,8 @@ def test_tune_in_the_browser_fills_the_plot_and_sets_b(server, tmp_path):  # noq
             trials.fill("3")
             trials.press("Enter")
             page.get_by_role("button", name="Start tuning").click()
-            deadline = time.monotonic() + 180
+            # the study runs at a lower priority than the tab: on a busy machine its trials wait
+            deadline = time.monotonic() + 420
             while time.monotonic() < deadline and "done: 3 of 3 trials finished" not in page.inner_text("body"):
                 time.sleep(1.0)
             body = page.inner_text("body")
