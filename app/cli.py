@@ -290,7 +290,10 @@ def cmd_batch(a) -> int:
     from uavtune.batch import run_batch
     from uavtune.batch.work import Job
     from uavtune.io.sources import _check_fps
+    from uavtune.session import given_source
 
+    for spec in a.inputs:
+        given_source(spec, "INPUT", "a video, an image folder, a folder of flights or a manifest CSV")
     _check_fps(a.fps, "--fps")  # checked once here, not once per flight
     if a.altitude is not None and not (0 < a.altitude < 1e5):
         raise UserError(f"--altitude {a.altitude:g}: expected a height above ground in (0, 100000) m")

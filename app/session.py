@@ -100,6 +100,16 @@ def with_default_files(pipeline_name: str, params: dict[str, Any]) -> dict[str, 
     return out
 
 
+def given_source(
+    text: str | None, what: str = "SOURCE", expected: str = "a video, an image, an image folder or sample:NAME"
+) -> str | None:
+    """``text`` unless it is empty or blank: a source that is given must name something (an empty
+    one is refused rather than taken as the default sample or the current folder)."""
+    if text is not None and not text.strip():
+        raise UserError(f"{what} {text!r}: empty, expected {expected}")
+    return text
+
+
 @dataclass
 class Inputs:
     source: str | None = None
@@ -126,7 +136,7 @@ class Inputs:
 
         files = {k: opt(k) for k in ("reference", "runway", "model")}
         return cls(
-            source=opt("source"),
+            source=given_source(opt("source")),
             pipeline=opt("pipeline"),
             preset=opt("preset"),
             overrides=list(opt("overrides", []) or []),

@@ -92,6 +92,10 @@ def _read(where: str, kind: str) -> dict[str, list[tuple]]:
 def from_ardupilot(path: str | os.PathLike, kind: str) -> TelemetryTable:
     """``kind``: "dataflash" (.bin), "dataflash-text" (.log) or "tlog"."""
     where = os.fspath(path)
+    if kind == "dataflash-text":
+        from uavtune.io.limits import check_log_file
+
+        check_log_file(where, where)
     got = _read(where, kind)
     names = {"dataflash": "GPS / ATT", "dataflash-text": "GPS / ATT", "tlog": "GLOBAL_POSITION_INT / ATTITUDE"}
     gps, att = _series(got["gps"]), _series(got["att"])

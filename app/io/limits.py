@@ -9,6 +9,11 @@
 - **Text files** (presets, camera, runway JSON, YAML): at most :func:`max_text_bytes` bytes
   (default 16 MB, ``UAVTUNE_MAX_TEXT_MB``), nested at most ``MAX_DEPTH`` levels, integers of at
   most ``MAX_INT_DIGITS`` digits: the parsers never recurse without bound.
+- **Text logs** (telemetry CSV, DJI ``.SRT``, ArduPilot text logs): at most
+  :func:`max_log_bytes` bytes (default 256 MB, ``UAVTUNE_MAX_LOG_MB``), from the file's size
+  before it is read. Logs grow with the flight (a DJI subtitle file holds about 10 MB per hour of
+  video, a 100 Hz CSV about 20 MB), so their limit is larger than that of a preset or a camera file;
+  the binary logs (PX4 ULog, ArduPilot ``.bin`` / ``.tlog``) are read by their own libraries.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from uavtune.errors import UserError, check_input_file
 
 DEFAULT_MAX_PIXELS = 8192 * 8192
 DEFAULT_MAX_TEXT_MB = 16.0
+DEFAULT_MAX_LOG_MB = 256.0
 MAX_DEPTH = 64
 MAX_INT_DIGITS = 40
 
@@ -46,6 +52,25 @@ def max_pixels() -> int:
 
 def max_text_bytes() -> int:
     return int(_env_number("UAVTUNE_MAX_TEXT_MB", DEFAULT_MAX_TEXT_MB) * 1024 * 1024)
+
+
+def max_log_bytes() -> int:
+    return int(_env_number("UAVTUNE_MAX_LOG_MB", DEFAULT_MAX_LOG_MB) * 1024 * 1024)
+
+
+def check_log_file(path, where: str) -> None:
+    """UserError when the text log at ``path`` is over :func:`max_log_bytes` (from stat, before
+    reading; a missing file is left to the reader's own message)."""
+    try:
+        n = os.stat(path).st_size
+    except (OSError, ValueError):
+        return
+    limit = max_log_bytes()
+    if n > limit:
+        raise UserError(
+            f"{where}: {n / 1e6:.1f} MB, over the limit of {limit / 1e6:.0f} MB for a telemetry or log file "
+            "(set UAVTUNE_MAX_LOG_MB to raise it)"
+        )
 
 
 def check_pixels(width: int, height: int, where: str, limit: int | None = None) -> None:

@@ -32,6 +32,7 @@ import re
 import numpy as np
 
 from uavtune.errors import UserError
+from uavtune.io.limits import check_log_file
 
 _NUM = r"([-+]?\d+(?:\.\d*)?)"
 # led by a literal newline (the text is searched with one prepended), which regex engines find fast
@@ -140,6 +141,7 @@ def _date_seconds(m: re.Match) -> float:
 
 def read_srt_text(path: str | os.PathLike) -> str:
     where = os.fspath(path)
+    check_log_file(where, where)
     try:
         raw = open(where, "rb").read()
     except FileNotFoundError:

@@ -22,6 +22,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from uavtune.errors import UserError, check_input_file
+from uavtune.io.limits import check_log_file
 from uavtune.pipelines.base import Telemetry
 
 REQUIRED = ("t_s", "altitude_m")
@@ -152,6 +153,7 @@ def _rows(f: Iterable[str]):
 def load_telemetry(path: str | os.PathLike) -> TelemetryTable:
     where = os.fspath(path)
     check_input_file(where)
+    check_log_file(where, where)
     try:
         f = open(where, newline="", encoding="utf-8-sig")
     except FileNotFoundError:

@@ -369,3 +369,51 @@ def test_batch_refuses_absurd_values_once_not_per_flight(at, capsys, flags):
     argv = ["batch", "img.png", "--pipeline", "groundspeed.corners", "--out", "out"] + flags
     fault(argv if "--altitude" in flags else argv + ["--altitude", "40"], at, capsys, contains=flags[0])
     assert not (at / "out").exists()
+
+
+# -- empty sources and telemetry size --------------------------------------------------------------
+@pytest.mark.parametrize(
+    "argv, what",
+    [
+        (["run", "", "--pipeline", "groundspeed.corners", "--altitude", "40"], "SOURCE ''"),
+        (["run", "  ", "--pipeline", "groundspeed.corners", "--altitude", "40"], "SOURCE ' '"),
+        (["serve", "", "--port", "0"], "SOURCE ''"),
+        (["tune", "", "--pipeline", "groundspeed.corners", "--trials", "1"], "SOURCE ''"),
+        (["batch", "", "--pipeline", "groundspeed.corners", "--altitude", "40", "--out", "out"], "INPUT ''"),
+        (["batch", "img.png", "", "--pipeline", "groundspeed.corners", "--altitude", "40", "--out", "out"], "INPUT ''"),
+    ],
+)
+def test_an_empty_source_is_refused_not_taken_as_the_default(at, capsys, argv, what):
+    """An empty string is not "no source": run would open the default sample, batch the current folder."""
+    line = fault(argv, at, capsys, contains=f"{what}: empty, expected")
+    assert "sample:nadir" not in line
+    assert not (at / "out").exists()
+
+
+@pytest.mark.parametrize(
+    "name, text",
+    [
+        ("tel.csv", "t_s,altitude_m\n" + "".join(f"{i},40\n" for i in range(2000))),
+        (
+            "log.srt",
+            "".join(
+                f"{i + 1}\n00:00:{i // 30:02d},000 --> 00:00:{i // 30:02d},033\n[rel_alt: 40.0]\n\n" for i in range(400)
+            ),
+        ),
+    ],
+)
+def test_a_telemetry_or_log_over_the_size_limit_is_refused_before_reading(at, capsys, monkeypatch, name, text):
+    (at / name).write_text(text)
+    size = (at / name).stat().st_size
+    monkeypatch.setenv("UAVTUNE_MAX_LOG_MB", str(size / 2 / 2**20))
+    line = fault(RUN[:-2] + ["--telemetry", name], at, capsys, contains=f"{name}: ")
+    assert "over the limit" in line and "UAVTUNE_MAX_LOG_MB" in line
+    monkeypatch.setenv("UAVTUNE_MAX_LOG_MB", str(size * 2 / 2**20))  # under the limit: read (and judged on content)
+    rc, err = run_cli(RUN[:-2] + ["--telemetry", name, "--quiet"], capsys)
+    assert "over the limit" not in err
+
+
+def test_the_log_limit_is_declared_beside_the_text_limit():
+    from uavtune.io import limits
+
+    assert limits.max_log_bytes() == limits.DEFAULT_MAX_LOG_MB * 2**20 >= limits.max_text_bytes()
