@@ -23,8 +23,8 @@ Only ``name`` and ``default`` are positional (plus ``min`` and ``max`` for :func
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
-from dataclasses import KW_ONLY, dataclass, replace
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import KW_ONLY, dataclass, field, replace
 from typing import Any
 
 KINDS = ("float", "int", "bool", "enum", "file", "str")
@@ -57,6 +57,9 @@ class Param:
     extensions: tuple[str, ...] = ()  # for kind == "file": accepted suffixes, e.g. (".onnx",)
     resets: bool = True  # a change invalidates the pipeline's state across frames
     log: bool = False  # a number best searched on a log scale (spans decades: a tuner samples it so)
+    #: for kind == "str": ``check(text)`` raises ParamError (naming the parameter) for text the
+    #: pipeline cannot use, so presets, ``--set`` and the GUI refuse it before a pipeline runs
+    check: Callable[[str], Any] | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -113,6 +116,11 @@ class Param:
                     and not v.lower().endswith(tuple(e.lower() for e in self.extensions))
                 ):
                     raise bad
+                if k == "str" and self.check is not None:
+                    try:
+                        self.check(v)
+                    except ParamError as e:
+                        raise ParamError(f"{prefix}{e}") from None
                 return (v or None) if k == "file" else v
             raise bad
         # numbers
@@ -211,9 +219,11 @@ def File(
     return Param(name, default, kind="file", extensions=tuple(extensions), help=help, resets=resets)
 
 
-def Str(name: str, default: str = "", *, help: str = "", resets: bool = True) -> Param:
-    """Free text."""
-    return Param(name, default, kind="str", help=help, resets=resets)
+def Str(
+    name: str, default: str = "", *, help: str = "", resets: bool = True, check: Callable[[str], Any] | None = None
+) -> Param:
+    """Text; ``check(text)`` raises ParamError for text the pipeline cannot use (e.g. a list of ids)."""
+    return Param(name, default, kind="str", help=help, resets=resets, check=check)
 
 
 def stage(name: str, *params: Param) -> list[Param]:

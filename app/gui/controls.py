@@ -118,4 +118,4 @@ def value_from_control(p: Param, raw: Any) -> Any:
         raw = round(float(raw), _decimals(p.step) + 3)
     if p.kind == "file" and isinstance(raw, str) and not raw.strip():
         raw = ""
-    return p.coerce(raw, where="GUI")
+    return p.coerce(raw)

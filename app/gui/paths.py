@@ -18,6 +18,19 @@ RESERVED_NAMES = frozenset(
 )
 #: the longest preset name (without ``.json``)
 MAX_NAME = 100
+#: the longest path and file name Linux opens (PATH_MAX, NAME_MAX), in bytes
+MAX_PATH_BYTES = 4096
+MAX_NAME_BYTES = 255
+#: a path in a message is cut to about this many characters
+SHOWN_CHARS = 80
+
+
+def shown(text: str) -> str:
+    """``text`` for a message: control characters escaped, a long one cut in the middle."""
+    t = text.encode("unicode_escape").decode("ascii") if not text.isprintable() else text
+    if len(t) > SHOWN_CHARS:
+        t = f"{t[:50]}...{t[-20:]} ({len(text)} characters)"
+    return t
 
 
 class PathPolicy:
@@ -44,15 +57,30 @@ class PathPolicy:
         if p not in self.roots:
             self.roots.append(p)
 
-    def check(self, path: str, *, what: str = "file", folder_ok: bool = False) -> Path:
-        """The resolved path, or a UserError naming it and what was expected. ``folder_ok``: a
-        folder is accepted too (an image folder as a source)."""
-        text = (path or "").strip()
-        if not text:
+    def check(self, path: str, *, what: str = "file", folder_ok: bool = False, field: str = "") -> Path:
+        """The resolved path, or a UserError naming the ``field`` it was typed in, the path (cut
+        short when long) and what was expected. ``folder_ok``: a folder is accepted too (an image
+        folder as a source)."""
+        try:
+            return self._check(path, what, folder_ok)
+        except UserError as e:
+            raise UserError(f"{field}: {e}" if field else str(e)) from None
+
+    def _check(self, path: str, what: str, folder_ok: bool) -> Path:
+        raw = (path or "").strip()
+        if not raw:
             raise UserError(f"no {what} path given")
-        if "\0" in text:
-            raise UserError(f"{text!r}: a path cannot hold a NUL character")
-        p = Path(os.path.expanduser(text))
+        text = shown(raw)
+        if "\0" in raw:
+            raise UserError(f"{text}: a path cannot hold a NUL character (expected a {what} path)")
+        n = len(os.fsencode(raw))
+        longest = max(len(os.fsencode(part)) for part in raw.split("/"))
+        if n > MAX_PATH_BYTES or longest > MAX_NAME_BYTES:
+            raise UserError(
+                f"{text}: too long, expected a {what} path of at most {MAX_PATH_BYTES} bytes "
+                f"with names of at most {MAX_NAME_BYTES}"
+            )
+        p = Path(os.path.expanduser(raw))
         if not p.is_absolute():
             p = self.cwd / p
         try:
@@ -82,7 +110,7 @@ class PathPolicy:
     def _inside(self, p: Path) -> bool:
         return any(p == r or p.is_relative_to(r) for r in self.roots)
 
-    def _check_links(self, text: str, folder: Path) -> None:
+    def _check_links(self, text: str, folder: Path) -> None:  # text: as shown in messages
         """A folder is read file by file (an image folder): none of its entries may be a link that
         leads out of the allowed folders."""
         try:
@@ -124,10 +152,15 @@ def preset_name(name: str, suffix: str = ".json") -> str:
     return stem + suffix
 
 
-def safe_name(name: str, *, suffix: str = "", default: str = "file") -> str:
-    """A file name without folders or odd characters (for uploads)."""
+def safe_name(name: str, *, suffix: str = "", default: str = "file", limit: int = 120) -> str:
+    """A file name without folders or odd characters (for uploads), at most ``limit`` characters;
+    a long name is cut before its extension, so the extension (which says the kind of file) stays."""
     base = os.path.basename((name or "").replace("\\", "/")).strip()
     base = _SAFE.sub("_", base).strip("._") or default
     if suffix and not base.lower().endswith(suffix):
         base += suffix
-    return base[:120]
+    if len(base) > limit:
+        stem, dot, ext = base.rpartition(".")
+        ext = (dot + ext) if stem and len(ext) <= 16 else ""
+        base = (base[: len(base) - len(ext)] if ext else base)[: limit - len(ext)].rstrip("._") + ext
+    return base

@@ -35,6 +35,7 @@ from uavtune.gui.runner import FrameCache, Runner, freeze
 from uavtune.gui.scene import SceneView
 from uavtune.gui.state import VIEWPORTS, Desired, TabContext, gui_words, snapshot, speed_factor
 from uavtune.gui.worker import LatestWorker
+from uavtune.pipelines.base import InputError
 from uavtune.pipelines.params import ParamError
 from uavtune.session import Session, build_session, load_truth, with_default_files
 
@@ -323,9 +324,10 @@ class Tab:
                 t1 = time.perf_counter()
                 res_b = self.runner_b.run(i, pb, self.cache, want)
                 t_b = (time.perf_counter() - t1) * 1e3
-        except UserError as e:  # a corrupt frame, a missing model file, ...
+        except (UserError, ParamError, InputError) as e:  # a corrupt frame, a model file that is not one, ...
+            title = "parameters" if isinstance(e, ParamError) else f"frame {i}"
             e = gui_words(str(e))
-            self.notify(f"frame {i}", e, error=True)
+            self.notify(title, e, error=True)
             self.readouts.g_readout.content = f"**frame {i}:** {e}"
             self.runner_a.invalidate()
             self.runner_b.invalidate()

@@ -155,7 +155,12 @@ PARAMS = [
     *stage(
         "detect",
         File("model", None, extensions=(".onnx",), help="the YOLO-family ONNX detector (--model F.onnx)"),
-        Str("classes", "", help="class ids counted as UAV, comma-separated; empty = all (COCO models: 4 = aeroplane)"),
+        Str(
+            "classes",
+            "",
+            help="class ids counted as UAV, comma-separated; empty = all (COCO models: 4 = aeroplane)",
+            check=parse_classes,
+        ),
         Float(
             "confidence",
             0.3,

@@ -227,3 +227,134 @@ def test_a_preset_naming_a_file_outside_is_refused(tab, tmp_path):
     assert any("evil.json:" in b and "outside the folders this server may open" in b for _, b in c.notes)
     assert app.worker.wait_idle(30) and app.sess.pipeline_name == "groundspeed.corners"
     _still_serving(app, c, 180)
+
+
+# -- messages: the field, the value (cut short) and what was expected -----------------------------
+def _apply(app, c) -> None:
+    app.pipeline.g_apply.on_click.call_args[0][0](SimpleNamespace(client=c))
+
+
+@pytest.mark.parametrize(
+    "field, value, expected",
+    [
+        ("Path", "x" * 5000, "too long, expected a video, image or image folder path of at most 4096 bytes"),
+        ("Path", "clip\0.mp4", "a path cannot hold a NUL character (expected a video, image or image folder path)"),
+        ("Path", "a/" + "b" * 300 + "/c.mp4", "with names of at most 255"),
+        ("Camera file", "y" * 5000, "too long, expected a camera file path"),
+        ("Telemetry file", "t\0.csv", "a path cannot hold a NUL character (expected a telemetry file path)"),
+    ],
+)
+def test_a_hostile_path_is_named_by_its_field_in_one_short_line(tab, field, value, expected):
+    wb, c, app = tab
+    source = app.sess.inputs.source
+    if field == "Path":
+        _open(app, c, value)
+    else:
+        (app.pipeline.g_cam if field == "Camera file" else app.pipeline.g_tel).value = value
+        _apply(app, c)
+    title, body = c.notes[-1]
+    assert body.startswith(f"{field}: ") and expected in body, body
+    assert len(body) < 300 and "\n" not in body and "\0" not in body
+    assert app.worker.wait_idle(30) and app.sess.inputs.source == source
+    _still_serving(app, c, 200)
+
+
+@pytest.mark.parametrize(
+    "content, expected",
+    [
+        (b"{nope", "bad.json: not valid JSON at line 1 column 2"),
+        (b"\xff\xfe\x00", "bad.json: not a text file (expected a JSON preset)"),
+        (b'{"schema": 1, "pipeline": "groundspeed.corners", "params": {"nope": 1}}', "unknown parameter 'nope'"),
+        (b'{"schema": 1, "pipeline": "groundspeed.corners", "params": {"max_corners": 1}}', "max_corners = 1"),
+        (b'{"schema": 1, "pipeline": "neighbours", "params": {"classes": "abc"}}', "classes = 'abc' is not valid"),
+        (b"[]", "bad.json: expected a JSON object"),
+    ],
+)
+def test_an_uploaded_preset_that_is_not_valid_says_why_and_changes_nothing(tab, content, expected):
+    wb, c, app = tab
+    before = (app.sess.pipeline_name, dict(app.ctx.read(lambda d: d.params)))
+    _upload(app.presets.g_preset_upload, c, "bad.json", content)
+    title, body = c.notes[-1]
+    assert title == "preset" and expected in body, body
+    assert app.presets.g_preset_info.content.startswith("**error:**")
+    assert app.worker.wait_idle(30)
+    assert (app.sess.pipeline_name, dict(app.ctx.read(lambda d: d.params))) == before
+    _still_serving(app, c, 220)
+
+
+def test_neighbours_bad_classes_and_a_bad_model_are_user_messages_not_internal_errors(allowed, tab, tmp_path):
+    wb, c, app = tab
+    app.pipeline.switch("neighbours")
+    assert app.worker.wait_idle(60) and app.sess.pipeline_name == "neighbours" and app.errors == []
+    n = len(c.notes)
+    _callback(app.parameters.g_param["classes"])(SimpleNamespace(client=c, target=SimpleNamespace(value="abc")))
+    assert app.worker.wait_idle(60)
+    assert c.notes[n:] == [
+        ("classes: not applied", "classes = 'abc' is not valid: expected comma-separated class ids, e.g. 4 or 0,4")
+    ]
+    assert app.ctx.read(lambda d: d.params.get("classes")) == ""
+    for name, data in (("garbage.onnx", b"not a model"), ("empty.onnx", b"")):
+        (tmp_path / "allowed" / name).write_bytes(data)
+        n = len(c.notes)
+        _callback(app.parameters.g_param["model"])(
+            SimpleNamespace(client=c, target=SimpleNamespace(value=str(tmp_path / "allowed" / name)))
+        )
+        assert app.worker.wait_idle(60)
+        notes = c.notes[n:]
+        assert notes and all(t != "internal error" for t, _ in notes), notes
+        assert f"{name}: not a usable ONNX model" in notes[-1][1] and "\n" not in notes[-1][1]
+    assert app.errors == []  # nothing reached the internal-error path
+
+
+# -- a preset name of any length or characters ---------------------------------------------------
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_NAMES = st.one_of(
+    st.text(max_size=400),
+    st.text(alphabet="abcXYZ019._-", min_size=1, max_size=400),
+    st.integers(90, 300).map(lambda n: "p" * n),
+    st.integers(90, 300).map(lambda n: "p" * n + ".json"),
+)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(name=_NAMES)
+def test_a_preset_name_is_refused_or_saved_where_presets_list_shows_it(tmp_path, monkeypatch, name):
+    """The independent expectation is `presets list` itself: whatever preset_name accepts is saved
+    under a name that list_presets returns, with .json; whatever it refuses is one line."""
+    from uavtune.io.presets import list_presets, save_preset
+
+    home = tmp_path / "home"
+    monkeypatch.setenv("UAVTUNE_HOME", str(home))
+    try:
+        file = preset_name(name)
+    except UserError as e:
+        assert "\n" not in str(e) and len(str(e)) < 300
+        assert str(e).startswith("preset name")
+        return
+    assert file.endswith(".json") and len(file) <= MAX_NAME + len(".json")
+    folder = home / "presets"
+    folder.mkdir(parents=True, exist_ok=True)
+    save_preset(folder / file, "groundspeed.corners", {}, "")
+    assert [p.name for p in list_presets(folder)] == [file]
+    for p in folder.iterdir():
+        p.unlink()
+
+
+@pytest.mark.parametrize(
+    "name, expected",
+    [
+        ("clip.mp4", "clip.mp4"),
+        ("v" * 300 + ".mp4", "v" * 116 + ".mp4"),
+        ("p" * 200 + ".json", "p" * 115 + ".json"),
+        ("../../etc/passwd", "passwd"),
+        ("a b;c.png", "a_b_c.png"),
+        ("...", "file"),
+    ],
+)
+def test_an_upload_name_keeps_its_extension_when_cut_short(name, expected):
+    from uavtune.gui.paths import safe_name
+
+    got = safe_name(name)
+    assert got == expected and len(got) <= 120

@@ -93,6 +93,9 @@ class ParametersPanel:
             except (ParamError, UserError) as e:
                 if p.kind == "file":  # typed a character at a time: say it quietly until it resolves
                     self.g_param_info.content = f"`{p.name}` not applied yet: {e}"
+                elif p.kind == "str":  # the same, and the reason stays on screen
+                    self.g_param_info.content = f"`{p.name}` not applied: {e}"
+                    self.ctx.notify(f"{p.name}: not applied", str(e), error=True)
                 else:
                     self.ctx.notify(f"{p.name}: not applied", str(e), error=True)
                 return

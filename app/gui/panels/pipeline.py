@@ -92,10 +92,9 @@ class PipelinePanel:
         @self.g_apply.on_click
         def _(e):
             try:
-                cam = str(ctx.policy.check(self.g_cam.value, what="camera file")) if self.g_cam.value.strip() else None
-                tel = (
-                    str(ctx.policy.check(self.g_tel.value, what="telemetry file")) if self.g_tel.value.strip() else None
-                )
+                cam, tel = self.g_cam.value, self.g_tel.value
+                cam = str(ctx.policy.check(cam, what="camera file", field="Camera file")) if cam.strip() else None
+                tel = str(ctx.policy.check(tel, what="telemetry file", field="Telemetry file")) if tel.strip() else None
             except UserError as err:
                 ctx.notify("camera / telemetry", str(err), error=True)
                 self.g_cam_info.content = f"**error:** {err}"

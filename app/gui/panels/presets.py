@@ -80,7 +80,9 @@ class PresetsPanel:
         try:  # a preset's files are opened under the same policy as the paths typed in the browser
             for p in cls.PARAMS:
                 if p.kind == "file" and values.get(p.name):
-                    values[p.name] = str(self.ctx.policy.check(str(values[p.name]), what=f"{p.name} file"))
+                    values[p.name] = str(
+                        self.ctx.policy.check(str(values[p.name]), what=f"{p.name} file", field=p.name)
+                    )
         except UserError as err:
             self.error(f"{Path(label).name}: {err}")
             return

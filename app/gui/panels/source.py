@@ -84,7 +84,9 @@ class SourcePanel:
         @self.g_open.on_click
         def _(e):
             try:
-                path = ctx.policy.check(self.g_path.value, what="video, image or image folder", folder_ok=True)
+                path = ctx.policy.check(
+                    self.g_path.value, what="video, image or image folder", folder_ok=True, field="Path"
+                )
             except UserError as err:
                 self.error(str(err))
                 return
