@@ -1,6 +1,10 @@
 """The Recording folder: record the whole source with the parameter set being edited to a Rerun
-file, in a thread of its own, and offer it to the browser as a download (open it with
-``uavtune view``)."""
+file and offer it to the browser as a download (open it with ``uavtune view``).
+
+The recording runs in a short-lived child process (:mod:`uavtune.record.child`), watched by a
+thread of the tab: rerun-sdk keeps the threads of every recording stream made in a process until
+the process ends, so recording in the server itself would add four native threads per recording
+for the life of the server."""
 
 from __future__ import annotations
 
@@ -13,7 +17,6 @@ from pathlib import Path
 from uavtune.errors import UserError
 from uavtune.gui.panels.presets import PresetsPanel
 from uavtune.gui.state import Desired, TabContext, snapshot
-from uavtune.session import build_session
 
 
 class RecordingPanel:
@@ -53,9 +56,9 @@ class RecordingPanel:
     def start(self, client) -> None:
         """Record the current source with the set being edited, in a thread of its own.
 
-        The recording opens its own session (its own decoder: OpenCV captures are not shared
-        between threads) and a fresh pipeline, so the GUI keeps working meanwhile. The file is
-        written to the server's private upload folder and sent to the browser as a download."""
+        The recording opens its own session (its own decoder) and a fresh pipeline in a child
+        process, so the GUI keeps working meanwhile. The file is written to the server's private
+        upload folder and sent to the browser as a download."""
         if self._recording:
             self.ctx.notify("recording", "a recording is already running in this tab")
             return
@@ -68,11 +71,11 @@ class RecordingPanel:
         self.g_rec_info.content = f"recording set {which} of `{pipe}` ..."
 
         def run() -> None:
-            from uavtune.record.recorder import record_session
+            from uavtune.record.child import record_in_child
 
             try:
-                sess = build_session(d.inputs())
-                stem = Path(str(sess.inputs.source or "source")).stem.replace(":", "_") or "recording"
+                inputs = d.inputs()
+                stem = Path(str(inputs.source or "source")).stem.replace(":", "_") or "recording"
                 out = Path(self.ctx.upload_dir) / f"{stem}-{pipe}.rrd"
                 last = [0.0]
 
@@ -82,15 +85,14 @@ class RecordingPanel:
                         last[0] = now
                         self.g_rec_progress.value = float(min(100.0, 100.0 * done / max(1, total)))
 
-                summary = record_session(
-                    sess,
+                summary = record_in_child(
+                    inputs,
                     out,
                     params=params,
                     progress=progress,
                     jpeg_quality=int(self.g_rec_quality.value),
                     image_every=int(self.g_rec_every.value),
                 )
-                sess.source.close()
                 data = Path(summary.path).read_bytes()
                 self.g_rec_info.content = (
                     f"recorded {summary.frames} frames ({summary.estimates} with "
