@@ -128,9 +128,10 @@ def _parser() -> argparse.ArgumentParser:
 
     be = sub.add_parser("bench", help="benchmarks that print figures")
     be.add_argument(
-        "what", choices=["groundspeed", "runway", "neighbours", "record", "gui", "telemetry", "batch", "tune"]
+        "what", choices=["groundspeed", "runway", "neighbours", "record", "gui", "soak", "telemetry", "batch", "tune"]
     )
     be.add_argument("--quick", action="store_true", help="fewer, shorter flights")
+    be.add_argument("--minutes", type=float, metavar="M", help="soak: how long to drive the workbench (default 30)")
 
     vw = sub.add_parser("view", help="serve Rerun's web viewer for a recording")
     vw.add_argument("file", metavar="FILE.rrd", help="a recording made by `uavtune run --rrd` or the GUI")
@@ -431,6 +432,7 @@ BENCH_MODULES = {
     "neighbours": "neighbours_bench",
     "record": "record_bench",
     "gui": "gui_latency",
+    "soak": "gui_soak",
     "telemetry": "telemetry_bench",
     "batch": "batch_bench",
     "tune": "tune_bench",
@@ -449,7 +451,9 @@ def cmd_bench(a) -> int:
     spec = importlib.util.find_spec(module)
     argv0 = sys.argv
     quick = a.quick and "--quick" in Path(spec.origin).read_text()
-    sys.argv = [module] + (["--quick"] if quick else [])
+    if a.minutes is not None and a.what != "soak":
+        raise UserError(f"--minutes is for `uavtune bench soak`, not {a.what}")
+    sys.argv = [module] + (["--quick"] if quick else []) + (["--minutes", str(a.minutes)] if a.minutes else [])
     try:
         runpy.run_module(module, run_name="__main__", alter_sys=True)
     except SystemExit as e:
