@@ -29,7 +29,9 @@ import argparse
 import os
 import re
 import shutil
+import signal
 import statistics
+import subprocess
 import sys
 import tempfile
 import threading
@@ -231,15 +233,15 @@ def main(argv: list[str] | None = None) -> int:
                     tabs[0].wait_for_timeout(1000)
                 counts["rounds"] += 1
             browser.close()
-    finally:
-        if sampler is not None:
-            sampler.stop()
+    finally:  # the server first: nothing below may leave it running
         if proc is not None:
-            proc.send_signal(2)
+            proc.send_signal(signal.SIGINT)
             try:
                 proc.wait(timeout=20)
-            except Exception:  # noqa: BLE001
+            except subprocess.TimeoutExpired:
                 proc.kill()
+        if sampler is not None:
+            sampler.stop()
         shutil.rmtree(root, ignore_errors=True)
     load1 = os.getloadavg()
 
