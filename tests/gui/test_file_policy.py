@@ -287,12 +287,16 @@ def test_neighbours_bad_classes_and_a_bad_model_are_user_messages_not_internal_e
     app.pipeline.switch("neighbours")
     assert app.worker.wait_idle(60) and app.sess.pipeline_name == "neighbours" and app.errors == []
     n = len(c.notes)
-    _callback(app.parameters.g_param["classes"])(SimpleNamespace(client=c, target=SimpleNamespace(value="abc")))
+    for typed in ("a", "ab", "abc"):  # a text field sends every key stroke: one notification
+        _callback(app.parameters.g_param["classes"])(SimpleNamespace(client=c, target=SimpleNamespace(value=typed)))
     assert app.worker.wait_idle(60)
     assert c.notes[n:] == [
-        ("classes: not applied", "classes = 'abc' is not valid: expected comma-separated class ids, e.g. 4 or 0,4")
+        ("classes: not applied", "classes = 'a' is not valid: expected comma-separated class ids, e.g. 4 or 0,4")
     ]
+    assert "classes = 'abc' is not valid" in app.parameters.g_param_info.content
     assert app.ctx.read(lambda d: d.params.get("classes")) == ""
+    _callback(app.parameters.g_param["classes"])(SimpleNamespace(client=c, target=SimpleNamespace(value="0")))
+    assert app.worker.wait_idle(60) and app.ctx.read(lambda d: d.params.get("classes")) == "0"
     for name, data in (("garbage.onnx", b"not a model"), ("empty.onnx", b"")):
         (tmp_path / "allowed" / name).write_bytes(data)
         n = len(c.notes)

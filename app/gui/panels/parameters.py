@@ -25,6 +25,7 @@ class ParametersPanel:
         self.g_params_folder = None
         self.g_param: dict[str, Any] = {}
         self.cls = None
+        self._refused: set[str] = set()  # text parameters whose typed value was refused (notified once)
 
     def build(self, d: Desired) -> None:
         self.build_controls(pipelines.get_pipeline(d.pipeline), d.params, d.editing)
@@ -93,12 +94,17 @@ class ParametersPanel:
             except (ParamError, UserError) as e:
                 if p.kind == "file":  # typed a character at a time: say it quietly until it resolves
                     self.g_param_info.content = f"`{p.name}` not applied yet: {e}"
-                elif p.kind == "str":  # the same, and the reason stays on screen
+                elif p.kind == "str":  # typed too: notified once until the text is valid again
                     self.g_param_info.content = f"`{p.name}` not applied: {e}"
-                    self.ctx.notify(f"{p.name}: not applied", str(e), error=True)
+                    if p.name not in self._refused:
+                        self._refused.add(p.name)
+                        self.ctx.notify(f"{p.name}: not applied", str(e), error=True)
                 else:
                     self.ctx.notify(f"{p.name}: not applied", str(e), error=True)
                 return
+            if p.name in self._refused:
+                self._refused.discard(p.name)
+                self.g_param_info.content = self.info_text(cls, self.ctx.read(lambda d: d.editing))
 
             def edit(d: Desired) -> None:
                 if d.pipeline != cls.name:  # a control of a pipeline no longer shown
