@@ -318,3 +318,11 @@ def test_outputs_never_land_on_inputs_devices_or_each_other(flight, tmp_path, ca
     link.symlink_to(real)
     assert main([*base, "--csv", str(link)]) == 0
     assert link.is_symlink() and real.read_text().startswith("frame,t_s,")
+
+
+def test_bench_minutes_is_only_for_the_soak(capsys):
+    from uavtune.cli import main
+
+    assert main(["bench", "gui", "--minutes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "--minutes is for `uavtune bench soak`, not gui" in err and len(err.strip().splitlines()) == 1
