@@ -129,9 +129,21 @@ def _parser() -> argparse.ArgumentParser:
     be = sub.add_parser("bench", help="benchmarks that print figures")
     be.add_argument(
         "what",
-        choices=["groundspeed", "runway", "neighbours", "detector", "record", "gui", "telemetry", "batch", "tune"],
+        choices=[
+            "groundspeed",
+            "runway",
+            "neighbours",
+            "detector",
+            "record",
+            "gui",
+            "soak",
+            "telemetry",
+            "batch",
+            "tune",
+        ],
     )
     be.add_argument("--quick", action="store_true", help="fewer, shorter flights")
+    be.add_argument("--minutes", type=float, metavar="M", help="soak: how long to drive the workbench (default 30)")
 
     vw = sub.add_parser("view", help="serve Rerun's web viewer for a recording")
     vw.add_argument("file", metavar="FILE.rrd", help="a recording made by `uavtune run --rrd` or the GUI")
@@ -291,7 +303,10 @@ def cmd_batch(a) -> int:
     from uavtune.batch import run_batch
     from uavtune.batch.work import Job
     from uavtune.io.sources import _check_fps
+    from uavtune.session import given_source
 
+    for spec in a.inputs:
+        given_source(spec, "INPUT", "a video, an image folder, a folder of flights or a manifest CSV")
     _check_fps(a.fps, "--fps")  # checked once here, not once per flight
     if a.altitude is not None and not (0 < a.altitude < 1e5):
         raise UserError(f"--altitude {a.altitude:g}: expected a height above ground in (0, 100000) m")
@@ -430,6 +445,7 @@ BENCH_MODULES = {
     "detector": "detector_eval",
     "record": "record_bench",
     "gui": "gui_latency",
+    "soak": "gui_soak",
     "telemetry": "telemetry_bench",
     "batch": "batch_bench",
     "tune": "tune_bench",
@@ -448,7 +464,9 @@ def cmd_bench(a) -> int:
     spec = importlib.util.find_spec(module)
     argv0 = sys.argv
     quick = a.quick and "--quick" in Path(spec.origin).read_text()
-    sys.argv = [module] + (["--quick"] if quick else [])
+    if a.minutes is not None and a.what != "soak":
+        raise UserError(f"--minutes is for `uavtune bench soak`, not {a.what}")
+    sys.argv = [module] + (["--quick"] if quick else []) + (["--minutes", str(a.minutes)] if a.minutes else [])
     try:
         runpy.run_module(module, run_name="__main__", alter_sys=True)
     except SystemExit as e:
