@@ -43,11 +43,12 @@ DEFAULT_FILES: dict[tuple[str, str], Path] = {
 #: shipped model they are chosen on the validation split of the CC0 clips, never on the test split
 #: (``python -m uavtune.benchmarks.detector_tracks --split val --grid``: the grid point with the
 #: fewest false UAVs per frame on the bird / aeroplane / helicopter clips, worst class, among those
-#: whose drone recall and precision both reach 0.92): confidence 0.5, min_hits 5 within 8 frames,
-#: track score 0.4 gave recall 0.922, precision 0.999 and 0.26 / 0.37 / 0.22 false UAVs per frame
-#: there, against 0.984 / 0.930 and 1.20 / 1.12 / 1.12 at the declared defaults.
+#: whose drone recall and precision both reach 0.92, and within 0.01 of it the one reporting soonest):
+#: confidence 0.5, min_hits 2, track score 0.4 gave recall 0.932, precision 0.997 and 0.27 / 0.38 /
+#: 0.23 false UAVs per frame there, against 0.984 / 0.930 and 1.20 / 1.12 / 1.12 at the declared
+#: defaults (min_hits 5 within 8 frames: 0.26 / 0.37 / 0.22 at recall 0.922).
 DEFAULT_FILE_PARAMS: dict[tuple[str, str], dict[str, Any]] = {
-    ("neighbours", "model"): {"confidence": 0.5, "min_hits": 5, "confirm_window": 8, "track_confidence": 0.4},
+    ("neighbours", "model"): {"confidence": 0.5, "track_confidence": 0.4},
 }
 
 

@@ -153,8 +153,12 @@ GRID_CONFIDENCE = (0.3, 0.4, 0.5)
 GRID_HITS = ((2, 0), (3, 5), (5, 8))  # (min_hits, confirm_window)
 GRID_TRACK = (0.0, 0.4, 0.5, 0.6, 0.7)
 #: the app's settings are the grid point with the fewest false UAVs per frame (its worst class)
-#: among those whose drone recall and precision (centre rule) both reach this
+#: among those whose drone recall and precision (centre rule) both reach PICK_FLOOR; points within
+#: PICK_TIE of that go to the one reporting soonest (fewest min_hits): a follower gets its leader
+#: early, and the workbench, which re-runs a pipeline on the previous and the current frame after
+#: a seek or a slider change, shows a UAV there at once with min_hits 2
 PICK_FLOOR = 0.92
+PICK_TIE = 0.01
 
 
 def grid(clips: list[Clip], params: dict) -> list[dict]:
@@ -177,7 +181,9 @@ def pick(rows: list[dict]) -> dict | None:
     def worst(r):
         return max(v for v in r["false_per_frame"].values() if v is not None)
 
-    best = min(ok, key=lambda r: (round(worst(r), 4), -r["centre"]["recall"]))
+    least = min(worst(r) for r in ok)
+    near = [r for r in ok if worst(r) <= least + PICK_TIE]
+    best = min(near, key=lambda r: (r["min_hits"], r["confirm_window"], round(worst(r), 4), -r["centre"]["recall"]))
     return {k: best[k] for k in ("confidence", "min_hits", "confirm_window", "track_confidence")}
 
 

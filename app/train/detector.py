@@ -2,11 +2,13 @@
 
     python -m uavtune.train.detector --out samples/uav_detector.onnx [--minutes N] [--seed S] [--steps K]
 
-The defaults are the recipe of the bundled model: 12000 steps on 600 generated scenes and frames of
-three CC0 videos, with the box regression on the real frames weighted 0.25; 35-75 minutes on a
-2-core CPU. Needs the ``train`` extra (``pip install -e .[train]``: torch 2.13, CPU). torch is
-imported only inside the functions that run it, so the app and the tests import uavtune.train
-without torch. The parts:
+The defaults are the recipe of the bundled model: 12000 steps on 600 generated scenes and the
+training split of the CC0 clips (drone clips as targets, bird / aeroplane / helicopter clips as
+real negatives), with the box regression on the real frames weighted 0.25. The bundled file took
+97 minutes on 2 cores under a load average of 15-18 from other work (24 of them rendering the
+scenes); the same schedule took 33-58 minutes on a quieter machine with three clips. Needs the
+``train`` extra (``pip install -e .[train]``: torch 2.13, CPU). torch is imported only inside the
+functions that run it, so the app and the tests import uavtune.train without torch. The parts:
 
 * uavtune.train.recipe: the input/output contract (320x256 letterbox, stride, ONNX metadata) and
   the recipe's fixed choices;
@@ -26,10 +28,12 @@ Data (all deterministic from ``--seed``):
   airframe of §4.3 of the thesis "Implementation of a computer vision algorithm for onboard
   detection of unmanned aircraft"), motion blur, noise; plus bird-like dark blobs and streaks as
   unlabelled distractors;
-* frames of the videos V_DRONE_001, V_DRONE_010, V_DRONE_030 of the drone-detection dataset of
-  Svanström et al. (CC0, in the public data folder UAVTUNE_DATA; ``--real``; labels MATLAB 1-based
-  top-left -> continuous edges x-1, y-1); V_DRONE_002, V_DRONE_013, V_DRONE_060 and V_BIRD_001 are
-  held out for benchmarks/detector_eval.py and never read here.
+* every ``--real-every``-th frame of the training split (uavtune.train.splits: by blocks of five
+  consecutive clips; the validation and test splits are never read here) of the drone-detection
+  dataset of Svanström et al. (CC0, in the public data folder UAVTUNE_DATA; ``--real``; labels
+  MATLAB 1-based top-left -> continuous edges x-1, y-1). A drone clip's label is a target; a bird,
+  aeroplane or helicopter clip's label marks a real negative, ``--negatives`` of the real frames,
+  and their crops are centred on it as often as drone crops on the drone (hard negatives).
 
 Training runs on ``--crop`` windows (192x160 by default, mostly around a target) for speed; the
 network is fully convolutional, the export takes the full 320x256 frame. Augmentation per sample:
@@ -59,13 +63,11 @@ held-out videos, IoU 0.3):
 * Stride 4, crop grid 8, smallest label 2.5 x 2 px, no guard rings, no ignore regions: see
   uavtune.train.recipe and the options' help.
 
-Limits. Horizon crossings (thin boxes 3 px high at the input) stay at AP50 0.74. A bird of a few
-pixels (the held-out V_BIRD_001) is a confident UAV in most of its frames (60 % at the app's
-confidence 0.4): a single frame does not tell a 4-px bird from a 4-px drone, and the generated
-bird-like distractors are no substitute for real negatives; whether a recipe rejects the bird is
-luck, not a property to rely on. The schedule was chosen by the held-out videos themselves, so
-their figures are optimistic for unseen footage. The app runs this model at confidence 0.4
-(uavtune.session).
+Real negatives. With the three drone clips alone, the model reported 2.7 / 3.0 / 2.35 false UAVs
+per frame on the test split's bird / aeroplane / helicopter clips (at its settings); trained with
+the negatives of the training split, 0.83 / 0.93 / 0.31 at the settings chosen on the validation
+split (docs/detector.md). Horizon crossings (thin boxes 3 px high at the input) are the weakest
+generated scenes (AP50 0.86). The app's settings for this model are in uavtune.session.
 
 Reproducibility: every random choice comes from ``--seed``; the procedural ground texture starts
 from zeros, the scenes are rendered in *spawned* worker processes, and torch runs with fixed threads
