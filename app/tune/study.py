@@ -214,10 +214,17 @@ def run_workers(spec: Spec, trials: int, timeout: float | None, seed: int | None
     try:
         save_frames(frames, folder)
         del frames
-        share = [trials // jobs + (1 if k < trials % jobs else 0) for k in range(jobs)]
+        # the enqueued trials (the start, the defaults) run in one worker before the others start:
+        # two processes popping the same waiting trial from a shared storage both run it, and the
+        # second one's result is refused ("Cannot tell a COMPLETE trial")
+        waiting = min(trials, sum(1 for t in study.get_trials(deepcopy=False) if t.state.name == "WAITING"))
+        rest = trials - waiting
+        share = [rest // jobs + (1 if k < rest % jobs else 0) for k in range(jobs)]
         before = _finished(study)
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            if waiting:
+                pool.submit(work, spec, waiting, timeout, seed, str(folder)).result()
             pending = {
                 pool.submit(work, spec, n, timeout, None if seed is None else seed + 1 + k, str(folder))
                 for k, n in enumerate(share)
