@@ -35,7 +35,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from uavtune.benchmarks.detector_tracks import app_params, load_clip, match, score
+from uavtune.benchmarks.detector_tracks import app_params, load_clip, score, tally
 from uavtune.pipelines.base import Frame
 from uavtune.pipelines.neighbours import Neighbours
 from uavtune.pipelines.neighbours.detector import Detector, iou_matrix
@@ -173,28 +173,11 @@ SWEEP = (0.3, 0.35, 0.4, 0.45, 0.5, 0.6)
 
 
 def frame_scores(clips, conf: float) -> dict:
-    """Single-frame detections (no tracker) at ``conf`` against the labels of the clips: recall /
-    precision on the drone clips by both rules (detector_tracks.match) and false boxes per frame on
-    the clips without a drone, per class."""
-    acc = {"iou": [0, 0, 0], "centre": [0, 0, 0]}
-    false = {c: [0, 0] for c in splits.CLASSES if c != "drone"}
-    for c in clips:
-        for d, t in zip(c.dets, c.truth):
-            b = d.boxes[d.scores >= conf]
-            if c.cls == "drone":
-                for rule in acc:
-                    r = match(b, t, rule)
-                    for j in range(3):
-                        acc[rule][j] += r[j]
-            else:
-                false[c.cls][0] += len(b)
-                false[c.cls][1] += 1
-    out = {
-        rule: {"recall": tp / max(tp + fn, 1), "precision": tp / max(tp + fp, 1), "tp": tp, "fp": fp, "fn": fn}
-        for rule, (tp, fp, fn) in acc.items()
-    }
-    out["false_per_frame"] = {c: (n / f if f else None) for c, (n, f) in false.items()}
-    return out
+    """Single-frame detections (no tracker) at ``conf``, tallied as the reported UAVs are
+    (detector_tracks.tally)."""
+    r = tally(clips, ([d.boxes[d.scores >= conf] for d in c.dets] for c in clips))
+    r.pop("per_clip")
+    return r
 
 
 def eval_real(models: dict, split: str, quick: bool) -> dict:

@@ -119,13 +119,13 @@ def replay(clip: Clip, params: dict) -> list[np.ndarray]:
     return out
 
 
-def score(clips: list[Clip], params: dict) -> dict:
-    """Recall / precision on drone clips (both rules), false tracked UAVs per frame per other class."""
+def tally(clips: list[Clip], boxes_per_clip) -> dict:
+    """Recall / precision on the drone clips (both rules) and false UAVs per frame per other class,
+    of ``boxes_per_clip`` (per clip, the boxes of each frame), with the counts per clip."""
     acc = {"iou": [0, 0, 0], "centre": [0, 0, 0]}
-    false = {c: [0, 0] for c in splits.CLASSES if c != "drone"}  # reported UAVs, frames
+    false = {c: [0, 0] for c in splits.CLASSES if c != "drone"}  # boxes, frames
     per_clip = {}
-    for c in clips:
-        rep = replay(c, params)
+    for c, rep in zip(clips, boxes_per_clip):
         if c.cls == "drone":
             k = {"iou": [0, 0, 0], "centre": [0, 0, 0]}
             for boxes, t in zip(rep, c.truth):
@@ -146,6 +146,11 @@ def score(clips: list[Clip], params: dict) -> dict:
     out["false_per_frame"] = {c: (n / f if f else None) for c, (n, f) in false.items()}
     out["per_clip"] = per_clip
     return out
+
+
+def score(clips: list[Clip], params: dict) -> dict:
+    """:func:`tally` of the UAVs the pipeline reports with ``params``."""
+    return tally(clips, (replay(c, params) for c in clips))
 
 
 #: the grid of the temporal rule and thresholds searched on the validation split (``--grid``)

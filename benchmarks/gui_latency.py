@@ -69,6 +69,21 @@ window.__kd = [];
 )
 
 
+def find_browser():
+    """Debian's chromium and Playwright's ``sync_playwright``, or (None, None) after a one-line
+    reason on stderr."""
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        print("benchmark: chromium is not installed (apt-get install chromium)", file=sys.stderr)
+        return None, None
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        print("benchmark: the playwright Python package is not installed", file=sys.stderr)
+        return None, None
+    return chromium, sync_playwright
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -222,14 +237,8 @@ def main(argv: list[str] | None = None) -> int:
         help="record a Chrome trace of the slider changes and print the software-WebGL frame time",
     )
     a = ap.parse_args(argv)
-    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    chromium, sync_playwright = find_browser()
     if chromium is None:
-        print("benchmark: chromium is not installed (apt-get install chromium)", file=sys.stderr)
-        return 2
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        print("benchmark: the playwright Python package is not installed", file=sys.stderr)
         return 2
     w, h = (int(v) for v in a.window.lower().split("x"))
 

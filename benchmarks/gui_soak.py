@@ -39,7 +39,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from uavtune.benchmarks.gui_latency import CHROMIUM_ARGS, _slider, _start_server
+from uavtune.benchmarks.gui_latency import CHROMIUM_ARGS, _slider, _start_server, find_browser
 
 SAMPLE_S = 10.0
 
@@ -171,14 +171,8 @@ def main(argv: list[str] | None = None) -> int:
     if not a.minutes > 0 or a.recordings < 0 or not a.window_minutes > 0:
         print("benchmark: --minutes and --window-minutes must be > 0, --recordings >= 0", file=sys.stderr)
         return 2
-    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    chromium, sync_playwright = find_browser()
     if chromium is None:
-        print("benchmark: chromium is not installed (apt-get install chromium)", file=sys.stderr)
-        return 2
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        print("benchmark: the playwright Python package is not installed", file=sys.stderr)
         return 2
 
     duration = a.minutes * 60.0

@@ -38,12 +38,4 @@ atexit.register(_remove_home)
 
 #: Debian's chromium, driven by Playwright in the browser tests (None: those tests skip)
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
+from uavtune.benchmarks.gui_latency import CHROMIUM_ARGS  # noqa: E402,F401  (one list of flags)

@@ -97,6 +97,8 @@ from uavtune.train.export import export_onnx
 from uavtune.train.model import build_model, ignore_mask, losses, targets
 from uavtune.train.recipe import IN_H, IN_W, L1_WEIGHT, MIN_BOX, REAL_BOX_WEIGHT, STRIDE
 
+_NO_BOXES = np.zeros((0, 4), np.float32)  # a generated frame has no non-target boxes
+
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m uavtune.train.detector", description=__doc__.split("\n\n")[0])
@@ -273,7 +275,7 @@ def main(argv=None) -> int:
         xs, hms, regs, wts, igs = [], [], [], [], []
         for _ in range(a.batch):
             real = bool(r_imgs) and rng.random() < a.real
-            others = None
+            others = _NO_BOXES
             if real:
                 pool = neg if neg and rng.random() < a.negatives else pos
                 j = pool[int(rng.integers(len(pool)))]
@@ -287,10 +289,7 @@ def main(argv=None) -> int:
                 j = int(rng.integers(len(g_imgs)))
                 img, bx = g_imgs[j], g_boxes[j]
             dropped = [] if a.ignore_small else None
-            if others is not None:
-                im, b, others = augment(img, bx, rng, a.min_box, dropped, others)
-            else:
-                im, b = augment(img, bx, rng, a.min_box, dropped)
+            im, b, others = augment(img, bx, rng, a.min_box, dropped, others)
             im, b = crop(im, b, rng, a.crop[0], a.crop[1], a.target_crop, a.min_box, dropped, others)
             hm, reg, wt = targets(b, a.crop[1] // a.stride, a.crop[0] // a.stride, a.stride)
             if real:
