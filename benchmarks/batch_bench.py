@@ -166,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
         deadline = time.monotonic() + 600
         while time.monotonic() < deadline and len(list(out.glob("*/flight.json"))) < n // 2:
             time.sleep(0.05)
-        p.send_signal(signal.SIGINT)
+        p.send_signal(signal.SIGTERM)  # not SIGINT: a shell starts background jobs with SIGINT ignored
         p.wait()
         done = {f.parent.name: f.stat().st_mtime_ns for f in out.glob("*/flight.json")}
         subprocess.run(cmd, capture_output=True, env=dict(os.environ, CI="1"))

@@ -41,7 +41,7 @@ from uavtune.io.labels import read_drone_labels
 from uavtune.pipelines.base import Context, Frame
 from uavtune.pipelines.neighbours import Neighbours
 from uavtune.pipelines.neighbours.detector import Detections, Detector, iou_matrix
-from uavtune.pipelines.neighbours.matching import match_counts
+from uavtune.pipelines.neighbours.matching import centre_hits, match_counts
 from uavtune.resources import default_model, public_data_dir
 from uavtune.train import splits
 
@@ -59,6 +59,7 @@ class Clip:
     truth: list[np.ndarray]  # per frame: (0 or 1, 4) box, pixel-centre convention
     dets: list[Detections]  # per frame, scores >= FLOOR
     shape: tuple[int, int]
+    objects: list[np.ndarray] | None = None  # a bird / aircraft clip: its labelled object per frame
 
 
 def match(boxes: np.ndarray, truth: np.ndarray, rule: str) -> tuple[int, int, int]:
@@ -90,20 +91,22 @@ def load_clip(name: str, det: Detector, classes: list[int] | None, max_frames: i
     lab = read_drone_labels(DRONES / "labels" / f"{name}.csv")
     cls = splits.video_class(name)
     cap = cv2.VideoCapture(str(DRONES / "videos" / f"{name}.mp4"))
-    truth, dets, shape = [], [], (0, 0)
+    truth, objects, dets, shape = [], [], [], (0, 0)
     i = 0
     while not max_frames or i < max_frames:
         ok, img = cap.read()
         if not ok:
             break
         shape = img.shape[:2]
-        b = lab.get(i + 1) if cls == "drone" else None  # label i + 1 = decoded frame i
+        b = lab.get(i + 1)  # label i + 1 = decoded frame i
         # labels are in pixel edges, reported boxes in pixel centres
-        truth.append(np.asarray([b], float).reshape(-1, 4) - 0.5 if b is not None else np.zeros((0, 4)))
+        box = np.asarray([b], float).reshape(-1, 4) - 0.5 if b is not None else np.zeros((0, 4))
+        truth.append(box if cls == "drone" else np.zeros((0, 4)))
+        objects.append(box)
         dets.append(det.detect(img, confidence=FLOOR, classes=classes, nms_iou=0.45))
         i += 1
     cap.release()
-    return Clip(name, cls, truth, dets, shape)
+    return Clip(name, cls, truth, dets, shape, None if cls == "drone" else objects)
 
 
 def replay(clip: Clip, params: dict) -> list[np.ndarray]:
@@ -123,7 +126,7 @@ def tally(clips: list[Clip], boxes_per_clip) -> dict:
     """Recall / precision on the drone clips (both rules) and false UAVs per frame per other class,
     of ``boxes_per_clip`` (per clip, the boxes of each frame), with the counts per clip."""
     acc = {"iou": [0, 0, 0], "centre": [0, 0, 0]}
-    false = {c: [0, 0] for c in splits.CLASSES if c != "drone"}  # boxes, frames
+    false = {c: [0, 0, 0] for c in splits.CLASSES if c != "drone"}  # boxes, frames, boxes on the labelled object
     per_clip = {}
     for c, rep in zip(clips, boxes_per_clip):
         if c.cls == "drone":
@@ -137,13 +140,19 @@ def tally(clips: list[Clip], boxes_per_clip) -> dict:
             per_clip[c.name] = k["centre"]
         else:
             n = sum(len(b) for b in rep)
+            on = sum(
+                int(centre_hits(b, o).any(axis=1).sum()) for b, o in zip(rep, c.objects or []) if len(b) and len(o)
+            )
             false[c.cls][0] += n
             false[c.cls][1] += len(rep)
+            false[c.cls][2] += on
             per_clip[c.name] = [n, len(rep)]
     out = {}
     for rule, (tp, fp, fn) in acc.items():
         out[rule] = {"recall": tp / max(tp + fn, 1), "precision": tp / max(tp + fp, 1), "tp": tp, "fp": fp, "fn": fn}
-    out["false_per_frame"] = {c: (n / f if f else None) for c, (n, f) in false.items()}
+    out["false_per_frame"] = {c: (n / f if f else None) for c, (n, f, _) in false.items()}
+    # the share of them on the labelled bird / aircraft itself (by the centre rule); the rest is clutter
+    out["false_on_object"] = {c: (on / n if n else None) for c, (n, _, on) in false.items()}
     out["per_clip"] = per_clip
     return out
 
@@ -272,8 +281,12 @@ def _print(title: str, r: dict, brief: bool = False) -> None:
         f"P {i['precision']:.3f}); false UAVs per frame: {fs}"
     )
     if not brief:
+        on = ", ".join(f"{k} {v:.0%}" for k, v in r.get("false_on_object", {}).items() if v is not None)
+        print(f"   of the false UAVs, on the labelled bird / aircraft itself: {on or '(none)'}; the rest is clutter")
         worst = sorted(((v[1], k) for k, v in r["per_clip"].items() if k.startswith("V_DRONE")), reverse=True)[:3]
         print("   most false UAVs on drone clips: " + ", ".join(f"{k} ({n})" for n, k in worst))
+        neg = sorted(((v[0] / max(v[1], 1), k) for k, v in r["per_clip"].items() if not k.startswith("V_DRONE")))
+        print("   most false UAVs per frame on the other clips: " + ", ".join(f"{k} ({x:.2f})" for x, k in neg[::-1][:4]))
 
 
 if __name__ == "__main__":

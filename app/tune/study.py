@@ -149,9 +149,17 @@ class Worker:
         return score.error
 
 
-def work(spec: Spec, n_trials: int | None, timeout: float | None, seed: int | None, frames: str | None = None) -> int:
+def work(
+    spec: Spec,
+    n_trials: int | None,
+    timeout: float | None,
+    seed: int | None,
+    frames: str | None = None,
+    assigned: tuple[int, ...] = (),
+) -> int:
     """A worker process: OpenCV on one thread, ``n_trials`` of the shared study on the frames
-    mapped from ``frames`` (decoded here when None)."""
+    mapped from ``frames`` (decoded here when None). ``assigned``: ids of trials the parent took
+    from the study's queue (the enqueued start and defaults), run first and counted in ``n_trials``."""
     import cv2
 
     from uavtune.process import quiet_opencv
@@ -160,8 +168,29 @@ def work(spec: Spec, n_trials: int | None, timeout: float | None, seed: int | No
     quiet_opencv()
     worker = Worker(spec, frames)
     study = open_study(spec, seed)
-    study.optimize(worker.objective, n_trials=n_trials, timeout=timeout, catch=())
+    for trial_id in assigned:
+        _run_assigned(study, worker, trial_id)
+    rest = None if n_trials is None else n_trials - len(assigned)
+    if rest is None or rest > 0:
+        study.optimize(worker.objective, n_trials=rest, timeout=timeout, catch=())
     return n_trials or 0
+
+
+def _run_assigned(study, worker: Worker, trial_id: int) -> None:
+    """One trial the parent asked for (it is RUNNING in the storage with its fixed values): scored
+    here and told to the study, as ``study.optimize`` would."""
+    optuna = _optuna()
+    study.get_trials(deepcopy=False)  # an RDB storage's cache learns of the trials other processes made
+    trial = optuna.trial.Trial(study, trial_id)
+    try:
+        values = worker.objective(trial)
+    except optuna.TrialPruned:
+        study.tell(trial, state=optuna.trial.TrialState.PRUNED)
+        return
+    except BaseException:
+        study.tell(trial, state=optuna.trial.TrialState.FAIL)
+        raise
+    study.tell(trial, values)
 
 
 def _enqueue_start(study, spec: Spec) -> None:
@@ -214,19 +243,18 @@ def run_workers(spec: Spec, trials: int, timeout: float | None, seed: int | None
     try:
         save_frames(frames, folder)
         del frames
-        # the enqueued trials (the start, the defaults) run in one worker before the others start:
-        # two processes popping the same waiting trial from a shared storage both run it, and the
-        # second one's result is refused ("Cannot tell a COMPLETE trial")
+        # the enqueued trials (the start, the defaults) are taken from the queue here and dealt to
+        # the workers by id: two workers popping the same waiting trial from a shared storage would
+        # both run it, and the second one's result is refused ("Cannot tell a COMPLETE trial")
         waiting = min(trials, sum(1 for t in study.get_trials(deepcopy=False) if t.state.name == "WAITING"))
-        rest = trials - waiting
-        share = [rest // jobs + (1 if k < rest % jobs else 0) for k in range(jobs)]
+        assigned = [study.ask()._trial_id for _ in range(waiting)]
+        share = [trials // jobs + (1 if k < trials % jobs else 0) for k in range(jobs)]
+        ids = [tuple(assigned[k::jobs]) for k in range(jobs)]
         before = _finished(study)
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-            if waiting:
-                pool.submit(work, spec, waiting, timeout, seed, str(folder)).result()
             pending = {
-                pool.submit(work, spec, n, timeout, None if seed is None else seed + 1 + k, str(folder))
+                pool.submit(work, spec, n, timeout, None if seed is None else seed + 1 + k, str(folder), ids[k])
                 for k, n in enumerate(share)
                 if n
             }

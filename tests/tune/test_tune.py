@@ -144,12 +144,13 @@ def test_workers_score_the_mapped_frames_as_decoded_ones(flight, tmp_path):
     )
 
 
-def test_two_workers_share_one_study(flight, tmp_path, monkeypatch):
+@pytest.mark.parametrize("storage", ["journal", "sqlite"])
+def test_two_workers_share_one_study(flight, tmp_path, monkeypatch, storage):
     import tempfile
 
     d, poor = flight
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where the decoded frames are kept meanwhile
-    log = tmp_path / "tune.log"  # Optuna's journal file
+    log = tmp_path / "tune.log" if storage == "journal" else f"sqlite:///{tmp_path / 'tune.db'}"
     args = ["tune", str(d / "flight.mp4"), "--pipeline", "groundspeed.corners", "--preset", str(poor)]
     args += ["--camera", str(d / "camera.json"), "--telemetry", str(d / "telemetry.csv"), "--quiet"]
     assert main([*args, "--study", str(log), "--jobs", "2", "--trials", "5", "--seed", "3"]) == 0
@@ -158,6 +159,13 @@ def test_two_workers_share_one_study(flight, tmp_path, monkeypatch):
     (summary,) = optuna.get_all_study_summaries(storage_for(str(log)))
     trials = optuna.load_study(study_name=summary.study_name, storage=storage_for(str(log))).trials
     assert [t.state.name for t in trials] == ["COMPLETE"] * 5 and trials[0].params["max_corners"] == 20
+    from uavtune.pipelines import get_pipeline
+
+    defaults = get_pipeline("groundspeed.corners").param_set().defaults()  # the second enqueued trial
+    assert {k: trials[1].params[k] for k in ("max_corners", "win_size")} == {
+        k: defaults[k] for k in ("max_corners", "win_size")
+    }
+    assert len({t.params["max_corners"] for t in trials}) > 2  # the rest were sampled, not repeats
     assert not list(tmp_path.glob("uavtune-tune-frames-*"))  # removed once the workers are done
 
 
@@ -184,8 +192,19 @@ def test_an_interrupted_study_keeps_every_finished_trial(flight, tmp_path, sig):
             return {}
         return {t.number: (t.params, t.values) for t in trials if t.state.name == "COMPLETE"}
 
+    def n_complete() -> int:
+        """Read-only, straight from SQLite: opening the storage with Optuna while the command is still
+        creating it would race the command's own schema creation."""
+        import sqlite3
+
+        try:
+            with sqlite3.connect(f"file:{tmp_path / 'tune.db'}?mode=ro", uri=True, timeout=5) as con:
+                return con.execute("SELECT COUNT(*) FROM trials WHERE state = 'COMPLETE'").fetchone()[0]
+        except sqlite3.Error:
+            return 0
+
     deadline = time.monotonic() + 120
-    while len(complete()) < 3 and time.monotonic() < deadline and proc.poll() is None:
+    while n_complete() < 3 and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.2)
     os.kill(proc.pid, getattr(signal, sig))
     proc.wait(30)
