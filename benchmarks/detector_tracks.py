@@ -286,7 +286,8 @@ def _print(title: str, r: dict, brief: bool = False) -> None:
         worst = sorted(((v[1], k) for k, v in r["per_clip"].items() if k.startswith("V_DRONE")), reverse=True)[:3]
         print("   most false UAVs on drone clips: " + ", ".join(f"{k} ({n})" for n, k in worst))
         neg = sorted(((v[0] / max(v[1], 1), k) for k, v in r["per_clip"].items() if not k.startswith("V_DRONE")))
-        print("   most false UAVs per frame on the other clips: " + ", ".join(f"{k} ({x:.2f})" for x, k in neg[::-1][:4]))
+        top = ", ".join(f"{k} ({x:.2f})" for x, k in neg[::-1][:4])
+        print(f"   most false UAVs per frame on the other clips: {top}")
 
 
 if __name__ == "__main__":
