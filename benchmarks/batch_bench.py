@@ -1,7 +1,8 @@
 """Batch throughput, memory and resume (``python -m uavtune.benchmarks.batch_bench [--quick]``).
 
-On N generated nadir flights (640x360, exact truth) with ``groundspeed.corners``, each
-configuration run as its own ``uavtune batch`` process, in rounds whose order alternates:
+On N generated nadir flights (640x360, 300 frames = 10 s of video by default, exact truth) with
+``groundspeed.corners``, each configuration run as its own ``uavtune batch`` process, in rounds
+whose order alternates:
 
 1. flights per minute of ``--jobs 1`` and ``--jobs 2`` (local engine), of ``--jobs 1`` held to one
    core (the per-worker baseline: ``--jobs 1`` decodes on a reader thread, so it uses more than one
@@ -66,12 +67,20 @@ def _measure(cmd: list[str], cpu: int | None = None) -> tuple[float, float]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m uavtune.benchmarks.batch_bench", description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="8 flights, 2 rounds")
+    ap.add_argument("--quick", action="store_true", help="8 flights of 90 frames, 2 rounds")
     ap.add_argument("--flights", type=int, default=20)
-    ap.add_argument("--frames", type=int, default=90, help="frames per flight")
+    ap.add_argument(
+        "--frames",
+        type=int,
+        default=300,
+        help="frames per flight (300 = 10 s of video; flights of a few seconds measure mostly the start-up "
+        "that every batch pays once)",
+    )
     ap.add_argument("--rounds", type=int, default=3)
     a = ap.parse_args(argv)
     n, rounds = (8, 2) if a.quick else (a.flights, a.rounds)
+    if a.quick:
+        a.frames = 90
     try:
         import ray  # noqa: F401
 
