@@ -133,7 +133,7 @@ def eval_generated(det: Detector, quick: bool, step: int = 5) -> dict:
                     continue
                 b = [q["x1"], q["y1"], q["x2"], q["y2"]]  # pixel centres, as the detector's boxes
                 (good if (q["occluded"] < 0.5 and b[2] - b[0] >= 6 and b[3] - b[1] >= 4) else ign).append(b)
-            d = det.detect(img, confidence=0.01, nms_iou=0.45)
+            d = det.detect_uavs(img, confidence=0.01, nms_iou=0.45)[0]  # the UAV class(es), as the pipeline
             G, I = np.asarray(good).reshape(-1, 4), np.asarray(ign).reshape(-1, 4)
             for thr, v in sc.items():
                 h, c = match_frame(d.boxes, d.scores, G, I, thr)
@@ -223,7 +223,7 @@ def timing(model: Path, n: int = 150) -> dict:
     t_det = []
     for f in frames:
         t = time.perf_counter()
-        det.detect(f, confidence=0.1, nms_iou=0.45)
+        det.detect_uavs(f, confidence=0.1, nms_iou=0.45)
         t_det.append(time.perf_counter() - t)
     p = Neighbours({"model": str(model), "threads": 2})
     t_pipe = []

@@ -103,7 +103,10 @@ def load_clip(name: str, det: Detector, classes: list[int] | None, max_frames: i
         box = np.asarray([b], float).reshape(-1, 4) - 0.5 if b is not None else np.zeros((0, 4))
         truth.append(box if cls == "drone" else np.zeros((0, 4)))
         objects.append(box)
-        dets.append(det.detect(img, confidence=FLOOR, classes=classes, nms_iou=0.45))
+        if classes is None and det.uav_classes is not None:  # as the pipeline: its other classes compete
+            dets.append(det.detect_uavs(img, confidence=FLOOR, nms_iou=0.45)[0])
+        else:
+            dets.append(det.detect(img, confidence=FLOOR, classes=classes, nms_iou=0.45))
         i += 1
     cap.release()
     return Clip(name, cls, truth, dets, shape, None if cls == "drone" else objects)

@@ -9,6 +9,9 @@ image (:func:`uavtune.families.render` hands it a copy):
 * a UAV held after a miss (until ``lost_timeout_s``): a dashed, dimmed box labelled ``#id lost``;
 * detections no track took (below the threshold of a new track, beyond ``max_uavs``, merged
   duplicates): thin grey boxes with their score, when ``style.weak`` (off by default);
+* boxes of a model's other classes (a bird, an aircraft: the project's own detector has them),
+  which never reach the tracker: thin blue dashed boxes labelled ``bird 0.74`` (at or above
+  ``confidence``);
 * the leader-follower command (§5.2 of the CTU Prague bachelor thesis "Implementation of a computer
   vision algorithm for onboard detection of unmanned aircraft"): an arrow from the principal point
   along the image-plane command (right, down), its length the thrust gain m times a quarter of the
@@ -42,10 +45,12 @@ from uavtune.pipelines.neighbours.matching import match_counts
 from uavtune.record.columns import FrameContext, _rr
 from uavtune.record.entities import (
     CLASS_DETECTION,
+    CLASS_NOT_UAV,
     CLASS_TRACK,
     CLASS_WEAK,
     E_DETECTIONS,
     E_NEIGHBOURS,
+    E_NOT_UAV,
     E_WEAK,
 )
 
@@ -136,6 +141,10 @@ def draw_neighbours(image_bgr: np.ndarray, result: Any, style: Any = None) -> np
             cv2.rectangle(img, _pt(b[0], b[1]), _pt(b[2], b[3]), GREY, 1, cv2.LINE_AA)
             _text(img, f"{s:.2f}", (int(b[0]), int(b[3]) + 2), GREY, scale=_scale(img) * 0.8, alpha=0.3)
 
+    for name, b, sc in not_uav_boxes(result):
+        _dashed_rect(img, _pt(b[0], b[1]), _pt(b[2], b[3]), NOT_UAV_BGR, th)
+        _text(img, f"{name} {sc:.2f}", (int(b[0]), int(b[3]) + 2), NOT_UAV_BGR, scale=_scale(img) * 0.8)
+
     fol = getattr(result, "follower", None)
     leader = fol.leader_id if fol is not None else None
     for tr in getattr(result, "tracks", []):
@@ -178,10 +187,30 @@ def draw_neighbours(image_bgr: np.ndarray, result: Any, style: Any = None) -> np
     if hud:
         seen = sum(1 for t in getattr(result, "tracks", []) if t.seen)
         dets = detections_text(det, float(getattr(result, "confidence", 0.0) or 0.0))
+        n_not = len(not_uav_boxes(result))
+        dets += f", {n_not} not a UAV" if n_not else ""
         line = f"frame {getattr(result, 'frame', '?')}: {seen} UAV(s) in view, {dets}, {getattr(result, 'tracker', '')}"
         label = getattr(style, "label", "") if style is not None else ""
         _text(img, (f"{label}: " if label else "") + line, (int(W * 0.01), int(H * 0.012)))
     return img
+
+
+#: the "not a UAV" boxes (a model's bird / aircraft classes), BGR
+NOT_UAV_BGR = (255, 160, 120)
+
+
+def not_uav_boxes(result) -> list[tuple[str, np.ndarray, float]]:
+    """(class name, box, score) of the frame's boxes of the model's other classes at or above
+    ``confidence``."""
+    nu = getattr(result, "not_uav", None)
+    if nu is None or not len(nu):
+        return []
+    names = getattr(result, "class_names", None) or []
+    keep = above_confidence(nu, float(getattr(result, "confidence", 0.0) or 0.0))
+    out = []
+    for b, sc, c in zip(nu.boxes[keep], nu.scores[keep], nu.classes[keep]):
+        out.append((names[int(c)] if 0 <= int(c) < len(names) else f"class {int(c)}", b, float(sc)))
+    return out
 
 
 def above_confidence(det, confidence: float) -> np.ndarray:
@@ -244,6 +273,18 @@ def record(ctx: FrameContext, res) -> None:
         centers=boxes[w, :2] + half[w],
         labels=[labels[k] for k in w],
         class_ids=np.array([CLASS_WEAK], np.uint16),
+    )
+    nu = not_uav_boxes(res)
+    nb = np.array([b for _, b, _ in nu], np.float32).reshape(-1, 4)
+    nh = (nb[:, 2:] - nb[:, :2]) / 2
+    ctx.overlay(
+        E_NOT_UAV,
+        rr.Boxes2D,
+        "half_sizes",
+        half_sizes=nh,
+        centers=nb[:, :2] + nh,
+        labels=[f"{n} {sc:.2f}" for n, _, sc in nu],
+        class_ids=np.array([CLASS_NOT_UAV], np.uint16),
     )
     seen = [t for t in getattr(res, "tracks", []) if getattr(t, "seen", False)]
     xyz = np.array([t.xyz_m for t in seen], np.float32).reshape(-1, 3)
@@ -369,7 +410,7 @@ FAMILY = Family(
     csv_rows=neighbours_rows,
     record=record,
     record_views=record_views,
-    overlay_entities=(E_DETECTIONS, E_WEAK, E_NEIGHBOURS),
+    overlay_entities=(E_DETECTIONS, E_WEAK, E_NOT_UAV, E_NEIGHBOURS),
     hidden_entities=(E_WEAK,),
     mount="forward",
     readouts=readouts,

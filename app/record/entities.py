@@ -32,6 +32,9 @@ timeline is switched off so that a recording depends only on its input.
                               touchdown; ``metrics/n_matches``, ``n_inliers``, ``mse``, ``ok``
 ``camera/overlay/detections`` (neighbours) ``Boxes2D``, label ``#track score``: the boxes a track
                               took and those scoring at least ``confidence``;
+``camera/overlay/not_uav``    (neighbours) ``Boxes2D``, label ``class score``: boxes of a model's
+                              other classes (birds, aircraft) at or above ``confidence``, which
+                              never reach the tracker (class 9, blue);
 ``camera/overlay/weak``       (neighbours) ``Boxes2D``, label = score: the rest, the boxes down to
                               ``low_confidence`` the Kalman tracker's second stage gets (class 8,
                               grey; hidden in the default blueprint: on textured ground they
@@ -86,11 +89,12 @@ E_RUNWAY = "camera/overlay/runway"
 E_MARKERS = "camera/overlay/markers"
 E_DETECTIONS = "camera/overlay/detections"
 E_WEAK = "camera/overlay/weak"
+E_NOT_UAV = "camera/overlay/not_uav"
 E_NEIGHBOURS = "world/neighbours"
 
 #: annotation classes of camera/overlay (a static AnnotationContext names and colours them)
 CLASS_OUTLIER, CLASS_INLIER, CLASS_LOST, CLASS_REGION, CLASS_MATCH = 0, 1, 2, 3, 4
-CLASS_RUNWAY, CLASS_DETECTION, CLASS_TRACK, CLASS_WEAK = 5, 6, 7, 8
+CLASS_RUNWAY, CLASS_DETECTION, CLASS_TRACK, CLASS_WEAK, CLASS_NOT_UAV = 5, 6, 7, 8, 9
 CLASSES = [
     (CLASS_OUTLIER, "outlier", (255, 70, 70)),
     (CLASS_INLIER, "inlier", (60, 220, 90)),
@@ -101,6 +105,7 @@ CLASSES = [
     (CLASS_DETECTION, "detection (no track)", (255, 190, 0)),
     (CLASS_TRACK, "tracked UAV", (60, 220, 90)),
     (CLASS_WEAK, "weak detection (below confidence, no track)", (170, 170, 170)),
+    (CLASS_NOT_UAV, "not a UAV (the model's bird / aircraft class)", (120, 160, 255)),
 ]
 ARROW_COLOR = (255, 40, 200)  # the velocity arrow, RGB
 

@@ -92,10 +92,12 @@ def crop(
     min_wh: tuple[float, float] = MIN_BOX,
     dropped: list | None = None,
     others: np.ndarray | None = None,
+    return_others: bool = False,
 ):
     """A cw x ch training crop (origin on the CROP_GRID grid), around a target with probability p_target.
     ``others`` (non-targets, see augment) are places to crop around as well: a crop of a bird clip
-    is centred on the bird, a hard negative.
+    is centred on the bird, a hard negative; with ``return_others`` they are returned too, in crop
+    coordinates, kept by the same rule as the targets (the 3-class head's bird / aircraft targets).
     With a ``dropped`` list: its boxes (frame coordinates) are moved into the crop in place, and the
     boxes the crop leaves out of the labels (too small, or less than 40 % inside) are added to it."""
     H, W = img.shape[:2]
@@ -109,17 +111,20 @@ def crop(
         x0, y0 = int(rng.integers(0, W - cw + 1)), int(rng.integers(0, H - ch + 1))
     x0, y0 = x0 // CROP_GRID * CROP_GRID, y0 // CROP_GRID * CROP_GRID
     out = img[y0 : y0 + ch, x0 : x0 + cw]
-    b = boxes.copy()
-    if len(b):
-        b[:, [0, 2]] = (b[:, [0, 2]] - x0).clip(0, cw)
-        b[:, [1, 3]] = (b[:, [1, 3]] - y0).clip(0, ch)
-        full = boxes[:, 2:] - boxes[:, :2]
-        wh = b[:, 2:] - b[:, :2]
-        keep = (
-            (wh[:, 0] >= min_wh[0]) & (wh[:, 1] >= min_wh[1]) & (wh[:, 0] * wh[:, 1] >= 0.4 * full[:, 0] * full[:, 1])
-        )
-        b_all = b
-        b = b[keep]
+
+    def into_crop(bx: np.ndarray):
+        q = bx.copy()
+        if not len(q):
+            return q, np.zeros(0, bool)
+        q[:, [0, 2]] = (q[:, [0, 2]] - x0).clip(0, cw)
+        q[:, [1, 3]] = (q[:, [1, 3]] - y0).clip(0, ch)
+        full = bx[:, 2:] - bx[:, :2]
+        wh = q[:, 2:] - q[:, :2]
+        ok = (wh[:, 0] >= min_wh[0]) & (wh[:, 1] >= min_wh[1]) & (wh[:, 0] * wh[:, 1] >= 0.4 * full[:, 0] * full[:, 1])
+        return q, ok
+
+    b_all, keep = into_crop(boxes)
+    b = b_all[keep] if len(b_all) else b_all
     if dropped is not None:
         for k, q in enumerate(dropped):  # the caller's (augmentation's) dropped boxes
             q = np.asarray(q, np.float32).copy()
@@ -128,4 +133,7 @@ def crop(
             dropped[k] = q
         if len(boxes):
             dropped.extend(b_all[~keep])
+    if return_others:
+        o, ok = into_crop(np.asarray(others if others is not None else np.zeros((0, 4)), np.float32).reshape(-1, 4))
+        return out, b, o[ok] if len(o) else o
     return out, b

@@ -197,12 +197,15 @@ def read_video(path: Path) -> list[np.ndarray]:
 
 def real_set(videos, every: int = 3, data_dir: Path = DRONES_DIR, log=print):
     """Frames of CC0 clips at the network size (640x512 -> 320x256): (images, drone boxes, other
-    boxes) per frame. In a V_DRONE clip the label is a drone (a training target); in a V_BIRD,
-    V_AIRPLANE or V_HELICOPTER clip it is the thing that is *not* a drone, kept apart as a place
-    to crop around (hard negatives) and never a target. Every ``every``-th frame of each clip."""
+    boxes, the other boxes' class in the 3-class head: recipe.CLIP_CLASS) per frame. In a V_DRONE
+    clip the label is a drone (a training target); in a V_BIRD, V_AIRPLANE or V_HELICOPTER clip it
+    is the thing that is *not* a drone, kept apart as a place to crop around (hard negatives): a
+    target of its own class in the 3-class head, background in the one-class head. Every
+    ``every``-th frame of each clip."""
+    from uavtune.train.recipe import CLIP_CLASS
     from uavtune.train.splits import video_class
 
-    imgs, boxes, others = [], [], []
+    imgs, boxes, others, other_cls = [], [], [], []
     t = time.time()
     for k, v in enumerate(videos):
         fr = read_video(data_dir / "videos" / f"{v}.mp4")
@@ -222,6 +225,7 @@ def real_set(videos, every: int = 3, data_dir: Path = DRONES_DIR, log=print):
             imgs.append(canvas)
             boxes.append(b.astype(np.float32) if drone else none)
             others.append(none if drone else b.astype(np.float32))
+            other_cls.append(CLIP_CLASS[video_class(v)])
         if (k + 1) % 20 == 0 or k + 1 == len(videos):
             log(f"  read {k + 1}/{len(videos)} clips ({len(imgs)} frames, {time.time() - t:.0f} s)")
-    return imgs, boxes, others
+    return imgs, boxes, others, other_cls

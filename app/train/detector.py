@@ -94,8 +94,8 @@ from uavtune.train import splits
 from uavtune.train.augment import augment, crop
 from uavtune.train.data import add_distractors, generated_set, real_set, renderer_digest
 from uavtune.train.export import export_onnx
-from uavtune.train.model import build_model, ignore_mask, losses, targets
-from uavtune.train.recipe import IN_H, IN_W, L1_WEIGHT, MIN_BOX, REAL_BOX_WEIGHT, STRIDE
+from uavtune.train.model import build_model, class_targets, ignore_mask, losses
+from uavtune.train.recipe import IN_H, IN_W, L1_WEIGHT, MIN_BOX, NAMES, REAL_BOX_WEIGHT, STRIDE
 
 _NO_BOXES = np.zeros((0, 4), np.float32)  # a generated frame has no non-target boxes
 
@@ -124,6 +124,14 @@ def main(argv=None) -> int:
         "on the drone: hard negatives)",
     )
     ap.add_argument("--real-every", type=int, default=3, help="every N-th frame of each training clip is read")
+    ap.add_argument(
+        "--classes",
+        type=int,
+        choices=[1, len(NAMES)],
+        default=len(NAMES),
+        help=f"head classes: {len(NAMES)} = {' / '.join(NAMES)} (birds and aircraft are targets of their own "
+        "class, only 'uav' reaches the tracker), 1 = 'uav' only (birds and aircraft are background)",
+    )
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--lr", type=float, default=4e-3)
     ap.add_argument(
@@ -237,18 +245,18 @@ def main(argv=None) -> int:
                 counts=np.array([len(b) for b in g_boxes], np.int64),
             )
             os.replace(tmp, cache)
-    r_imgs, r_boxes, r_others = ([], [], [])
+    r_imgs, r_boxes, r_others, r_cls = ([], [], [], [])
     if a.real > 0:
         clips = splits.videos("train")
         if not clips:
             print(f"no CC0 clips in {splits.DRONES_DIR}: give --real 0 or set UAVTUNE_DATA", file=sys.stderr)
             return 2
         log(f"reading {len(clips)} CC0 clips of the training split (every {a.real_every}th frame)")
-        r_imgs, r_boxes, r_others = real_set(clips, a.real_every, log=log)
+        r_imgs, r_boxes, r_others, r_cls = real_set(clips, a.real_every, log=log)
         pos = [j for j, o in enumerate(r_others) if not len(o)]  # frames of drone clips
         neg = [j for j, o in enumerate(r_others) if len(o)]  # frames with a bird / aircraft
         log(f"real CC0 training frames: {len(pos)} of drone clips, {len(neg)} with a bird or an aircraft")
-    net, Export = build_model(a.stride)
+    net, Export = build_model(a.stride, a.classes)
     nparam = sum(p.numel() for p in net.parameters())
     log(f"model: {nparam} parameters")
     opt = torch.optim.AdamW(net.parameters(), lr=a.lr, weight_decay=5e-4)
@@ -275,11 +283,11 @@ def main(argv=None) -> int:
         xs, hms, regs, wts, igs = [], [], [], [], []
         for _ in range(a.batch):
             real = bool(r_imgs) and rng.random() < a.real
-            others = _NO_BOXES
+            others, other_cls = _NO_BOXES, 0
             if real:
                 pool = neg if neg and rng.random() < a.negatives else pos
                 j = pool[int(rng.integers(len(pool)))]
-                img, bx, others = r_imgs[j], r_boxes[j], r_others[j]
+                img, bx, others, other_cls = r_imgs[j], r_boxes[j], r_others[j], r_cls[j]
                 # generated distractors on real frames too: there the only dark thing in the sky is
                 # always the drone (0 = off, and then no random number is drawn: other recipes repeat)
                 if a.real_distractors > 0 and rng.random() < a.real_distractors:
@@ -290,8 +298,16 @@ def main(argv=None) -> int:
                 img, bx = g_imgs[j], g_boxes[j]
             dropped = [] if a.ignore_small else None
             im, b, others = augment(img, bx, rng, a.min_box, dropped, others)
-            im, b = crop(im, b, rng, a.crop[0], a.crop[1], a.target_crop, a.min_box, dropped, others)
-            hm, reg, wt = targets(b, a.crop[1] // a.stride, a.crop[0] // a.stride, a.stride)
+            im, b, others = crop(
+                im, b, rng, a.crop[0], a.crop[1], a.target_crop, a.min_box, dropped, others, return_others=True
+            )
+            gh, gw = a.crop[1] // a.stride, a.crop[0] // a.stride
+            if a.classes > 1 and len(others):  # the bird / aircraft: a target of its own class
+                allb = np.concatenate([b.reshape(-1, 4), others.reshape(-1, 4)]).astype(np.float32)
+                cls = np.concatenate([np.zeros(len(b), np.int64), np.full(len(others), other_cls, np.int64)])
+                hm, reg, wt = class_targets(allb, cls, a.classes, gh, gw, a.stride)
+            else:
+                hm, reg, wt = class_targets(b, np.zeros(len(b), np.int64), a.classes, gh, gw, a.stride)
             if real:
                 wt = wt * np.float32(a.real_box_weight)
             if dropped is not None:
@@ -327,7 +343,7 @@ def main(argv=None) -> int:
         f"--scenes {a.scenes} --frames {a.frames} --real {a.real} --negatives {a.negatives:g} "
         f"--real-every {a.real_every} --batch {a.batch} --lr {a.lr} "
         f"--crop {a.crop[0]} {a.crop[1]} --target-crop {a.target_crop:g} --stride {a.stride} "
-        f"--min-box {a.min_box[0]:g} {a.min_box[1]:g} --ring-share {a.ring_share:g}"
+        f"--min-box {a.min_box[0]:g} {a.min_box[1]:g} --ring-share {a.ring_share:g} --classes {a.classes}"
         + (f" --l1 {a.l1:g}" if a.l1 != L1_WEIGHT else "")
         + (f" --real-box-weight {a.real_box_weight:g}" if a.real_box_weight != 1.0 else "")  # 1.0: left out
         + (f" --ignore-small {a.ignore_small}" if a.ignore_small else "")
@@ -335,7 +351,7 @@ def main(argv=None) -> int:
         + "; "
         f"trained {done} steps; torch {torch.__version__}"
     )  # no wall time: a rerun gives the same bytes
-    export_onnx(net, Export, out, note, a.stride)
+    export_onnx(net, Export, out, note, a.stride, a.classes)
     log(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB) after {(time.time() - t0) / 60:.1f} min; {note}")
     return 0
 

@@ -14,7 +14,7 @@ from pathlib import Path
 from uavtune.train.recipe import IN_H, IN_W, METADATA, STRIDE
 
 
-def export_onnx(net, Export, out: Path, note: str, stride: int = STRIDE) -> None:
+def export_onnx(net, Export, out: Path, note: str, stride: int = STRIDE, nc: int = len(METADATA["names"])) -> None:
     """Write ``Export(net)`` to ``out`` (through a temporary file beside it) with the metadata."""
     import onnx
     import torch
@@ -34,7 +34,7 @@ def export_onnx(net, Export, out: Path, note: str, stride: int = STRIDE) -> None
         do_constant_folding=True,
     )
     m = onnx.load(str(tmp))
-    md = dict(METADATA, strides=[stride], note=note)
+    md = dict(METADATA, strides=[stride], note=note, names=METADATA["names"][:nc])
     del m.metadata_props[:]
     for k, v in (("uavtune", json.dumps(md)), ("description", "uavtune tiny UAV detector (uavtune.train.detector)")):
         p = m.metadata_props.add()

@@ -1,13 +1,14 @@
 """The detector network, its training targets and its loss.
 
-A fully convolutional, anchor-free, single-class detector at ONE output stride (4 by default, an
-80x64 grid over the 320x256 input; 8: 40x32). Backbone of plain 3x3 conv-BN-ReLU blocks down to
-stride 32, a light FPN back to stride 8 (and 4), and a CenterNet-style head: a centre heat map
-(sigmoid, penalty-reduced focal loss on Gaussian targets) and, per cell, the centre offset from
-the cell centre and log width/height (in stride units, L1 loss weighted by the heat map, plus a
-GIoU term). ``Export`` decodes to the YOLOv8 layout ``[1, 4+nc, N]`` = cx, cy, w, h (input
-pixels), score, cells in row-major order; a 3x3 max-pool peak test (CenterNet's "NMS") zeroes
-non-peak scores, the loader's NMS does the rest.
+A fully convolutional, anchor-free detector (1 or 3 classes: recipe.NAMES) at ONE output
+stride (4 by default, an 80x64 grid over the 320x256 input; 8: 40x32). Backbone of plain 3x3
+conv-BN-ReLU blocks down to stride 32, a light FPN back to stride 8 (and 4), and a
+CenterNet-style head: a centre heat map per class (sigmoid, penalty-reduced focal loss on
+Gaussian targets) and, per cell whatever its class, the centre offset from the cell centre and
+log width/height (in stride units, L1 loss weighted by the heat map, plus a GIoU term).
+``Export`` decodes to the YOLOv8 layout ``[1, 4+nc, N]`` = cx, cy, w, h (input pixels), a score
+per class, cells in row-major order; a 3x3 max-pool peak test per class (CenterNet's "NMS")
+zeroes non-peak scores, the loader's NMS does the rest.
 
 The targets are numpy; torch is imported inside ``build_model`` and ``losses`` only, so this
 module imports without it.
@@ -50,6 +51,20 @@ def targets(boxes: np.ndarray, GH: int = GH, GW: int = GW, stride: int = STRIDE)
     return hm, reg, wt
 
 
+def class_targets(boxes: np.ndarray, cls: np.ndarray, nc: int, GH: int = GH, GW: int = GW, stride: int = STRIDE):
+    """:func:`targets` for ``nc`` classes: heat maps (nc, GH, GW), one per class, and the regression
+    targets and weight of all the boxes together (one box per cell, whatever its class)."""
+    hm_all, reg, wt = targets(boxes, GH, GW, stride)
+    if nc == 1:
+        return hm_all[None], reg, wt
+    hm = np.zeros((nc, GH, GW), np.float32)
+    for k in range(nc):
+        sel = cls == k
+        if sel.any():
+            hm[k] = targets(boxes[sel], GH, GW, stride)[0]
+    return hm, reg, wt
+
+
 def ignore_mask(boxes, GH: int, GW: int, stride: int) -> np.ndarray:
     """(GH, GW) 1 on the cells of "ignore" boxes (drones that are not labels: below the smallest
     labelled size, or cut by the crop) and one cell around them, else 0: there the heat map is not
@@ -66,9 +81,9 @@ def ignore_mask(boxes, GH: int, GW: int, stride: int) -> np.ndarray:
 
 
 # -- the network and its loss (torch) -------------------------------------------------------------
-def build_model(stride: int = STRIDE):
+def build_model(stride: int = STRIDE, nc: int = 1):
     """(network, Export class) for output stride 8 or 4 (the stride-4 head adds one FPN level on the
-    stride-4 features: finer centre offsets for boxes of a few pixels)."""
+    stride-4 features: finer centre offsets for boxes of a few pixels) and ``nc`` classes."""
     import torch
     from torch import nn
 
@@ -95,7 +110,7 @@ def build_model(stride: int = STRIDE):
                 self.f4 = cbr(24, 24)
                 ch = 24
             self.head = cbr(ch, ch)
-            self.hm = nn.Conv2d(ch, 1, 1)
+            self.hm = nn.Conv2d(ch, nc, 1)
             self.reg = nn.Conv2d(ch, 4, 1)
             nn.init.constant_(self.hm.bias, -4.6)
             self.up = nn.Upsample(scale_factor=2, mode="nearest")
@@ -113,7 +128,8 @@ def build_model(stride: int = STRIDE):
             return self.hm(h), self.reg(h)
 
     class Export(nn.Module):
-        """Decoded YOLOv8 layout [1, 5, N]: cx, cy, w, h (input pixels), score (3x3 peaks only)."""
+        """Decoded YOLOv8 layout [1, 4 + nc, N]: cx, cy, w, h (input pixels), a score per class (3x3
+        peaks of each class's map only)."""
 
         def __init__(self, net):
             super().__init__()
@@ -135,19 +151,21 @@ def build_model(stride: int = STRIDE):
             cy = (self.gy + reg[:, 1:2]) * stride
             w = torch.exp(reg[:, 2:3].clamp(-6, 6)) * stride
             h = torch.exp(reg[:, 3:4].clamp(-6, 6)) * stride
-            return torch.cat([cx, cy, w, h, s], 1).reshape(1, 5, self.n)
+            return torch.cat([cx, cy, w, h, s], 1).reshape(1, 4 + nc, self.n)
 
     return TinyUAV(), Export
 
 
 def losses(hm_logit, reg, t_hm, t_reg, t_wt, w_l1: float = L1_WEIGHT, t_ign=None):
+    """``hm_logit`` (B, nc, H, W) against ``t_hm`` (B, nc, H, W); ``t_ign`` (B, H, W) applies to
+    every class."""
     import torch
 
-    p = torch.sigmoid(hm_logit[:, 0]).clamp(1e-4, 1 - 1e-4)
+    p = torch.sigmoid(hm_logit).clamp(1e-4, 1 - 1e-4)
     pos = (t_hm >= 1.0).float()
     neg = 1.0 - pos
     if t_ign is not None:
-        neg = neg * (1.0 - t_ign)
+        neg = neg * (1.0 - t_ign[:, None])
     npos = pos.sum().clamp(min=1.0)
     lp = -(torch.log(p) * (1 - p) ** 2 * pos).sum()
     ln = -(torch.log(1 - p) * p**2 * (1 - t_hm) ** 4 * neg).sum()

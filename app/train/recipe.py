@@ -29,6 +29,14 @@ L1_WEIGHT = 0.5
 #: weight of the box regression on real CC0 frames (``--real-box-weight``): their labels are drawn
 #: 1.5-5x the visible drone, the generated truth is the drone's extent (see uavtune.train.detector)
 REAL_BOX_WEIGHT = 0.25
+#: the head's classes (``--classes 3``, the default): "uav" is what the neighbour tracker follows;
+#: birds and aircraft are classes of their own rather than background, so that a box the network
+#: finds more bird- or aircraft-like than drone-like is not a UAV (the loader decodes every class,
+#: the best class of a cell wins, and only ``uav_classes`` reach the tracker). ``--classes 1``: the
+#: one-class head, birds and aircraft as background
+NAMES = ["uav", "bird", "aircraft"]
+#: the class of each CC0 clip class (uavtune.train.splits.CLASSES) in the 3-class head
+CLIP_CLASS = {"drone": 0, "bird": 1, "airplane": 2, "helicopter": 2}
 #: the drone-detection dataset of Svanström et al. (CC0) in the public data folder (UAVTUNE_DATA)
 DRONES_DIR = public_data_dir() / "drones" / "svanstrom"
 #: the pre-processing and layout the ONNX file declares (metadata key ``uavtune``): no sidecar needed
@@ -41,5 +49,6 @@ METADATA = {
     "channels": "bgr",
     "scale": 1.0 / 255.0,
     "strides": [STRIDE],
-    "names": ["uav"],
+    "names": NAMES,
+    "uav_classes": [0],
 }

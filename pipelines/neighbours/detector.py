@@ -130,7 +130,9 @@ class Detector:
 
     Attributes after loading: ``layout``, ``nc``, ``input_size`` (width, height), ``strides``,
     ``pre`` (Preprocess), ``sources`` (where each pre-processing setting came from),
-    ``names`` (class names or None), ``threads``."""
+    ``names`` (class names or None), ``uav_classes`` (the classes the model declares as UAVs, or
+    None: a model that declares them has other classes, e.g. birds and aircraft, that compete with
+    them: see :meth:`detect_uavs`), ``threads``."""
 
     def __init__(self, path: str | os.PathLike, *, threads: int = 2, input_size: int = 0):
         self.path = str(path)
@@ -199,6 +201,7 @@ class Detector:
             stated[k] = v
             self.sources[k] = "metadata 'uavtune'"
         self.names = stated.get("names")
+        self.uav_classes = stated.get("uav_classes")
         self.metadata_desc = md_desc
 
         # input size
@@ -287,6 +290,13 @@ class Detector:
                 f"{self.path}: {self.sources.get('names')} lists {len(self.names)} class names, "
                 f"the output has {self.nc} classes"
             )
+        if self.uav_classes is not None and self.nc is not None:
+            bad = [c for c in self.uav_classes if c >= self.nc]
+            if bad:
+                raise InputError(
+                    f"{self.path}: {self.sources.get('uav_classes')} declares uav_classes "
+                    f"{','.join(map(str, bad))}, but the output has {self.nc} classes (0..{self.nc - 1})"
+                )
         if kind == "yolox":
             self._grid, self._stride = anchor_grid(W, H, self.strides)
         else:
@@ -473,6 +483,19 @@ class Detector:
         if timer is not None:
             timer.lap("decode")
         return det
+
+    def detect_uavs(
+        self, image: np.ndarray, *, confidence: float = 0.3, nms_iou: float = 0.45, timer=None
+    ) -> tuple[Detections, Detections]:
+        """(UAVs, the rest) for a model that declares ``uav_classes``: every class is decoded, each
+        cell keeps its best class and the class-agnostic NMS runs over all of them, so a box the
+        model finds more bird- than drone-like suppresses the drone box on the same object; then
+        the boxes split by class. For a model without ``uav_classes``: (every box, none)."""
+        det = self.detect(image, confidence=confidence, classes=None, nms_iou=nms_iou, timer=timer)
+        if self.uav_classes is None or not len(det):
+            return det, det.subset(np.zeros(len(det), bool))
+        uav = np.isin(det.classes, self.uav_classes)
+        return det.subset(uav), det.subset(~uav)
 
     def describe(self) -> str:
         W, H = self.input_size

@@ -92,6 +92,10 @@ class NeighboursResult:
     width: int = 0
     height: int = 0
     detections: Detections = field(default_factory=Detections)
+    #: boxes of a model's other classes (birds, aircraft: its ``names`` beyond ``uav_classes``),
+    #: which are not UAVs and never reach the tracker; drawn as "not a UAV"
+    not_uav: Detections = field(default_factory=Detections)
+    class_names: list[str] | None = None  # the model's class names (labels of the not_uav boxes)
     dropped_boxes: int = 0  # detector boxes this frame that no frame can hold (non-finite, far off-image)
     det_track_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # per detection, 0 = none
     tracks: list[NeighbourTrack] = field(default_factory=list)
@@ -158,7 +162,8 @@ PARAMS = [
         Str(
             "classes",
             "",
-            help="class ids counted as UAV, comma-separated; empty = all (COCO models: 4 = aeroplane)",
+            help="class ids counted as UAV, comma-separated; empty = the model's own uav_classes (its other "
+            "classes, e.g. birds, compete with them), else all (COCO models: 4 = aeroplane)",
             check=parse_classes,
         ),
         Float(
@@ -418,9 +423,13 @@ class Neighbours(Pipeline):
         thr = min(float(p["confidence"]), float(p["low_confidence"])) if kalman else float(p["confidence"])
         if self.detector is not None:
             res.model = self.detector.describe()
-            det = self.detector.detect(
-                img, confidence=thr, classes=self._classes, nms_iou=float(p["nms_iou"]), timer=tm
-            )
+            res.class_names = self.detector.names
+            if self._classes is None and self.detector.uav_classes is not None:
+                det, res.not_uav = self.detector.detect_uavs(img, confidence=thr, nms_iou=float(p["nms_iou"]), timer=tm)
+            else:
+                det = self.detector.detect(
+                    img, confidence=thr, classes=self._classes, nms_iou=float(p["nms_iou"]), timer=tm
+                )
         else:
             res.model = "injected detector (no model)"
             det = self._injected(img)

@@ -54,6 +54,7 @@ SIDECAR_KEYS = (
     "std",
     "strides",
     "names",
+    "uav_classes",
     "note",
 )
 
@@ -206,6 +207,10 @@ def parse_statements(d: Any, where: str) -> dict[str, Any]:
             if not (isinstance(v, list) and all(isinstance(x, str) for x in v)):
                 raise _bad(where, key, v, "a list of class names")
             out[key] = list(v)
+        elif key == "uav_classes":
+            if not (isinstance(v, list) and v and all(_number(x) and x == int(x) and x >= 0 for x in v)):
+                raise _bad(where, key, v, "a non-empty list of class ids, e.g. [0]")
+            out[key] = [int(x) for x in v]
         # note: free text
     return out
 

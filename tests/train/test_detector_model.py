@@ -184,14 +184,27 @@ def test_training_code_exports_the_same_layout(tmp_path):
         assert np.exp(reg[2, cy, cx]) * stride == pytest.approx(40.0) and np.exp(
             reg[3, cy, cx]
         ) * stride == pytest.approx(24.0)
-        net, Export = build_model(stride)
-        out = tmp_path / f"m{stride}.onnx"
-        export_onnx(net, Export, out, "test", stride)
-        d = Detector(out, threads=1)
-        assert d.layout == "yolov8" and d.output_shape == (1, 5, (320 // stride) * (256 // stride))
-        assert d.strides == (stride,)
-        md = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
-        assert json.loads(md["uavtune"])["input_size"] == METADATA["input_size"]
+        for nc in (1, 3):
+            net, Export = build_model(stride, nc)
+            out = tmp_path / f"m{stride}_{nc}.onnx"
+            export_onnx(net, Export, out, "test", stride, nc)
+            d = Detector(out, threads=1)
+            assert d.layout == "yolov8" and d.output_shape == (1, 4 + nc, (320 // stride) * (256 // stride))
+            assert d.strides == (stride,) and d.names == METADATA["names"][:nc] and d.uav_classes == [0]
+            md = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
+            assert json.loads(md["uavtune"])["input_size"] == METADATA["input_size"]
+
+
+def test_class_targets_put_each_box_in_its_own_class_map():
+    from uavtune.train.model import class_targets, targets
+
+    boxes = np.array([[100.0, 60.0, 140.0, 84.0], [20.0, 20.0, 40.0, 36.0]], np.float32)
+    hm, reg, wt = class_targets(boxes, np.array([0, 2]), 3, 64, 80, 4)
+    assert hm.shape == (3, 64, 80) and hm[1].max() == 0.0
+    assert hm[0][72 // 4, 120 // 4] == 1.0 and hm[0][28 // 4, 30 // 4] < 0.01  # the drone only
+    assert hm[2][28 // 4, 30 // 4] == 1.0 and hm[2][72 // 4, 120 // 4] < 0.01  # the aircraft only
+    _, reg_all, wt_all = targets(boxes, 64, 80, 4)  # one regression for every class
+    assert np.array_equal(reg, reg_all) and np.array_equal(wt, wt_all)
 
 
 def test_the_default_model_runs_at_its_own_confidence(tmp_path):

@@ -560,3 +560,55 @@ def test_real_fastestdet_against_reference():
             bw, bh = 1 / (1 + math.exp(-v[3])) * 352, 1 / (1 + math.exp(-v[4])) * 352
             cands.append((cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2, sc, c))
     assert_same(det, ref_finish(cands, 0.2, 0.45, 352 / w, 352 / h, 0, 0), tol=1e-2)
+
+
+def _three_class_model(tmp_path, uav_classes=(0,)) -> Path:
+    """A YOLOv8-layout model with classes uav / bird / aircraft: a bird (its UAV score 0.6 below
+    its bird score 0.9), a second box on the same bird scoring 0.55 as a UAV only, and a UAV
+    elsewhere (0.8); every other cell scores 0."""
+    n = 252
+    out = np.zeros((1, 7, n), np.float32)
+    out[0, 2:4] = 4.0  # every cell a 4 x 4 box at the origin
+    for k, (cx, cy, w, h, s) in enumerate(
+        [(30, 30, 10, 10, (0.6, 0.9, 0.1)), (31, 30, 10, 10, (0.55, 0.0, 0.0)), (90, 60, 8, 8, (0.8, 0.0, 0.0))]
+    ):
+        out[0, :4, 10 + k] = (cx, cy, w, h)
+        out[0, 4:, 10 + k] = s
+    md = {"layout": "yolov8", "names": ["uav", "bird", "aircraft"], "uav_classes": list(uav_classes)}
+    return make_model(tmp_path / "three.onnx", out, metadata={"uavtune": json.dumps(md)})
+
+
+def test_a_model_s_other_classes_compete_with_its_uav_class(tmp_path):
+    d = Detector(_three_class_model(tmp_path), threads=1)
+    assert d.names == ["uav", "bird", "aircraft"] and d.uav_classes == [0]
+    img = np.zeros((H_NET, W_NET, 3), np.uint8)  # the network's own size: boxes in input pixels
+    uav, other = d.detect_uavs(img, confidence=0.3, nms_iou=0.45)
+    # the cell whose best class is "bird" is not a UAV, and it suppresses the UAV-only box on it
+    # (frame boxes in the pixel-centre convention: input pixel edges - 0.5)
+    np.testing.assert_allclose(uav.boxes, [[85.5, 55.5, 93.5, 63.5]], atol=1e-4)
+    np.testing.assert_allclose(other.boxes, [[24.5, 24.5, 34.5, 34.5]], atol=1e-4)
+    assert other.classes.tolist() == [1] and other.scores[0] == pytest.approx(0.9)
+    # decoding the UAV class alone (an explicit ``classes``) would report the bird twice over
+    only = d.detect(img, confidence=0.3, classes=[0], nms_iou=0.45)
+    assert len(only) == 2 and only.scores.max() == pytest.approx(0.8)
+
+
+def test_neighbours_reports_no_uav_on_the_bird_and_draws_it(tmp_path):
+    from uavtune.families.neighbours import draw_neighbours, not_uav_boxes
+    from uavtune.pipelines.base import Frame
+    from uavtune.pipelines.neighbours import Neighbours
+
+    p = Neighbours({"model": str(_three_class_model(tmp_path)), "min_hits": 1, "threads": 1})
+    img = np.zeros((H_NET, W_NET, 3), np.uint8)
+    res = p.step(Frame(0, 0.0, img))
+    seen = [t.box for t in res.tracks if t.seen]
+    assert len(seen) == 1 and np.allclose(seen[0], [85.5, 55.5, 93.5, 63.5], atol=0.5)
+    assert [(n, round(s, 2)) for n, _, s in not_uav_boxes(res)] == [("bird", 0.9)]
+    drawn = draw_neighbours(img.copy(), res)
+    assert drawn[25:36, 25:36].any()  # the bird's box is drawn
+
+
+def test_uav_classes_outside_the_model_is_one_line(tmp_path):
+    with pytest.raises(InputError) as e:
+        Detector(_three_class_model(tmp_path, uav_classes=(5,)), threads=1)
+    assert "uav_classes 5" in str(e.value) and "3 classes" in str(e.value) and "\n" not in str(e.value)
