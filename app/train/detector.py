@@ -66,8 +66,13 @@ held-out videos, IoU 0.3):
 Real negatives. With the three drone clips alone, the model reported 2.7 / 3.0 / 2.35 false UAVs
 per frame on the test split's bird / aeroplane / helicopter clips (at its settings); trained with
 the negatives of the training split, 0.83 / 0.93 / 0.31 at the settings chosen on the validation
-split (docs/detector.md). Horizon crossings (thin boxes 3 px high at the input) are the weakest
-generated scenes (AP50 0.86). The app's settings for this model are in uavtune.session.
+split (docs/detector.md). A 3-class head (``--classes 3``: birds and aircraft as classes of
+their own, competing with "uav" at decoding) trained on the same data put fewer of its false UAVs
+on the birds and aircraft themselves (15-29 % of them against 73-100 %) but more on clutter: 0.57 /
+0.61 / 0.72 false UAVs per frame on the validation split at its best settings, against 0.27 / 0.38
+/ 0.23 for the one-class head, at the same recall; the one-class head is the recipe. Horizon
+crossings (thin boxes 3 px high at the input) are the weakest generated scenes (AP50 0.86).
+The app's settings for this model are in uavtune.session.
 
 Reproducibility: every random choice comes from ``--seed``; the procedural ground texture starts
 from zeros, the scenes are rendered in *spawned* worker processes, and torch runs with fixed threads
@@ -128,7 +133,7 @@ def main(argv=None) -> int:
         "--classes",
         type=int,
         choices=[1, len(NAMES)],
-        default=len(NAMES),
+        default=1,
         help=f"head classes: {len(NAMES)} = {' / '.join(NAMES)} (birds and aircraft are targets of their own "
         "class, only 'uav' reaches the tracker), 1 = 'uav' only (birds and aircraft are background)",
     )
@@ -343,7 +348,8 @@ def main(argv=None) -> int:
         f"--scenes {a.scenes} --frames {a.frames} --real {a.real} --negatives {a.negatives:g} "
         f"--real-every {a.real_every} --batch {a.batch} --lr {a.lr} "
         f"--crop {a.crop[0]} {a.crop[1]} --target-crop {a.target_crop:g} --stride {a.stride} "
-        f"--min-box {a.min_box[0]:g} {a.min_box[1]:g} --ring-share {a.ring_share:g} --classes {a.classes}"
+        f"--min-box {a.min_box[0]:g} {a.min_box[1]:g} --ring-share {a.ring_share:g}"
+        + (f" --classes {a.classes}" if a.classes != 1 else "")
         + (f" --l1 {a.l1:g}" if a.l1 != L1_WEIGHT else "")
         + (f" --real-box-weight {a.real_box_weight:g}" if a.real_box_weight != 1.0 else "")  # 1.0: left out
         + (f" --ignore-small {a.ignore_small}" if a.ignore_small else "")

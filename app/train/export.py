@@ -35,6 +35,8 @@ def export_onnx(net, Export, out: Path, note: str, stride: int = STRIDE, nc: int
     )
     m = onnx.load(str(tmp))
     md = dict(METADATA, strides=[stride], note=note, names=METADATA["names"][:nc])
+    if nc == 1:  # one class: nothing competes with "uav"
+        md.pop("uav_classes")
     del m.metadata_props[:]
     for k, v in (("uavtune", json.dumps(md)), ("description", "uavtune tiny UAV detector (uavtune.train.detector)")):
         p = m.metadata_props.add()

@@ -29,11 +29,14 @@ L1_WEIGHT = 0.5
 #: weight of the box regression on real CC0 frames (``--real-box-weight``): their labels are drawn
 #: 1.5-5x the visible drone, the generated truth is the drone's extent (see uavtune.train.detector)
 REAL_BOX_WEIGHT = 0.25
-#: the head's classes (``--classes 3``, the default): "uav" is what the neighbour tracker follows;
+#: the classes of the 3-class head (``--classes 3``): "uav" is what the neighbour tracker follows;
 #: birds and aircraft are classes of their own rather than background, so that a box the network
 #: finds more bird- or aircraft-like than drone-like is not a UAV (the loader decodes every class,
-#: the best class of a cell wins, and only ``uav_classes`` reach the tracker). ``--classes 1``: the
-#: one-class head, birds and aircraft as background
+#: the best class of a cell wins, and only ``uav_classes`` reach the tracker). The recipe's default
+#: is the one-class head (``--classes 1``: birds and aircraft as background): trained the same way,
+#: the 3-class head put fewer false UAVs on the birds and aircraft themselves but more on clutter,
+#: 0.57 / 0.61 / 0.72 false UAVs per frame on the validation split's bird / aeroplane / helicopter
+#: clips at its best settings against 0.27 / 0.38 / 0.23 (docs/detector.md)
 NAMES = ["uav", "bird", "aircraft"]
 #: the class of each CC0 clip class (uavtune.train.splits.CLASSES) in the 3-class head
 CLIP_CLASS = {"drone": 0, "bird": 1, "airplane": 2, "helicopter": 2}

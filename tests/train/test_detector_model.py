@@ -190,7 +190,8 @@ def test_training_code_exports_the_same_layout(tmp_path):
             export_onnx(net, Export, out, "test", stride, nc)
             d = Detector(out, threads=1)
             assert d.layout == "yolov8" and d.output_shape == (1, 4 + nc, (320 // stride) * (256 // stride))
-            assert d.strides == (stride,) and d.names == METADATA["names"][:nc] and d.uav_classes == [0]
+            assert d.strides == (stride,) and d.names == METADATA["names"][:nc]
+            assert d.uav_classes == ([0] if nc > 1 else None)  # one class: nothing competes
             md = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
             assert json.loads(md["uavtune"])["input_size"] == METADATA["input_size"]
 
