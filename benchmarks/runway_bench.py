@@ -261,6 +261,30 @@ def runway_error(H: np.ndarray | None, Ht: np.ndarray, corners: np.ndarray, w: i
     return float(np.linalg.norm(transfer(H, transfer(np.linalg.inv(Ht), x)) - x, axis=1).mean())
 
 
+def outline_scale(Ht: np.ndarray, corners: np.ndarray, w: int, h: int) -> float:
+    """How many frame px one reference px becomes at the visible runway outline (the mean of
+    the truth's linear scale at its vertices; nan when no runway is in view): 3 px of the
+    outline's error there is 3 / this many reference px."""
+    from uavtune.pipelines.runway.anchors import local_scale
+    from uavtune.pipelines.runway.homography import transfer
+
+    x = visible_runway(Ht, corners, w, h)
+    if len(x) == 0:
+        return math.nan
+    return float(np.mean([local_scale(Ht, q) for q in transfer(np.linalg.inv(Ht), x)]))
+
+
+def aim_error(H: np.ndarray | None, Ht: np.ndarray, touchdown: np.ndarray) -> float:
+    """Distance (frame px) between where the estimate and the truth put the touchdown aim point;
+    inf without an estimate."""
+    from uavtune.pipelines.runway.homography import transfer
+
+    if H is None:
+        return math.inf
+    x = np.asarray(touchdown, np.float64).reshape(1, 2)
+    return float(np.linalg.norm(transfer(H, x) - transfer(Ht, x)))
+
+
 def whole(quick: bool, seeds=None) -> int:
     import cv2
 
@@ -272,7 +296,8 @@ def whole(quick: bool, seeds=None) -> int:
     seeds = seeds or ((201,) if quick else (201, 202, 203, 204))
     n = 90 if quick else 180
     configs = [(m, {"matcher": m}) for m in WHOLE_MATCHERS] + list(WHOLE_VARIANTS)
-    rows = {m: {"e": [], "d": [], "t": [], "m": []} for m, _ in configs}
+    rows = {m: {"e": [], "d": [], "t": [], "m": [], "a": []} for m, _ in configs}
+    scales, scale_d = [], []
     print(f"Whole approaches (960 x 540, {n} frames each, one reference at the start; default settings)")
     print("  (each approach rendered once; every configuration runs on the same frames)")
     for sd in seeds:
@@ -281,6 +306,9 @@ def whole(quick: bool, seeds=None) -> int:
         ref, rw = r.reference(), runway_from_dict(r.runway_json())
         imgs = [r.render(i) for i in range(n)]
         dist = [spec.aim_m - p.C[0] for p in r.poses]
+        for i in range(n):
+            scales.append(outline_scale(r.truth_h(i), rw.corners, spec.width, spec.height))
+            scale_d.append(dist[i])
         print(
             f"  seed {sd}: {spec.airport} {spec.runway_id}, {spec.start_m:.0f} -> {spec.end_m:.0f} m, navigation error "
             f"{spec.att_err_deg:g} deg / {spec.pos_err_m:g} m, noise {spec.noise_sigma:g}, "
@@ -297,6 +325,7 @@ def whole(quick: bool, seeds=None) -> int:
                 e = runway_error(res.H if res.ok else None, r.truth_h(i), rw.corners, spec.width, spec.height)
                 rows[m]["e"].append(e)
                 rows[m]["d"].append(dist[i])
+                rows[m]["a"].append(aim_error(res.H if res.ok else None, r.truth_h(i), rw.touchdown))
                 if res.ok and res.keyframe_H is not None:
                     # the matching's own error: the estimate with its key-frame's H replaced by the truth
                     Hm = res.H @ np.linalg.inv(res.keyframe_H) @ r.truth_h(res.keyframe)
@@ -322,6 +351,26 @@ def whole(quick: bool, seeds=None) -> int:
                 b = (d >= lo) & (d < hi)
                 line += f"{np.median(em[b]):>8.2f}{'':7s}" if b.any() else f"{'-':>15s}"
             print(line)
+    # the aim point (what a landing guidance reads) and how hard the outline's 3 px are
+    line = f"{'aim point error, px':30s}"
+    print(line + "".join(f"{b[2]:>15s}" for b in DISTANCE_BINS) + f"{'<3px':>8s}")
+    for m in ("ncc", "orb"):
+        a_, d = np.array(rows[m]["a"]), np.array(rows[m]["d"])
+        line = f"{'  ' + m:30s}"
+        for lo, hi, _ in DISTANCE_BINS:
+            b = (d >= lo) & (d < hi)
+            line += f"{np.median(a_[b]):>15.2f}" if b.any() else f"{'-':>15s}"
+        print(line + f"{np.mean(a_ < 3):>8.0%}")
+    sc, sd_ = np.array(scales), np.array(scale_d)
+    line = f"{'frame px per reference px':30s}"
+    for lo, hi, _ in DISTANCE_BINS:
+        b = (sd_ >= lo) & (sd_ < hi) & ~np.isnan(sc)
+        line += f"{np.median(sc[b]):>15.1f}" if b.any() else f"{'-':>15s}"
+    print(line)
+    print(
+        "  (the truth's scale at the visible outline's vertices: 3 px of outline error there is 3 / this "
+        "many reference px)"
+    )
     print(
         "error: the visible runway outline's vertices (frame px); a frame without an estimate counts as a miss; "
         f"OpenCV threads {cv2.getNumThreads()}"

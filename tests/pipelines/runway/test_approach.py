@@ -216,6 +216,25 @@ def test_benchmark_error_of_the_visible_runway():
     assert runway_error(None, last, corners, 320, 180) == math.inf
 
 
+def test_benchmark_scale_at_the_outline_and_aim_point_error():
+    """The reference-pixel size of the outline's error grows along the approach (a scaling by 2
+    is 2 frame px per reference px); the aim-point error is the shift of the aim point."""
+    from uavtune.benchmarks.runway_bench import aim_error, outline_scale
+    from uavtune.synth.approach import camera_for, truth_h, whole_approach
+
+    spec = whole_approach(3, width=320, height=180, n_frames=10)
+    K, ref = camera_for(spec).K, nominal_pose(spec, spec.ref_distance_m)
+    corners = project(K, ref, runway_points(spec)["corners"])
+    path = poses(spec)
+    first, last = truth_h(K, ref, path[0]), truth_h(K, ref, path[-1])
+    assert outline_scale(first, corners, 320, 180) < 2.0 < 10.0 < outline_scale(last, corners, 320, 180)
+    sc = np.diag([2.0, 2.0, 1.0])
+    assert abs(outline_scale(sc @ first, corners, 640, 360) - 2.0 * outline_scale(first, corners, 320, 180)) < 1e-6
+    td = project(K, ref, runway_points(spec)["touchdown"])[0]
+    shift = np.array([[1, 0, 0.0], [0, 1, -1.5], [0, 0, 1.0]])
+    assert abs(aim_error(shift @ last, last, td) - 1.5) < 1e-9 and aim_error(None, last, td) == math.inf
+
+
 def test_the_runway_is_drawn_after_the_threshold_is_passed():
     """Past the threshold the outline is the part of the runway in view (against the truth's
     clipped outline), the threshold is gone and the touchdown point is still mapped."""
