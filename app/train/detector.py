@@ -4,9 +4,10 @@
 
 The defaults are the recipe of the bundled model: 12000 steps on 600 generated scenes and the
 training split of the CC0 clips (drone clips as targets, bird / aeroplane / helicopter clips as
-real negatives), with the box regression on the real frames weighted 0.25. The bundled file took
-97 minutes on 2 cores under a load average of 15-18 from other work (24 of them rendering the
-scenes); the same schedule took 33-58 minutes on a quieter machine with three clips. Needs the
+real negatives), with the box regression on the real frames weighted 0.25. The default command,
+run from nothing on 2 cores with the machine otherwise quiet (2026-12-23), took 57.4 minutes (11
+of them rendering the scenes; peak memory 4.5 GB) and wrote a file byte-identical to the bundled
+one (sha256 7c0db523...); a filled ``--render-cache`` saves the rendering. Needs the
 ``train`` extra (``pip install -e .[train]``: torch 2.13, CPU). torch is imported only inside the
 functions that run it, so the app and the tests import uavtune.train without torch. The parts:
 
@@ -155,6 +156,14 @@ def main(argv=None) -> int:
         "1.0 = full weight, as on generated frames",
     )
     ap.add_argument(
+        "--hard-negative-weight",
+        type=float,
+        default=1.0,
+        help="weight of the 'background' term of the heat-map loss on the cells of a labelled bird or "
+        "aircraft (and one cell around) in the one-class head: > 1 pushes the model's score on them "
+        "down harder than on other background (1 = as any background, the recipe)",
+    )
+    ap.add_argument(
         "--l1",
         type=float,
         default=L1_WEIGHT,
@@ -272,6 +281,8 @@ def main(argv=None) -> int:
             return a.lr * (i + 1) / warm
         return a.lr * 0.5 * (1 + math.cos(math.pi * (i - warm) / max(1, a.steps - warm))) + 1e-5
 
+    # the hard-negative weight applies where the bird / aircraft is background: the one-class head
+    hard_neg = a.hard_negative_weight != 1.0 and a.classes == 1
     rng = np.random.default_rng([a.seed, 303])
     net.train()
     done = a.steps
@@ -285,7 +296,7 @@ def main(argv=None) -> int:
                 f"(not reproducible across machines)"
             )
             break
-        xs, hms, regs, wts, igs = [], [], [], [], []
+        xs, hms, regs, wts, igs, hns = [], [], [], [], [], []
         for _ in range(a.batch):
             real = bool(r_imgs) and rng.random() < a.real
             others, other_cls = _NO_BOXES, 0
@@ -317,6 +328,8 @@ def main(argv=None) -> int:
                 wt = wt * np.float32(a.real_box_weight)
             if dropped is not None:
                 igs.append(ignore_mask(dropped, a.crop[1] // a.stride, a.crop[0] // a.stride, a.stride))
+            if hard_neg:  # the bird / aircraft as background, weighted (no random number drawn)
+                hns.append(1.0 + (a.hard_negative_weight - 1.0) * ignore_mask(others, gh, gw, a.stride))
             xs.append(im.transpose(2, 0, 1))
             hms.append(hm)
             regs.append(reg)
@@ -327,7 +340,8 @@ def main(argv=None) -> int:
             gpar["lr"] = lr_at(step)
         hm_logit, reg = net(x)
         t_ign = torch.from_numpy(np.stack(igs)) if igs else None
-        loss, parts = losses(hm_logit, reg, t_hm, t_reg, t_wt, a.l1, t_ign)
+        t_hn = torch.from_numpy(np.stack(hns).astype(np.float32)) if hns else None
+        loss, parts = losses(hm_logit, reg, t_hm, t_reg, t_wt, a.l1, t_ign, t_hn)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
@@ -352,6 +366,7 @@ def main(argv=None) -> int:
         + (f" --classes {a.classes}" if a.classes != 1 else "")
         + (f" --l1 {a.l1:g}" if a.l1 != L1_WEIGHT else "")
         + (f" --real-box-weight {a.real_box_weight:g}" if a.real_box_weight != 1.0 else "")  # 1.0: left out
+        + (f" --hard-negative-weight {a.hard_negative_weight:g}" if a.hard_negative_weight != 1.0 else "")
         + (f" --ignore-small {a.ignore_small}" if a.ignore_small else "")
         + (f" --real-distractors {a.real_distractors:g}" if a.real_distractors else "")
         + "; "

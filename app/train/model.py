@@ -156,9 +156,9 @@ def build_model(stride: int = STRIDE, nc: int = 1):
     return TinyUAV(), Export
 
 
-def losses(hm_logit, reg, t_hm, t_reg, t_wt, w_l1: float = L1_WEIGHT, t_ign=None):
+def losses(hm_logit, reg, t_hm, t_reg, t_wt, w_l1: float = L1_WEIGHT, t_ign=None, t_neg=None):
     """``hm_logit`` (B, nc, H, W) against ``t_hm`` (B, nc, H, W); ``t_ign`` (B, H, W) applies to
-    every class."""
+    every class; ``t_neg`` (B, H, W) weighs the background term per cell (hard negatives)."""
     import torch
 
     p = torch.sigmoid(hm_logit).clamp(1e-4, 1 - 1e-4)
@@ -166,6 +166,8 @@ def losses(hm_logit, reg, t_hm, t_reg, t_wt, w_l1: float = L1_WEIGHT, t_ign=None
     neg = 1.0 - pos
     if t_ign is not None:
         neg = neg * (1.0 - t_ign[:, None])
+    if t_neg is not None:
+        neg = neg * t_neg[:, None]
     npos = pos.sum().clamp(min=1.0)
     lp = -(torch.log(p) * (1 - p) ** 2 * pos).sum()
     ln = -(torch.log(1 - p) * p**2 * (1 - t_hm) ** 4 * neg).sum()

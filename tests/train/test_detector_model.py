@@ -208,6 +208,34 @@ def test_class_targets_put_each_box_in_its_own_class_map():
     assert np.array_equal(reg, reg_all) and np.array_equal(wt, wt_all)
 
 
+def test_hard_negative_weight_scales_the_background_term_on_its_cells_only():
+    """The loss's background term on a bird's cells grows by the weight; elsewhere, and on the
+    drone's own (positive) cells, nothing changes; weight 1 is the plain loss."""
+    torch = pytest.importorskip("torch", reason="torch is only in the 'train' extra")
+    from uavtune.train.model import ignore_mask, losses, targets
+
+    gh, gw, stride = 16, 20, 4
+    drone = np.array([[20.0, 20.0, 30.0, 28.0]], np.float32)
+    bird = np.array([[50.0, 30.0, 60.0, 38.0]], np.float32)
+    hm, reg, wt = targets(drone, gh, gw, stride)
+    t_hm, t_reg, t_wt = (torch.from_numpy(v[None]) for v in (hm, reg, wt))
+    logit = torch.zeros((1, 1, gh, gw))  # p = 0.5 everywhere
+    logit[0, 0, 6, 12] = 1.5  # a confident cell on the bird
+    r = torch.zeros((1, 4, gh, gw))
+    mask = ignore_mask(bird, gh, gw, stride)
+    assert mask[34 // 4, 55 // 4] == 1.0 and mask[24 // 4, 25 // 4] == 0.0
+    base, _ = losses(logit, r, t_hm, t_reg, t_wt)
+    same, _ = losses(logit, r, t_hm, t_reg, t_wt, t_neg=torch.ones((1, gh, gw)))
+    assert torch.equal(base, same)
+    heavy, _ = losses(logit, r, t_hm, t_reg, t_wt, t_neg=torch.from_numpy(1.0 + 3.0 * mask)[None])
+    # the background term of the bird's cells, computed by hand, added three times more
+    p = torch.sigmoid(logit[0, 0]).clamp(1e-4, 1 - 1e-4)
+    cell = -(torch.log(1 - p) * p**2 * (1 - t_hm[0, 0]) ** 4)
+    npos = float((t_hm >= 1.0).sum())
+    extra = 3.0 * float((cell * torch.from_numpy(mask)).sum()) / npos
+    assert abs(float(heavy - base) - extra) < 1e-4 and extra > 0
+
+
 def test_the_default_model_runs_at_its_own_confidence(tmp_path):
     """With the shipped detector the app uses its own confidence (DEFAULT_FILE_PARAMS: 0.4; the
     declared 0.3 suits COCO models); a model, --set or a preset that says otherwise wins."""
