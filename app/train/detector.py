@@ -161,7 +161,9 @@ def main(argv=None) -> int:
         default=1.0,
         help="weight of the 'background' term of the heat-map loss on the cells of a labelled bird or "
         "aircraft (and one cell around) in the one-class head: > 1 pushes the model's score on them "
-        "down harder than on other background (1 = as any background, the recipe)",
+        "down harder than on other background (1 = as any background, the recipe; 4 cut drone recall on the "
+        "validation split from 0.93 to 0.69 at the app's settings and left the aircraft's false UAVs "
+        "nearly where they were: docs/detector.md)",
     )
     ap.add_argument(
         "--l1",
