@@ -298,6 +298,7 @@ def test_the_shipped_model_reports_the_drone_of_a_test_clip(public_data):
     from uavtune.train import splits
 
     clip = "V_DRONE_008"
+    public_data(f"drones/svanstrom/videos/{clip}.mp4")  # skips, naming it, without the public data
     assert splits.split_of(splits.clips())[clip] == "test"
     rows = _reported(clip, public_data)
     labelled = [r for r in rows if r[0]]
@@ -310,6 +311,7 @@ def test_the_shipped_model_reports_no_uav_on_a_bird_of_a_test_clip(public_data):
     from uavtune.train import splits
 
     clip = "V_BIRD_021"  # the first bird clip of the test split
+    public_data(f"drones/svanstrom/videos/{clip}.mp4")  # skips, naming it, without the public data
     assert splits.split_of(splits.clips())[clip] == "test"
     rows = _reported(clip, public_data, frames=150)  # here the label is the bird
     labelled = [r for r in rows if r[0]]
