@@ -285,6 +285,16 @@ def aim_error(H: np.ndarray | None, Ht: np.ndarray, touchdown: np.ndarray) -> fl
     return float(np.linalg.norm(transfer(H, x) - transfer(Ht, x)))
 
 
+def _bin_medians(v: np.ndarray, d: np.ndarray, fmt: str) -> str:
+    """The median of ``v`` in each of DISTANCE_BINS (by the distances ``d``), formatted; '-' for an
+    empty bin."""
+    out = ""
+    for lo, hi, _ in DISTANCE_BINS:
+        b = (d >= lo) & (d < hi)
+        out += fmt.format(np.median(v[b])) if b.any() else f"{'-':>15s}"
+    return out
+
+
 def whole(quick: bool, seeds=None) -> int:
     import cv2
 
@@ -306,9 +316,9 @@ def whole(quick: bool, seeds=None) -> int:
         ref, rw = r.reference(), runway_from_dict(r.runway_json())
         imgs = [r.render(i) for i in range(n)]
         dist = [spec.aim_m - p.C[0] for p in r.poses]
-        for i in range(n):
-            scales.append(outline_scale(r.truth_h(i), rw.corners, spec.width, spec.height))
-            scale_d.append(dist[i])
+        truths = [r.truth_h(i) for i in range(n)]
+        scales += [outline_scale(Ht, rw.corners, spec.width, spec.height) for Ht in truths]
+        scale_d += dist
         print(
             f"  seed {sd}: {spec.airport} {spec.runway_id}, {spec.start_m:.0f} -> {spec.end_m:.0f} m, navigation error "
             f"{spec.att_err_deg:g} deg / {spec.pos_err_m:g} m, noise {spec.noise_sigma:g}, "
@@ -322,14 +332,15 @@ def whole(quick: bool, seeds=None) -> int:
                 t = time.perf_counter()
                 res = pipe.step(Frame(i, i / spec.fps, img))
                 rows[m]["t"].append((time.perf_counter() - t) * 1e3)
-                e = runway_error(res.H if res.ok else None, r.truth_h(i), rw.corners, spec.width, spec.height)
+                H = res.H if res.ok else None
+                e = runway_error(H, truths[i], rw.corners, spec.width, spec.height)
                 rows[m]["e"].append(e)
                 rows[m]["d"].append(dist[i])
-                rows[m]["a"].append(aim_error(res.H if res.ok else None, r.truth_h(i), rw.touchdown))
+                rows[m]["a"].append(aim_error(H, truths[i], rw.touchdown))
                 if res.ok and res.keyframe_H is not None:
                     # the matching's own error: the estimate with its key-frame's H replaced by the truth
-                    Hm = res.H @ np.linalg.inv(res.keyframe_H) @ r.truth_h(res.keyframe)
-                    e = runway_error(Hm, r.truth_h(i), rw.corners, spec.width, spec.height)
+                    Hm = res.H @ np.linalg.inv(res.keyframe_H) @ truths[res.keyframe]
+                    e = runway_error(Hm, truths[i], rw.corners, spec.width, spec.height)
                 rows[m]["m"].append(e)
     head = f"{'matcher':21s}{'estimate':>9s}{'median':>8s}{'<1px':>6s}{'<3px':>6s}"
     head += "".join(f"{b[2]:>15s}" for b in DISTANCE_BINS) + f"{'ms med':>8s}"
@@ -347,26 +358,14 @@ def whole(quick: bool, seeds=None) -> int:
         if m in WHOLE_MATCHERS:
             em = np.array(rows[m]["m"])[keep]
             line = f"{'  matching alone':30s}{np.median(em):>8.2f}{np.mean(em < 1):>6.0%}{np.mean(em < 3):>6.0%}"
-            for lo, hi, _ in DISTANCE_BINS:
-                b = (d >= lo) & (d < hi)
-                line += f"{np.median(em[b]):>8.2f}{'':7s}" if b.any() else f"{'-':>15s}"
-            print(line)
+            print(line + _bin_medians(em, d, "{:>8.2f}       "))
     # the aim point (what a landing guidance reads) and how hard the outline's 3 px are
-    line = f"{'aim point error, px':30s}"
-    print(line + "".join(f"{b[2]:>15s}" for b in DISTANCE_BINS) + f"{'<3px':>8s}")
+    print(f"{'aim point error, px':30s}" + "".join(f"{b[2]:>15s}" for b in DISTANCE_BINS) + f"{'<3px':>8s}")
     for m in ("ncc", "orb"):
         a_, d = np.array(rows[m]["a"]), np.array(rows[m]["d"])
-        line = f"{'  ' + m:30s}"
-        for lo, hi, _ in DISTANCE_BINS:
-            b = (d >= lo) & (d < hi)
-            line += f"{np.median(a_[b]):>15.2f}" if b.any() else f"{'-':>15s}"
-        print(line + f"{np.mean(a_ < 3):>8.0%}")
+        print(f"{'  ' + m:30s}" + _bin_medians(a_, d, "{:>15.2f}") + f"{np.mean(a_ < 3):>8.0%}")
     sc, sd_ = np.array(scales), np.array(scale_d)
-    line = f"{'frame px per reference px':30s}"
-    for lo, hi, _ in DISTANCE_BINS:
-        b = (sd_ >= lo) & (sd_ < hi) & ~np.isnan(sc)
-        line += f"{np.median(sc[b]):>15.1f}" if b.any() else f"{'-':>15s}"
-    print(line)
+    print(f"{'frame px per reference px':30s}" + _bin_medians(sc[~np.isnan(sc)], sd_[~np.isnan(sc)], "{:>15.1f}"))
     print(
         "  (the truth's scale at the visible outline's vertices: 3 px of outline error there is 3 / this "
         "many reference px)"

@@ -68,7 +68,8 @@ def class_targets(boxes: np.ndarray, cls: np.ndarray, nc: int, GH: int = GH, GW:
 def ignore_mask(boxes, GH: int, GW: int, stride: int) -> np.ndarray:
     """(GH, GW) 1 on the cells of "ignore" boxes (drones that are not labels: below the smallest
     labelled size, or cut by the crop) and one cell around them, else 0: there the heat map is not
-    taught "background" (``--ignore-small``)."""
+    taught "background" (``--ignore-small``). The same cells of a bird or aircraft carry the
+    hard-negative weight (``--hard-negative-weight``)."""
     m = np.zeros((GH, GW), np.float32)
     for q in boxes:
         x1, y1, x2, y2 = (float(v) / stride for v in q)
