@@ -33,6 +33,11 @@ def default_model() -> Path:
     return bundled_samples_dir() / "uav_detector.onnx"
 
 
+def default_verifier() -> Path:
+    """The shipped patch verifier that sits behind the shipped detector (ONNX)."""
+    return bundled_samples_dir() / "uav_verifier.onnx"
+
+
 def user_dir() -> Path:
     """The user folder (not created here)."""
     home = os.environ.get("UAVTUNE_HOME")

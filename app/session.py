@@ -21,7 +21,7 @@ from uavtune.io.truth import read_truth
 from uavtune.pipelines.base import Context, Frame, InputError, Pipeline
 from uavtune.pipelines.camera import CameraModel
 from uavtune.pipelines.params import ParamError
-from uavtune.resources import default_model
+from uavtune.resources import default_model, default_verifier
 
 DEFAULT_SAMPLE = "nadir"
 
@@ -31,9 +31,12 @@ FILE_OPTIONS = {"reference": "--reference", "runway": "--runway", "model": "--mo
 
 #: Files the app supplies when a pipeline's file parameter is left empty: pipelines/ knows no paths
 #: and no file formats. ``neighbours`` runs the project's own detector, trained by
-#: uavtune.train.detector and shipped in samples/; ``--model`` / a preset override it.
+#: uavtune.train.detector and shipped in samples/; ``--model`` / a preset override it. Its patch
+#: verifier (uavtune.train.verifier) is filled in the same way; it runs only while ``verify`` > 0,
+#: which the shipped detector's settings (DEFAULT_FILE_PARAMS) turn on.
 DEFAULT_FILES: dict[tuple[str, str], Path] = {
     ("neighbours", "model"): default_model(),
+    ("neighbours", "verifier"): default_verifier(),
 }
 
 

@@ -18,6 +18,11 @@ seen in the frame: the rows of the CSV, the boxes the overlay draws) are scored:
 * **bird, aeroplane and helicopter clips**: false tracked UAVs per frame (every reported UAV is
   one), per class.
 
+With the bundled detector the bundled patch verifier (uavtune.pipelines.neighbours.verifier) runs
+beside it, as in the app: every box of every frame gets its P(UAV) once, carried with the box
+through the replays (``--verifier F`` another one, ``--no-verifier`` none; the grid then adds the
+``verify`` threshold).
+
 The detector runs once per frame at a low threshold and its boxes are kept, so the sweep (the
 pipeline again at other ``confidence`` values, and the temporal rule's ``min_hits`` /
 ``confirm_window`` / ``track_confidence``) replays the very same detections through the
@@ -42,7 +47,8 @@ from uavtune.pipelines.base import Context, Frame
 from uavtune.pipelines.neighbours import Neighbours
 from uavtune.pipelines.neighbours.detector import Detections, Detector, iou_matrix
 from uavtune.pipelines.neighbours.matching import centre_hits, match_counts
-from uavtune.resources import default_model, public_data_dir
+from uavtune.pipelines.neighbours.verifier import Verifier
+from uavtune.resources import default_model, default_verifier, public_data_dir
 from uavtune.train import splits
 
 DRONES = public_data_dir() / "drones" / "svanstrom"
@@ -87,7 +93,9 @@ def match(boxes: np.ndarray, truth: np.ndarray, rule: str) -> tuple[int, int, in
     return tp, n - tp, m - tp
 
 
-def load_clip(name: str, det: Detector, classes: list[int] | None, max_frames: int = 0) -> Clip:
+def load_clip(
+    name: str, det: Detector, classes: list[int] | None, max_frames: int = 0, verifier: Verifier | None = None
+) -> Clip:
     lab = read_drone_labels(DRONES / "labels" / f"{name}.csv")
     cls = splits.video_class(name)
     cap = cv2.VideoCapture(str(DRONES / "videos" / f"{name}.mp4"))
@@ -107,6 +115,8 @@ def load_clip(name: str, det: Detector, classes: list[int] | None, max_frames: i
             dets.append(det.detect_uavs(img, confidence=FLOOR, nms_iou=0.45)[0])
         else:
             dets.append(det.detect(img, confidence=FLOOR, classes=classes, nms_iou=0.45))
+        if verifier is not None:  # P(UAV) of every box, carried through the replay's thresholds
+            dets[-1].verify = verifier.score(img, dets[-1].boxes)
         i += 1
     cap.release()
     return Clip(name, cls, truth, dets, shape, None if cls == "drone" else objects)
@@ -169,6 +179,9 @@ def score(clips: list[Clip], params: dict) -> dict:
 GRID_CONFIDENCE = (0.3, 0.4, 0.5)
 GRID_HITS = ((2, 0), (3, 5), (5, 8))  # (min_hits, confirm_window)
 GRID_TRACK = (0.0, 0.4, 0.5, 0.6, 0.7)
+#: with a verifier: its threshold, and fewer track scores (the grid stays about 10 minutes)
+GRID_VERIFY = (0.0, 0.6, 0.8, 0.9)
+GRID_TRACK_VERIFIED = (0.0, 0.4, 0.5)
 #: the app's settings are the grid point with the fewest false UAVs per frame (its worst class)
 #: among those whose drone recall and precision (centre rule) both reach PICK_FLOOR; points within
 #: PICK_TIE of that go to the one reporting soonest (fewest min_hits): a follower gets its leader
@@ -178,15 +191,30 @@ PICK_FLOOR = 0.92
 PICK_TIE = 0.01
 
 
-def grid(clips: list[Clip], params: dict) -> list[dict]:
+def grid(clips: list[Clip], params: dict, verified: bool = False) -> list[dict]:
     rows = []
     for conf in GRID_CONFIDENCE:
         for mh, win in GRID_HITS:
-            for tc in GRID_TRACK:
-                q = dict(params, confidence=conf, min_hits=mh, confirm_window=win, track_confidence=tc)
-                r = score(clips, q)
-                rows.append({"confidence": conf, "min_hits": mh, "confirm_window": win, "track_confidence": tc, **r})
-                _print(f"  confidence {conf:.2f} min_hits {mh} window {win or mh} track_confidence {tc:.2f}", r, True)
+            for tc in GRID_TRACK_VERIFIED if verified else GRID_TRACK:
+                for vf in GRID_VERIFY if verified else (0.0,):
+                    q = dict(params, confidence=conf, min_hits=mh, confirm_window=win, track_confidence=tc, verify=vf)
+                    r = score(clips, q)
+                    rows.append(
+                        {
+                            "confidence": conf,
+                            "min_hits": mh,
+                            "confirm_window": win,
+                            "track_confidence": tc,
+                            "verify": vf,
+                            **r,
+                        }
+                    )
+                    _print(
+                        f"  confidence {conf:.2f} min_hits {mh} window {win or mh} track_confidence {tc:.2f}"
+                        + (f" verify {vf:.2f}" if verified else ""),
+                        r,
+                        True,
+                    )
     return rows
 
 
@@ -201,7 +229,7 @@ def pick(rows: list[dict]) -> dict | None:
     least = min(worst(r) for r in ok)
     near = [r for r in ok if worst(r) <= least + PICK_TIE]
     best = min(near, key=lambda r: (r["min_hits"], r["confirm_window"], round(worst(r), 4), -r["centre"]["recall"]))
-    return {k: best[k] for k in ("confidence", "min_hits", "confirm_window", "track_confidence")}
+    return {k: best[k] for k in ("confidence", "min_hits", "confirm_window", "track_confidence", "verify")}
 
 
 def app_params(model: Path) -> dict:
@@ -222,6 +250,17 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--split", default="test", choices=splits.SPLITS)
     ap.add_argument("--model", default=str(default_model()))
+    ap.add_argument(
+        "--verifier",
+        help="the patch verifier behind the detector (default: the bundled one with the bundled detector)",
+    )
+    ap.add_argument("--no-verifier", action="store_true", help="the detector and tracker alone")
+    ap.add_argument(
+        "--verify-default",
+        type=float,
+        default=0.8,
+        help="the verify threshold when the app's settings have none (a verifier given with --verifier)",
+    )
     ap.add_argument("--quick", action="store_true", help="the first 90 frames of every third clip")
     ap.add_argument("--grid", action="store_true", help="also sweep the temporal rule (min_hits, window, score)")
     ap.add_argument("--no-yolox", action="store_true", help="leave YOLOX-nano out")
@@ -234,8 +273,17 @@ def main(argv=None) -> int:
         return 2
     if a.quick:
         names = names[::3]
+    ver_path = a.verifier
+    if ver_path is None and Path(a.model).resolve() == default_model().resolve() and default_verifier().is_file():
+        ver_path = str(default_verifier())
+    verifier = None if a.no_verifier or not ver_path else Verifier(ver_path, threads=2)
+    params = app_params(Path(a.model))
+    if verifier is None:
+        params["verify"] = 0.0
+    elif not params.get("verify"):
+        params["verify"] = float(a.verify_default)
     models: dict[str, tuple[Detector, list[int] | None, dict]] = {
-        "uav_detector": (Detector(a.model, threads=2), None, app_params(Path(a.model)))
+        "uav_detector": (Detector(a.model, threads=2), None, params)
     }
     if YOLOX.is_file() and not a.no_yolox:
         models["yolox_nano aeroplane"] = (Detector(YOLOX, threads=2), [4], {"classes": "4"})
@@ -244,9 +292,12 @@ def main(argv=None) -> int:
     out: dict = {"split": a.split, "clips": names}
     t0 = time.time()
     for m, (det, classes, params) in models.items():
-        clips = [load_clip(n, det, classes, 90 if a.quick else 0) for n in names]
+        ver = verifier if m == "uav_detector" else None
+        clips = [load_clip(n, det, classes, 90 if a.quick else 0, ver) for n in names]
         nfr = sum(len(c.dets) for c in clips)
         print(f"\n{m}: {len(clips)} clips of the {a.split} split, {nfr} frames ({time.time() - t0:.0f} s)")
+        if ver is not None:
+            print(f"   verifier: {ver.describe()}")
         res = {"app": score(clips, params), "settings": params, "sweep": []}
         _print(f"{m} at the app's settings {_short(params)}", res["app"])
         base = float(params.get("confidence", 0.3))
@@ -256,7 +307,7 @@ def main(argv=None) -> int:
             res["sweep"].append({"confidence": conf, **{k: v for k, v in r.items() if k != "per_clip"}})
             _print(f"  confidence {conf:.2f}", r, brief=True)
         if a.grid and m == "uav_detector":
-            res["grid"] = grid(clips, params)
+            res["grid"] = grid(clips, params, verified=ver is not None)
             best = pick(res["grid"])
             print(
                 "  the pick (fewest false UAVs per frame, worst class, with drone recall and precision >= "
@@ -271,7 +322,7 @@ def main(argv=None) -> int:
 
 
 def _short(p: dict) -> str:
-    keys = ("confidence", "min_hits", "confirm_window", "track_confidence", "classes")
+    keys = ("confidence", "min_hits", "confirm_window", "track_confidence", "verify", "classes")
     return "(" + ", ".join(f"{k} {p[k]}" for k in keys if k in p and p[k] not in ("", None)) + ")"
 
 

@@ -4,14 +4,15 @@
 ``draw_neighbours(image_bgr, result, style=None) -> image_bgr`` draws *in place* and returns the
 image (:func:`uavtune.families.render` hands it a copy):
 
-* every UAV in view: a box in its track's colour, labelled ``#id conf range`` (e.g. ``#2 0.81 14.3 m``);
-  the leader is marked ``L``;
+* every UAV in view: a box in its track's colour, labelled ``#id conf range`` (e.g. ``#2 0.81 14.3 m``),
+  with the verifier's mean P(UAV) when it runs (``UAV 97%``); the leader is marked ``L``;
 * a UAV held after a miss (until ``lost_timeout_s``): a dashed, dimmed box labelled ``#id lost``;
 * detections no track took (below the threshold of a new track, beyond ``max_uavs``, merged
   duplicates): thin grey boxes with their score, when ``style.weak`` (off by default);
 * boxes of a model's other classes (a bird, an aircraft: the project's own detector has them),
   which never reach the tracker: thin blue dashed boxes labelled ``bird 0.74`` (at or above
-  ``confidence``);
+  ``confidence``); tracks the verifier holds back (mean P(UAV) under ``verify``) alike, labelled
+  ``not a UAV 0.12`` (their mean P(UAV));
 * the leader-follower command (§5.2 of the CTU Prague bachelor thesis "Implementation of a computer
   vision algorithm for onboard detection of unmanned aircraft"): an arrow from the principal point
   along the image-plane command (right, down), its length the thrust gain m times a quarter of the
@@ -153,6 +154,8 @@ def draw_neighbours(image_bgr: np.ndarray, result: Any, style: Any = None) -> np
         if tr.seen:
             cv2.rectangle(img, _pt(x0, y0), _pt(x1, y1), c, th + 1, cv2.LINE_AA)
             label = f"#{tr.track_id} {tr.confidence:.2f} {tr.range_m:.1f} m"
+            pu = getattr(tr, "p_uav", float("nan"))
+            label += f" UAV {pu:.0%}" if math.isfinite(pu) else ""
             if leader == tr.track_id:
                 label = "L " + label
         else:
@@ -201,15 +204,16 @@ NOT_UAV_BGR = (255, 160, 120)
 
 def not_uav_boxes(result) -> list[tuple[str, np.ndarray, float]]:
     """(class name, box, score) of the frame's boxes of the model's other classes at or above
-    ``confidence``."""
-    nu = getattr(result, "not_uav", None)
-    if nu is None or not len(nu):
-        return []
-    names = getattr(result, "class_names", None) or []
-    keep = above_confidence(nu, float(getattr(result, "confidence", 0.0) or 0.0))
+    ``confidence``, then ("not a UAV", box, mean P(UAV)) of the tracks the verifier holds back."""
     out = []
-    for b, sc, c in zip(nu.boxes[keep], nu.scores[keep], nu.classes[keep]):
-        out.append((names[int(c)] if 0 <= int(c) < len(names) else f"class {int(c)}", b, float(sc)))
+    nu = getattr(result, "not_uav", None)
+    if nu is not None and len(nu):
+        names = getattr(result, "class_names", None) or []
+        keep = above_confidence(nu, float(getattr(result, "confidence", 0.0) or 0.0))
+        for b, sc, c in zip(nu.boxes[keep], nu.scores[keep], nu.classes[keep]):
+            out.append((names[int(c)] if 0 <= int(c) < len(names) else f"class {int(c)}", b, float(sc)))
+    for b, pu in getattr(result, "rejected", None) or []:
+        out.append(("not a UAV", np.asarray(b, float), float(pu)))
     return out
 
 

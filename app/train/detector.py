@@ -106,6 +106,32 @@ from uavtune.train.recipe import IN_H, IN_W, L1_WEIGHT, MIN_BOX, NAMES, REAL_BOX
 _NO_BOXES = np.zeros((0, 4), np.float32)  # a generated frame has no non-target boxes
 
 
+def generated_scenes(seed: int, scenes: int, frames: int, render_cache, log=print, workers: int = 2, ring_share=0.0):
+    """The generated training scenes (uavtune.train.data.generated_set), read from ``render_cache``
+    when a file for these settings and this renderer code is there, else rendered (and kept there)."""
+    cache = (
+        Path(render_cache) / f"scenes_s{seed}_n{scenes}_f{frames}_r{ring_share:g}_{IN_W}x{IN_H}_{renderer_digest()}.npz"
+        if render_cache
+        else None
+    )
+    if cache is not None and cache.is_file():
+        z = np.load(cache)
+        log(f"  loaded the renders from {cache}")
+        return list(z["imgs"]), np.split(z["boxes"], np.cumsum(z["counts"])[:-1])
+    g_imgs, g_boxes = generated_set(seed, scenes, frames, workers=workers, log=log, ring_share=ring_share)
+    if cache is not None:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        tmp = cache.with_name(cache.stem + ".tmp.npz")
+        np.savez(
+            tmp,
+            imgs=np.stack(g_imgs),
+            boxes=np.concatenate(g_boxes).reshape(-1, 4),
+            counts=np.array([len(b) for b in g_boxes], np.int64),
+        )
+        os.replace(tmp, cache)
+    return g_imgs, g_boxes
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m uavtune.train.detector", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(default_model()))
@@ -238,29 +264,7 @@ def main(argv=None) -> int:
     torch.use_deterministic_algorithms(True)
 
     log(f"rendering {a.scenes} generated scenes x {a.frames} frames at {IN_W}x{IN_H} (seed {a.seed})")
-    cache = (
-        Path(a.render_cache) / f"scenes_s{a.seed}_n{a.scenes}_f{a.frames}_r{a.ring_share:g}_{IN_W}x{IN_H}"
-        f"_{renderer_digest()}.npz"
-        if a.render_cache
-        else None
-    )
-    if cache is not None and cache.is_file():
-        z = np.load(cache)
-        g_imgs = list(z["imgs"])
-        g_boxes = np.split(z["boxes"], np.cumsum(z["counts"])[:-1])
-        log(f"  loaded the renders from {cache}")
-    else:
-        g_imgs, g_boxes = generated_set(a.seed, a.scenes, a.frames, workers=a.threads, log=log, ring_share=a.ring_share)
-        if cache is not None:
-            cache.parent.mkdir(parents=True, exist_ok=True)
-            tmp = cache.with_name(cache.stem + ".tmp.npz")
-            np.savez(
-                tmp,
-                imgs=np.stack(g_imgs),
-                boxes=np.concatenate(g_boxes).reshape(-1, 4),
-                counts=np.array([len(b) for b in g_boxes], np.int64),
-            )
-            os.replace(tmp, cache)
+    g_imgs, g_boxes = generated_scenes(a.seed, a.scenes, a.frames, a.render_cache, log, a.threads, a.ring_share)
     r_imgs, r_boxes, r_others, r_cls = ([], [], [], [])
     if a.real > 0:
         clips = splits.videos("train")

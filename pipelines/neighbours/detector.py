@@ -74,12 +74,15 @@ class Detections:
     boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
     classes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    #: the verifier's P(UAV) per box (uavtune.pipelines.neighbours.verifier), when it has run
+    verify: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.scores)
 
     def subset(self, mask) -> Detections:
-        return Detections(self.boxes[mask], self.scores[mask], self.classes[mask])
+        v = None if self.verify is None else np.asarray(self.verify)[mask]
+        return Detections(self.boxes[mask], self.scores[mask], self.classes[mask], v)
 
     def plausible(self, width: int, height: int) -> tuple[Detections, int]:
         """The boxes a frame of ``width`` x ``height`` can hold, and how many others were dropped:

@@ -48,6 +48,7 @@ from .detector import Detections, Detector
 from .follower import Follower, FollowerCommand, image_offset
 from .geometry import relative_position
 from .tracking import make_tracker
+from .verifier import Verifier
 
 NO_MODEL = "no model: pass --model F.onnx (a YOLO-family ONNX detector; e.g. YOLOX-nano with --set classes=4)"
 
@@ -67,6 +68,7 @@ class NeighbourTrack:
     range_m: float
     bearing_deg: float  # atan2(Y, X): positive to the left
     elevation_deg: float  # positive up
+    p_uav: float = float("nan")  # the mean verifier probability of its detections (nan: no verifier ran)
 
     @property
     def u_px(self) -> float:
@@ -99,6 +101,8 @@ class NeighboursResult:
     dropped_boxes: int = 0  # detector boxes this frame that no frame can hold (non-finite, far off-image)
     det_track_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # per detection, 0 = none
     tracks: list[NeighbourTrack] = field(default_factory=list)
+    #: tracks in view that the verifier holds back (mean P(UAV) under ``verify``): box, P(UAV)
+    rejected: list[tuple[tuple[float, float, float, float], float]] = field(default_factory=list)
     follower: FollowerCommand | None = None
     object_width_m: float = 0.0
     confidence: float = 0.0  # the ``confidence`` threshold of this frame (detections may go lower: low_confidence)
@@ -139,14 +143,22 @@ _CACHE_SIZE = 4
 
 
 def load_detector(path: str, threads: int, input_size: int) -> Detector:
+    return _cached(Detector, path, threads, input_size=input_size)
+
+
+def load_verifier(path: str, threads: int) -> Verifier:
+    return _cached(Verifier, path, threads)
+
+
+def _cached(kind, path: str, threads: int, **kw):
     try:
         st = os.stat(path)
-        key = (os.path.abspath(path), st.st_mtime_ns, st.st_size, int(threads), int(input_size))
+        key = (kind.__name__, os.path.abspath(path), st.st_mtime_ns, st.st_size, int(threads), *kw.values())
     except OSError:
         raise InputError(f"{path}: model file not found") from None
     det = _CACHE.get(key)
     if det is None:
-        det = Detector(path, threads=threads, input_size=input_size)
+        det = kind(path, threads=threads, **kw)
         _CACHE[key] = det
         while len(_CACHE) > _CACHE_SIZE:
             _CACHE.popitem(last=False)
@@ -159,6 +171,12 @@ PARAMS = [
     *stage(
         "detect",
         File("model", None, extensions=(".onnx",), help="the YOLO-family ONNX detector (--model F.onnx)"),
+        File(
+            "verifier",
+            None,
+            extensions=(".onnx",),
+            help="the patch verifier that gives each box a P(UAV) (runs only when verify > 0)",
+        ),
         Str(
             "classes",
             "",
@@ -266,6 +284,16 @@ PARAMS = [
             step=0.01,
             help="a track is reported only when the mean score of its detections reaches this (0 = off)",
         ),
+        Float(
+            "verify",
+            0.0,
+            0.0,
+            1.0,
+            step=0.01,
+            resets=False,
+            help="a track is reported only when the verifier's mean P(UAV) over its detections reaches this "
+            "(0 = off; needs a verifier)",
+        ),
     ),
     *stage(
         "locate",
@@ -336,8 +364,10 @@ class Neighbours(Pipeline):
         super().__init__(params, context)
         self._classes = parse_classes(self.params["classes"])
         self.detector: Detector | None = None
+        self.verifier: Verifier | None = None
         self._injected: Callable | None = None
         self._load()
+        self._load_verifier()
 
     # -- setup -----------------------------------------------------------------------------------------
     def _load(self) -> None:
@@ -356,6 +386,18 @@ class Neighbours(Pipeline):
             self.detector = None
             self._injected = inj
 
+    def _load_verifier(self) -> None:
+        """The verifier, when ``verify`` > 0 (loaded at first need, then kept)."""
+        p = self.params
+        if float(p["verify"]) <= 0:
+            return
+        path = p.get("verifier")
+        if not path and self._injected is not None:
+            return  # an injected detector's boxes may carry their P(UAV) (Detections.verify)
+        if not path:
+            raise InputError(f"verify = {float(p['verify']):g} needs a verifier: pass --set verifier=F.onnx")
+        self.verifier = load_verifier(path, int(p["threads"]))
+
     def set_params(self, values: dict[str, Any]) -> bool:
         values = self.paramset.validate(values)
         if "classes" in values:
@@ -372,6 +414,14 @@ class Neighbours(Pipeline):
                 raise
         elif self.detector is not None:
             self.detector.check_classes(self._classes)
+        if any(old.get(k) != self.params.get(k) for k in ("verifier", "verify", "threads")):
+            self.verifier = None
+            try:
+                self._load_verifier()
+            except InputError:
+                self.params.update({k: old[k] for k in ("verifier", "verify", "threads")})
+                self._load_verifier()
+                raise
         self._configure_follower()
         return was_reset
 
@@ -392,6 +442,7 @@ class Neighbours(Pipeline):
             min_hits=int(p["min_hits"]),
             confirm_window=int(p["confirm_window"]),
             track_confidence=float(p["track_confidence"]),
+            verify=float(p["verify"]),
             high=float(p["confidence"]),
             low=float(p["low_confidence"]),
         )
@@ -441,12 +492,30 @@ class Neighbours(Pipeline):
         det, res.dropped_boxes = det.plausible(W, H)
         res.detections = det
 
-        tracks = self.tracker.update(det.boxes, det.scores, frame.t)
+        # the verifier looks only at the boxes that join a track (the tracker asks for them once
+        # per frame); boxes carrying their P(UAV) already (an injected detector's) are taken as given
+        verify = float(p["verify"]) > 0
+        source = None
+        if verify and det.verify is not None:
+            source = det.verify
+        elif verify and self.verifier is not None and len(det):
+            det.verify = np.full(len(det), np.nan)
+
+            def source(idx: np.ndarray) -> np.ndarray:
+                tm.lap("tracking")
+                det.verify[idx] = self.verifier.score(img, det.boxes[idx])
+                tm.lap("verify")
+                return det.verify[idx]
+
+        self.tracker.verify = float(p["verify"])  # may have changed without a reset
+        tracks = self.tracker.update(det.boxes, det.scores, frame.t, verify=source)
         ids = np.zeros(len(det), np.int64)
         for tr in tracks:
             if tr.seen and tr.det_index >= 0:
                 ids[tr.det_index] = tr.track_id
         res.det_track_ids = ids
+        if verify:
+            res.rejected = [(tuple(float(x) for x in tr.box), float(tr.verify_mean)) for tr in self.tracker.rejected()]
         tm.lap("tracking")
 
         cam = self._camera(W, H)
@@ -469,6 +538,7 @@ class Neighbours(Pipeline):
                     rp.range_m,
                     rp.bearing_deg,
                     rp.elevation_deg,
+                    float(tr.verify_mean) if tr.verify_n else float("nan"),
                 )
             )
         tm.lap("localisation")
@@ -484,6 +554,8 @@ class Neighbours(Pipeline):
 
         n_seen = len(res.seen_tracks)
         notes = [f"{len(det)} detections, {n_seen} UAV(s) in view"]
+        if res.rejected:
+            notes.append(f"{len(res.rejected)} track(s) the verifier holds back (not a UAV)")
         if self.tracker.ignored:
             notes.append(f"{self.tracker.ignored} box(es) ignored: max_uavs reached")
         res.note = "; ".join(notes)

@@ -46,6 +46,12 @@ cloud or a bush from a drone a few pixels across; what a track does over a few f
   most frames keeps a high score. A confirmed track whose score falls below is hidden, not
   dropped: it keeps its id and is reported again when its score recovers. A tentative track whose
   window ends below the score is dropped and may start again.
+* **The verifier's verdict** (verifier.py): with ``verify`` > 0 every box comes with the patch
+  verifier's P(UAV), and a track is reported only while the mean of it over all its detections
+  reaches ``verify``. The mean over the whole track, not a running one: a bird or an aircraft
+  the verifier sees well on most frames stays out however the detector scores it, and one
+  drone-like frame does not let it in. A track held back this way lives on as any other
+  (``rejected``: drawn as "not a UAV") and gets its public id only when it is first reported.
 
 On the validation split of the CC0 clips (uavtune.benchmarks.detector_tracks --split val --grid),
 with the detector the app ships, reporting by the score (not only confirming by it) is what
@@ -80,6 +86,8 @@ class Track:
     confirmed: bool = False
     frames: int = 1  # frames the track has lived through (its first included)
     track_score: float = 0.0  # running mean of its detections' scores (TRACK_SCORE_WEIGHT)
+    verify_sum: float = 0.0  # sum of its detections' verifier probabilities (P(UAV))
+    verify_n: int = 0  # detections that had one
     # Kalman state (KalmanTracker only)
     x: np.ndarray | None = None
     P: np.ndarray | None = None
@@ -87,6 +95,11 @@ class Track:
     @property
     def centre(self) -> np.ndarray:
         return np.array([(self.box[0] + self.box[2]) / 2, (self.box[1] + self.box[3]) / 2])
+
+    @property
+    def verify_mean(self) -> float:
+        """The mean verifier probability of its detections (1 when none had one)."""
+        return self.verify_sum / self.verify_n if self.verify_n else 1.0
 
 
 def _centres(boxes: np.ndarray) -> np.ndarray:
@@ -104,6 +117,7 @@ class _Base:
         min_hits: int = 1,
         confirm_window: int = 0,
         track_confidence: float = 0.0,
+        verify: float = 0.0,
     ):
         self.max_uavs = int(max_uavs)
         self.gate_px = float(gate_px)
@@ -112,6 +126,10 @@ class _Base:
         #: frames within which a new track needs ``min_hits`` detections (at least min_hits)
         self.confirm_window = max(self.min_hits, int(confirm_window))
         self.track_confidence = float(track_confidence)
+        self.verify = float(verify)
+        self._p = None  # this frame's verifier probabilities: per box, or a callable of box indices
+        self._pending: list[tuple[Track, int]] = []
+        self._boxes_n = 0
         self.reset()
 
     def reset(self) -> None:
@@ -128,6 +146,11 @@ class _Base:
             and tr.track_score >= self.track_confidence - 1e-12
         ):
             tr.confirmed = True
+
+    def _name(self, tr: Track) -> None:
+        """A confirmed track gets its public id when it is first reported: at once, or, held back by
+        the verifier, once its mean P(UAV) reaches ``verify`` (ids count reported UAVs only)."""
+        if tr.confirmed and not tr.track_id and tr.verify_mean >= self.verify - 1e-12:
             tr.track_id = self._next_id
             self._next_id += 1
 
@@ -143,23 +166,70 @@ class _Base:
 
     def confirmed(self) -> list[Track]:
         """The UAVs to report: confirmed tracks (seen this frame or held until the timeout) whose
-        track score reaches ``track_confidence``."""
-        lim = self.track_confidence - 1e-12
-        return sorted((tr for tr in self.tracks if tr.confirmed and tr.track_score >= lim), key=lambda tr: tr.track_id)
+        track score reaches ``track_confidence`` and whose mean verifier probability reaches ``verify``."""
+        lim, vlim = self.track_confidence - 1e-12, self.verify - 1e-12
+        for tr in self.tracks:
+            self._name(tr)
+        return sorted(
+            (tr for tr in self.tracks if tr.confirmed and tr.track_score >= lim and tr.verify_mean >= vlim),
+            key=lambda tr: tr.track_id,
+        )
 
-    @staticmethod
-    def _scored(tr: Track, score: float) -> None:
-        """A detection of score ``score`` joined the track: one more hit, the track score updated."""
+    def rejected(self) -> list[Track]:
+        """Tracks seen in this frame that would be reported but for the verifier: confirmed, their
+        track score reaching ``track_confidence``, their mean P(UAV) under ``verify`` (the overlay
+        draws them as "not a UAV")."""
+        lim, vlim = self.track_confidence - 1e-12, self.verify - 1e-12
+        return [
+            tr
+            for tr in self.tracks
+            if tr.seen and tr.confirmed and tr.track_score >= lim and tr.verify_n and tr.verify_mean < vlim
+        ]
+
+    def _frame(self, boxes, scores, verify) -> tuple[np.ndarray, np.ndarray]:
+        """This frame's boxes and scores as arrays; where its verifier probabilities come from."""
+        boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
+        scores = np.asarray(scores, np.float64).reshape(-1)
+        self._p = verify if (verify is None or callable(verify)) else np.asarray(verify, np.float64).reshape(-1)
+        if self._p is not None and not callable(self._p) and len(self._p) != len(scores):
+            raise ValueError(f"verify: {len(self._p)} probabilities for {len(scores)} boxes")
+        self._pending = []
+        self._boxes_n = len(scores)
+        return boxes, scores
+
+    def _verified(self, tr: Track, i: int) -> None:
+        """Box ``i`` of this frame joined the track: its verifier probability will count in the mean."""
+        if self._p is not None and 0 <= i < self._boxes_n:
+            self._pending.append((tr, i))
+
+    def _done(self) -> list[Track]:
+        """The end of a frame: the verifier probabilities of the boxes that joined a track (a
+        callable source is asked once, for those boxes only), then the UAVs to report."""
+        if self._pending:
+            idx = np.array(sorted({i for _, i in self._pending}), np.int64)
+            p = np.asarray(self._p(idx) if callable(self._p) else self._p[idx], np.float64).reshape(-1)
+            at = dict(zip(idx.tolist(), p.tolist(), strict=True))
+            for tr, i in self._pending:
+                if math.isfinite(at[i]):
+                    tr.verify_sum += at[i]
+                    tr.verify_n += 1
+            self._pending = []
+        return self.confirmed()
+
+    def _scored(self, tr: Track, score: float, i: int) -> None:
+        """Detection ``i`` of score ``score`` joined the track: one more hit, the scores updated."""
         tr.hits += 1
         tr.track_score += TRACK_SCORE_WEIGHT * (float(score) - tr.track_score)
+        self._verified(tr, i)
 
 
 class SeedFilter(_Base):
     """The thesis' §4.2: nearest known UAV within a gate, else a new UAV (module docstring)."""
 
-    def update(self, boxes: np.ndarray, scores: np.ndarray, t: float) -> list[Track]:
-        boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
-        scores = np.asarray(scores, np.float64).reshape(-1)
+    def update(self, boxes: np.ndarray, scores: np.ndarray, t: float, verify=None) -> list[Track]:
+        """One frame's boxes, scores and (optionally) verifier probabilities P(UAV): an array per
+        box, or a callable ``f(box indices) -> P`` asked only for the boxes that join a track."""
+        boxes, scores = self._frame(boxes, scores, verify)
         self._expire(t)
         known = list(self.tracks)  # UAVs from previous frames
         ref = _centres(np.array([tr.box for tr in known])) if known else np.zeros((0, 2))
@@ -186,7 +256,7 @@ class SeedFilter(_Base):
                         True,
                         int(i),
                     )
-                    self._scored(tr, scores[i])
+                    self._scored(tr, scores[i], int(i))
                     self._confirm(tr)
                     continue
             # near no known UAV: a new one, or ignored at the maximum. A box close to a UAV created
@@ -201,10 +271,11 @@ class SeedFilter(_Base):
                 self.ignored += 1
                 continue
             tr = Track(0, boxes[i].copy(), float(scores[i]), t, t, det_index=int(i), track_score=float(scores[i]))
+            self._verified(tr, int(i))
             self.tracks.append(tr)
             self._confirm(tr)
         self.tracks = [tr for tr in self.tracks if not self._hopeless(tr)]
-        return self.confirmed()
+        return self._done()
 
 
 # -- Kalman --------------------------------------------------------------------------------------
@@ -309,9 +380,10 @@ class KalmanTracker(_Base):
         mb = {b for _, b in matches}
         return matches, [i for i in range(nt) if i not in mt], [j for j in range(nb) if j not in mb]
 
-    def update(self, boxes: np.ndarray, scores: np.ndarray, t: float) -> list[Track]:
-        boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
-        scores = np.asarray(scores, np.float64).reshape(-1)
+    def update(self, boxes: np.ndarray, scores: np.ndarray, t: float, verify=None) -> list[Track]:
+        """One frame's boxes, scores and (optionally) verifier probabilities P(UAV): an array per
+        box, or a callable ``f(box indices) -> P`` asked only for the boxes that join a track."""
+        boxes, scores = self._frame(boxes, scores, verify)
         dt = 0.0 if self._t is None else max(0.0, t - self._t)
         self._t = t
         self._expire(t)
@@ -349,11 +421,12 @@ class KalmanTracker(_Base):
                 self.ignored += 1
                 continue
             tr = self._new(boxes[i], scores[i], t, i)
+            self._verified(tr, i)
             self.tracks.append(tr)
             self._confirm(tr)
             taken.append(tr.box)
         self._remove_duplicate_tracks()
-        return self.confirmed()
+        return self._done()
 
     def _remove_duplicate_tracks(self) -> None:
         """Two tracks on one UAV (their boxes overlap at IoU > 0.7): keep the one with more hits
@@ -374,7 +447,7 @@ class KalmanTracker(_Base):
     def _hit(self, tr: Track, box: np.ndarray, score: float, t: float, i: int) -> None:
         self._update(tr, box)
         tr.score, tr.last_t, tr.seen, tr.det_index = float(score), t, True, i
-        self._scored(tr, score)
+        self._scored(tr, score, i)
         self._confirm(tr)
 
 

@@ -387,3 +387,32 @@ def test_shipped_default_model_is_used_without_model(tmp_path):
     rows = list(_csv.DictReader(open(out)))
     assert len(rows) > 50  # UAVs found and tracked with the default model
     assert all(float(r["range_m"]) > 0 for r in rows)
+
+
+def test_verify_holds_back_the_tracks_the_verifier_calls_not_a_uav(tmp_path):
+    """Boxes that carry a verifier P(UAV) (an injected detector's, as the benchmark replays them):
+    with verify 0.7 the box at P 0.95 is a UAV (labelled with its P), the one at P 0.2 is drawn
+    as "not a UAV" and written nowhere; verify 0 reports both. A model with verify > 0 and no
+    verifier file is refused in one line."""
+    from uavtune.families.neighbours import not_uav_boxes
+
+    def det(_img):
+        b = np.array([[40.0, 40.0, 60.0, 52.0], [200.0, 100.0, 220.0, 112.0]])
+        return Detections(b, np.array([0.9, 0.9]), np.array([0, 0]), np.array([0.95, 0.2]))
+
+    img = np.full((240, 320, 3), 80, np.uint8)
+    for verify, want in ((0.7, [50.0]), (0.0, [50.0, 210.0])):
+        p = Neighbours({"min_hits": 2, "verify": verify}, Context(extra={"detector": det}))
+        for i in range(3):
+            res = p.step(Frame(i, i / 30, img))
+        assert sorted(t.u_px for t in res.seen_tracks) == want
+        if verify:
+            assert res.seen_tracks[0].p_uav == pytest.approx(0.95)
+            assert [(n, round(pu, 2)) for n, _, pu in not_uav_boxes(res)] == [("not a UAV", 0.2)]
+            assert "verifier holds back" in res.note
+        else:
+            assert not res.rejected and all(math.isnan(t.p_uav) for t in res.seen_tracks)
+    model = e2e_model(tmp_path / "m.onnx", [(70, 54, 90, 64, 0.9, 4)])
+    with pytest.raises(InputError) as e:
+        Neighbours({"model": str(model), "verify": 0.5})
+    assert "verify = 0.5 needs a verifier" in str(e.value) and "\n" not in str(e.value)

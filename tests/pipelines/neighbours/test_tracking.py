@@ -231,3 +231,36 @@ def test_a_track_living_on_weak_boxes_is_hidden_and_comes_back_with_its_id():
     hidden = [k for k in range(10, 25) if not shown[k]]
     assert hidden and hidden[0] <= 13 and hidden[-1] == 24  # hidden within a few weak boxes, until they end
     assert set(shown[-1]) == {first_id}  # back, the same UAV
+
+
+# -- the verifier's probabilities ------------------------------------------------------------------------
+@pytest.mark.parametrize("kind", ["kalman", "seed"])
+def test_a_track_is_reported_only_while_its_mean_verifier_probability_reaches_verify(kind):
+    """Two steady tracks, one the verifier calls a UAV (P 0.9 each frame), one it does not (P 0.2):
+    with verify 0.6 only the first is ever reported; the second neither confirms nor shows. The
+    mean is over the track's detections: after enough low frames the first is hidden too."""
+    tr = make_tracker(kind, max_uavs=5, gate_px=50, lost_timeout_s=1.0, min_hits=2, verify=0.6, high=0.5, low=0.1)
+    b = [box(100, 100), box(400, 100)]
+    seen = set()
+    for k in range(10):
+        out = tr.update(np.array(b, float), np.array([0.9, 0.9]), k / 30, verify=[0.9, 0.2])
+        seen |= {round(x.centre[0]) for x in out}
+    assert seen == {100}
+    (t1,) = [x for x in tr.tracks if x.track_id]  # the other is confirmed but held back: no id
+    assert t1.verify_mean == pytest.approx(0.9) and t1.verify_n == 10
+    # P 0.1 from now on: after n detections the mean is (9 + 0.1 (n - 10)) / n, 0.6 at n = 16, under it after
+    shown = []
+    for k in range(10, 20):
+        out = tr.update(np.array(b, float), np.array([0.9, 0.9]), k / 30, verify=[0.1, 0.2])
+        shown.append(any(round(x.centre[0]) == 100 for x in out))
+    assert shown == [True] * 6 + [False] * 4
+
+
+def test_without_verifier_probabilities_verify_lets_every_track_through():
+    """A frame without probabilities (no verifier ran) leaves the mean at 1: nothing is hidden."""
+    tr = make_tracker("kalman", min_hits=2, verify=0.9, high=0.5, low=0.1)
+    for k in range(3):
+        out = tr.update(np.array([box(100, 100)], float), np.array([0.9]), k / 30)
+    assert len(out) == 1 and out[0].verify_n == 0 and out[0].verify_mean == 1.0
+    with pytest.raises(ValueError, match="2 probabilities for 1 boxes"):
+        tr.update(np.array([box(100, 100)], float), np.array([0.9]), 0.2, verify=[0.5, 0.5])

@@ -1,0 +1,358 @@
+"""Train the patch verifier (uavtune.pipelines.neighbours.verifier): is this detection a UAV?
+
+    python -m uavtune.train.verifier --out uav_verifier.onnx [--seed 0] [--render-cache DIR]
+
+The verifier is taught on what the detector it sits behind actually reports. The bundled detector
+runs over every ``--every``-th frame of the training split's CC0 clips (uavtune.train.splits) and over
+the generated formation scenes of the detector's own recipe, at the tracker's low threshold
+(``--confidence``, 0.1: every box that can continue a track); each box becomes a patch (the
+frame around it at the frame's own resolution, uavtune.pipelines.neighbours.verifier) with a
+label: **UAV** when its centre lies on a labelled drone (the centre rule of
+uavtune.pipelines.neighbours.matching) or on a generated quadcopter's truth box, **not a UAV**
+otherwise: the detector's boxes on the birds, aeroplanes and helicopters of their clips, and on
+clutter anywhere (twigs, tree lines, clouds, the generated scenes' bird-like blobs). Each batch is
+drawn by group (``GROUPS``): half UAVs (real 0.3, generated 0.2), half not (a tenth each from the
+drone clips' clutter, the bird, aeroplane and helicopter clips and the generated clutter), so
+that the few aircraft clips weigh as much as the many frames of clutter.
+
+The network: five 3x3 conv-BN-ReLU layers (16-32-48-64-64 channels, stride 2 in the second to
+fourth), global average pooling and a linear layer, on 32x32 patches normalised inside the graph
+(each patch's own mean and spread, so exposure and the camera's gain do not count); about 84 k
+parameters, 330 KB. Training: AdamW, warm-up then cosine learning rate, batch 256, random views
+of 40-px patches (a scale within 15 % of the verifier's, a shift up to the margin, flips), gain
+and gamma. Every random choice comes from ``--seed`` and PyTorch runs deterministically, so the
+same command gives the same file on the same machine and PyTorch build.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from uavtune.pipelines.neighbours.matching import match_centres
+from uavtune.pipelines.neighbours.verifier import crop_patches
+from uavtune.resources import default_model, default_verifier
+from uavtune.train.recipe import DRONES_DIR
+
+#: patches are cut at STORE px and context STORE / PATCH times the verifier's: a random PATCH-px
+#: crop of them is the verifier's patch shifted by up to (STORE - PATCH) / 2 px
+PATCH, STORE = 32, 40
+CONTEXT, MIN_SIDE = 1.25, 16.0
+#: the detector's threshold the patches are cut at: the Kalman tracker's low stage (every box that
+#: may continue a track is scored at inference)
+CONFIDENCE = 0.1
+META = {"patch": PATCH, "context": CONTEXT, "min_side_px": MIN_SIDE}
+
+
+def _cut(img: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    s = STORE / PATCH
+    return np.clip(crop_patches(img, boxes, STORE, CONTEXT * s, MIN_SIDE * s), 0, 255).astype(np.uint8)
+
+
+def label_boxes(boxes: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """1 for a box whose centre is on a truth box (one box per truth box, the closest), else 0."""
+    y = np.zeros(len(boxes), np.int64)
+    for n, _ in match_centres(boxes, truth):
+        y[n] = 1
+    return y
+
+
+def clip_patches(detector, videos, every: int, confidence: float, data_dir: Path = DRONES_DIR, log=print):
+    """Patches of the detector's boxes on CC0 clips: (patches, labels, clip index, score, box side px)."""
+    from uavtune.train.data import read_labels, read_video
+    from uavtune.train.splits import video_class
+
+    P, Y, C, S, W = [], [], [], [], []
+    t = time.time()
+    for k, v in enumerate(videos):
+        fr = read_video(data_dir / "videos" / f"{v}.mp4")
+        lab = read_labels(data_dir / "labels" / f"{v}.csv")
+        drone = video_class(v) == "drone"
+        for i in range(0, len(fr), every):
+            det = detector.detect(fr[i], confidence=confidence, nms_iou=0.45)
+            if not len(det):
+                continue
+            truth = lab[i] - 0.5 if (drone and i < len(lab)) else np.zeros((0, 4))  # labels: edges -> centres
+            P.append(_cut(fr[i], det.boxes))
+            Y.append(label_boxes(det.boxes, truth))
+            C.append(np.full(len(det), k))
+            S.append(det.scores)
+            W.append(np.maximum(det.boxes[:, 2] - det.boxes[:, 0], det.boxes[:, 3] - det.boxes[:, 1]) + 1)
+        if (k + 1) % 10 == 0 or k + 1 == len(videos):
+            n, pos = sum(len(y) for y in Y), sum(int(y.sum()) for y in Y)
+            log(f"  {k + 1}/{len(videos)} clips: {n} patches, {pos} on drones ({time.time() - t:.0f} s)")
+    if not Y:
+        return np.zeros((0, 3, STORE, STORE), np.uint8), *(np.zeros(0, t) for t in (np.int64, np.int64, float, float))
+    return np.concatenate(P), np.concatenate(Y), np.concatenate(C), np.concatenate(S), np.concatenate(W)
+
+
+def scene_patches(detector, imgs, boxes, confidence: float):
+    """Patches of the detector's boxes on generated scenes (truth boxes in pixel edges)."""
+    P, Y, S, W = [], [], [], []
+    for img, b in zip(imgs, boxes, strict=True):
+        det = detector.detect(img, confidence=confidence, nms_iou=0.45)
+        if not len(det):
+            continue
+        P.append(_cut(img, det.boxes))
+        Y.append(label_boxes(det.boxes, np.asarray(b, float).reshape(-1, 4) - 0.5))
+        S.append(det.scores)
+        W.append(np.maximum(det.boxes[:, 2] - det.boxes[:, 0], det.boxes[:, 3] - det.boxes[:, 1]) + 1)
+    return np.concatenate(P), np.concatenate(Y), np.concatenate(S), np.concatenate(W)
+
+
+# -- the network ----------------------------------------------------------------------------------
+def make_net(torch):
+    nn = torch.nn
+
+    def block(cin, cout, stride):
+        return [nn.Conv2d(cin, cout, 3, stride, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)]
+
+    class Net(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.body = nn.Sequential(
+                *block(3, 16, 1), *block(16, 32, 2), *block(32, 48, 2), *block(48, 64, 2), *block(64, 64, 1)
+            )
+            self.fc = nn.Linear(64, 1)
+
+        def forward(self, x):  # x: normalised patches
+            return self.fc(self.body(x).mean(dim=(2, 3))).squeeze(1)
+
+    class Export(nn.Module):
+        """BGR 0-255 patches in, P(UAV) out: the normalisation is part of the graph."""
+
+        def __init__(self, net):
+            super().__init__()
+            self.net = net
+
+        def forward(self, patches):
+            return torch.sigmoid(self.net(normalise(torch, patches)))
+
+    return Net, Export
+
+
+def normalise(torch, x):
+    """Each patch to zero mean and unit spread over its pixels and channels (a floor of 4 grey levels
+    keeps a flat patch of sky from being blown up into noise)."""
+    m = x.mean(dim=(1, 2, 3), keepdim=True)
+    s = x.std(dim=(1, 2, 3), keepdim=True).clamp(min=4.0)
+    return (x - m) / s
+
+
+def augment(torch, x, g):
+    """Random views of STORE-px patches at PATCH px: a scale within +-15 % of the verifier's, a shift
+    of up to the margin the STORE-px patch leaves, a horizontal flip; then gain and gamma
+    (x: float 0-255, [N, 3, STORE, STORE])."""
+    F = torch.nn.functional
+    n = x.shape[0]
+    u = torch.rand(n, 6, generator=g)
+    f = (PATCH / STORE) * torch.exp((u[:, 0] - 0.5) * 0.3)  # the view's share of the stored side
+    f = f.clamp(max=1.0)
+    tx, ty = (2 * u[:, 1] - 1) * (1 - f), (2 * u[:, 2] - 1) * (1 - f)
+    sx = torch.where(u[:, 3] < 0.5, -f, f)
+    theta = torch.zeros(n, 2, 3)
+    theta[:, 0, 0], theta[:, 0, 2], theta[:, 1, 1], theta[:, 1, 2] = sx, tx, f, ty
+    grid = F.affine_grid(theta, (n, 3, PATCH, PATCH), align_corners=False)
+    x = F.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=False)
+    gain = torch.exp((u[:, 4] - 0.5) * 0.6).view(n, 1, 1, 1)
+    gamma = torch.exp((u[:, 5] - 0.5) * 0.6).view(n, 1, 1, 1)
+    return (255.0 * (x / 255.0).clamp(0, 1) ** gamma * gain).clamp(0, 255)
+
+
+def centre_view(torch, x):
+    """The verifier's own patch: the central PATCH px of STORE-px patches, resampled to scale."""
+    F = torch.nn.functional
+    n = x.shape[0]
+    theta = torch.zeros(n, 2, 3)
+    theta[:, 0, 0] = theta[:, 1, 1] = PATCH / STORE
+    grid = F.affine_grid(theta, (n, 3, PATCH, PATCH), align_corners=False)
+    return F.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=False)
+
+
+#: the share of each batch per group of patches: half UAVs (real and generated), half not, spread
+#: over where the detector's false boxes come from
+GROUPS = {
+    "uav_real": 0.30,
+    "uav_generated": 0.20,
+    "clutter_drone_clips": 0.10,
+    "bird_clips": 0.10,
+    "airplane_clips": 0.10,
+    "helicopter_clips": 0.10,
+    "clutter_generated": 0.10,
+}
+
+
+def groups_of(y_real, cls_real, y_gen) -> dict[str, np.ndarray]:
+    """Indices of each group in the concatenation [real patches, generated patches]."""
+    n = len(y_real)
+    out = {
+        "uav_real": np.flatnonzero(y_real == 1),
+        "uav_generated": n + np.flatnonzero(y_gen == 1),
+        "clutter_drone_clips": np.flatnonzero((y_real == 0) & (cls_real == "drone")),
+        "bird_clips": np.flatnonzero(cls_real == "bird"),
+        "airplane_clips": np.flatnonzero(cls_real == "airplane"),
+        "helicopter_clips": np.flatnonzero(cls_real == "helicopter"),
+        "clutter_generated": n + np.flatnonzero(y_gen == 0),
+    }
+    return {k: v for k, v in out.items() if len(v)}
+
+
+def train(torch, patches, labels, groups, *, steps, batch, lr, seed, log=print, deadline=None):
+    Net, _ = make_net(torch)
+    net = Net()
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
+    rng = np.random.default_rng([seed, 7])
+    g = torch.Generator().manual_seed(seed)
+    names = list(groups)
+    share = np.array([GROUPS[k] for k in names])
+    share /= share.sum()
+    x_all = torch.from_numpy(patches)
+    y_all = torch.from_numpy(labels.astype(np.float32))
+    t0 = time.time()
+    net.train()
+    for i in range(steps):
+        k = rng.multinomial(batch, share)
+        idx = np.concatenate([rng.choice(groups[nm], size=c) for nm, c in zip(names, k, strict=True) if c])
+        x = augment(torch, x_all[idx].float(), g)
+        y = y_all[idx]
+        for pg in opt.param_groups:
+            pg["lr"] = lr * (min(1.0, (i + 1) / 200) * 0.5 * (1 + np.cos(np.pi * i / steps)))
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(net(normalise(torch, x)), y)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if (i + 1) % 250 == 0 or i + 1 == steps:
+            el = time.time() - t0
+            left = el * (steps - i - 1) / (i + 1)
+            log(f"  step {i + 1}/{steps}  loss {loss.item():.4f}  {(i + 1) / el:.1f} steps/s, {left:.0f} s left")
+        if deadline is not None and time.time() > deadline:
+            log(f"  stopped at step {i + 1}: --minutes reached (the result now depends on this machine's speed)")
+            break
+    net.eval()
+    return net
+
+
+def predict(torch, net, patches, batch: int = 1024) -> np.ndarray:
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(patches), batch):
+            x = centre_view(torch, torch.from_numpy(patches[i : i + batch]).float())
+            out.append(torch.sigmoid(net(normalise(torch, x))).numpy())
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def export(torch, net, out: Path, note: str) -> None:
+    """The verifier as ONNX (dynamic batch) with its patch settings in the metadata, written
+    through a temporary file beside ``out``."""
+    import onnx
+
+    _, Export = make_net(torch)
+    ex = Export(net).eval()
+    tmp = out.with_suffix(".tmp.onnx")
+    torch.onnx.export(
+        ex,
+        (torch.zeros(2, 3, PATCH, PATCH),),
+        str(tmp),
+        input_names=["patches"],
+        output_names=["p_uav"],
+        dynamic_axes={"patches": {0: "n"}, "p_uav": {0: "n"}},
+        opset_version=17,
+        dynamo=False,
+        do_constant_folding=True,
+    )
+    m = onnx.load(str(tmp))
+    del m.metadata_props[:]
+    for k, v in (
+        ("uavtune_verifier", json.dumps(dict(META, note=note))),
+        ("description", "uavtune patch verifier: P(UAV) of a detection (uavtune.train.verifier)"),
+    ):
+        p = m.metadata_props.add()
+        p.key, p.value = k, v
+    m.producer_name = "uavtune.train.verifier"
+    m.producer_version = ""
+    onnx.save(m, str(out))
+    tmp.unlink(missing_ok=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m uavtune.train.verifier", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=str(default_verifier()))
+    ap.add_argument("--detector", default=str(default_model()), help="the detector whose boxes it learns to judge")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--steps", type=int, default=2000, help="optimiser steps (the schedule; reproducible)")
+    ap.add_argument("--batch", type=int, default=256)
+    ap.add_argument("--lr", type=float, default=3e-3)
+    ap.add_argument("--every", type=int, default=3, help="every N-th frame of each training clip")
+    ap.add_argument("--confidence", type=float, default=CONFIDENCE, help="the detector threshold boxes are cut at")
+    ap.add_argument("--scenes", type=int, default=600, help="generated scenes (the detector recipe's, --frames each)")
+    ap.add_argument("--frames", type=int, default=6)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--minutes", type=float, default=60.0, help="wall-time cap (stops early; then machine-dependent)")
+    ap.add_argument(
+        "--render-cache",
+        metavar="DIR",
+        help="the generated scenes' cache of uavtune.train.detector (the same files; made when missing)",
+    )
+    a = ap.parse_args(argv)
+    t0 = time.time()
+
+    def log(msg):
+        print(f"[{time.time() - t0:7.1f}s] {msg}", flush=True)
+
+    try:
+        import torch
+    except ImportError:
+        print("torch is not installed: pip install -e '.[train]'", file=sys.stderr)
+        return 2
+    from uavtune.pipelines.neighbours.detector import Detector
+    from uavtune.train import splits
+    from uavtune.train.detector import generated_scenes
+
+    torch.manual_seed(a.seed)
+    torch.set_num_threads(a.threads)
+    torch.use_deterministic_algorithms(True)
+    videos = splits.videos("train")
+    if not videos:
+        print(f"no labelled clips in {DRONES_DIR}: set UAVTUNE_DATA to the public data folder", file=sys.stderr)
+        return 2
+    det = Detector(a.detector, threads=a.threads)
+    log(f"the detector's boxes (>= {a.confidence:g}) on every {a.every}th frame of {len(videos)} training clips")
+    p_real, y_real, c_real, _, _ = clip_patches(det, videos, a.every, a.confidence, log=log)
+    cls_real = np.array([splits.video_class(v) for v in videos])[c_real]
+    g_imgs, g_boxes = generated_scenes(a.seed, a.scenes, a.frames, a.render_cache, log)
+    p_gen, y_gen, _, _ = scene_patches(det, g_imgs, g_boxes, a.confidence)
+    del g_imgs
+    groups = groups_of(y_real, cls_real, y_gen)
+    log("patches: " + ", ".join(f"{k} {len(v)}" for k, v in groups.items()))
+    patches = np.concatenate([p_real, p_gen])
+    labels = np.concatenate([y_real, y_gen])
+    del p_real, p_gen
+    net = train(
+        torch,
+        patches,
+        labels,
+        groups,
+        steps=a.steps,
+        batch=a.batch,
+        lr=a.lr,
+        seed=a.seed,
+        log=log,
+        deadline=t0 + a.minutes * 60,
+    )
+    out = Path(a.out)
+    skip = ("out", "render_cache", "detector", "threads")
+    note = "python -m uavtune.train.verifier " + " ".join(
+        f"--{k.replace('_', '-')} {v}" for k, v in vars(a).items() if k not in skip
+    )
+    export(torch, net, out, note)
+    log(f"wrote {out} ({out.stat().st_size / 1024:.0f} KB)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
