@@ -41,17 +41,18 @@ DEFAULT_FILES: dict[tuple[str, str], Path] = {
 
 
 #: Parameters that go with a default file, applied when that file is the one used and the
-#: parameter was not given (sample, preset, --set): the shipped detector's scores are its own. The
-#: declared confidence 0.3 and the temporal rule off suit COCO exports such as YOLOX-nano. For the
-#: shipped model they are chosen on the validation split of the CC0 clips, never on the test split
-#: (``python -m uavtune.benchmarks.detector_tracks --split val --grid``: the grid point with the
-#: fewest false UAVs per frame on the bird / aeroplane / helicopter clips, worst class, among those
-#: whose drone recall and precision both reach 0.92, and within 0.01 of it the one reporting soonest):
-#: confidence 0.5, min_hits 2, track score 0.4 gave recall 0.932, precision 0.997 and 0.27 / 0.38 /
-#: 0.23 false UAVs per frame there, against 0.984 / 0.930 and 1.20 / 1.12 / 1.12 at the declared
-#: defaults (min_hits 5 within 8 frames: 0.26 / 0.37 / 0.22 at recall 0.922).
+#: parameter was not given (sample, preset, --set): the shipped detector's scores are its own, and
+#: its verifier runs behind it. The declared defaults (verifier off, confidence 0.3, temporal rule
+#: off) suit COCO exports such as YOLOX-nano. For the shipped model the settings are chosen on the
+#: validation split of the CC0 clips, never on the test split (``python -m
+#: uavtune.benchmarks.detector_tracks --split val --grid``: the grid point with the fewest false UAVs
+#: per frame on the bird / aeroplane / helicopter clips, worst class, among those whose drone recall
+#: and precision both reach 0.92, and within 0.01 of it the one reporting soonest): confidence 0.3,
+#: min_hits 2, no track score and verify 0.7 gave recall 0.941, precision 0.997 and 0.000 / 0.125 /
+#: 0.087 false UAVs per frame there (without the verifier, at its best settings: recall 0.932 and
+#: 0.27 / 0.38 / 0.23; docs/detector.md).
 DEFAULT_FILE_PARAMS: dict[tuple[str, str], dict[str, Any]] = {
-    ("neighbours", "model"): {"confidence": 0.5, "track_confidence": 0.4},
+    ("neighbours", "model"): {"verify": 0.7},
 }
 
 

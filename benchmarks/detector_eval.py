@@ -35,11 +35,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from uavtune.benchmarks.detector_tracks import app_params, load_clip, score, tally
+from uavtune.benchmarks.detector_tracks import app_params, app_verifier, load_clip, score, tally
 from uavtune.pipelines.base import Frame
 from uavtune.pipelines.neighbours import Neighbours
 from uavtune.pipelines.neighbours.detector import Detector, iou_matrix
-from uavtune.resources import bundled_samples_dir, public_data_dir
+from uavtune.resources import bundled_samples_dir, default_model, public_data_dir
 from uavtune.synth.formation import FormationRenderer, FormationSpec, truth_rows
 from uavtune.train import splits
 
@@ -189,7 +189,10 @@ def eval_real(models: dict, split: str, quick: bool) -> dict:
     res = {}
     for m, (det, classes, params) in models.items():
         t = time.time()
-        clips = [load_clip(n, det, classes, 90 if quick else 0) for n in names]
+        ver = app_verifier(Path(det.path)) if float(params.get("verify", 0.0)) > 0 else None
+        if ver is None:  # no verifier file: the figures are the detector's and tracker's alone, and say so
+            params = dict(params, verify=0.0)
+        clips = [load_clip(n, det, classes, 90 if quick else 0, ver) for n in names]
         conf = float(params.get("confidence", 0.3))
         res[m] = {
             "settings": params,
@@ -225,18 +228,35 @@ def timing(model: Path, n: int = 150) -> dict:
         t = time.perf_counter()
         det.detect_uavs(f, confidence=0.1, nms_iou=0.45)
         t_det.append(time.perf_counter() - t)
-    p = Neighbours({"model": str(model), "threads": 2})
-    t_pipe = []
+    # the whole step at the app's settings for this model (with the bundled detector: its verifier
+    # on), and beside it, frame by frame in the same loop, the same without the verifier
+    from uavtune.session import app_defaults, with_default_files
+
+    same = Path(model).resolve() == default_model().resolve()
+    params = with_default_files("neighbours", app_defaults("neighbours")) if same else {}
+    params.update(model=str(model), threads=2)
+    p = Neighbours(params)
+    p_off = Neighbours(dict(params, verify=0.0))
+    t_pipe, t_off, n_verified = [], [], 0
     for i, f in enumerate(frames):
         t = time.perf_counter()
-        p.step(Frame(i, i / 30.0, f))
+        res = p.step(Frame(i, i / 30.0, f))
         t_pipe.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        p_off.step(Frame(i, i / 30.0, f))
+        t_off.append(time.perf_counter() - t)
+        v = res.detections.verify
+        n_verified += int(np.isfinite(v).sum()) if v is not None else 0
     md, mp = float(np.median(t_det[5:])) * 1e3, float(np.median(t_pipe[5:])) * 1e3
+    mo = float(np.median(t_off[5:])) * 1e3
     return {
         "detector_ms": md,
         "detector_fps": 1e3 / md,
         "pipeline_ms": mp,
         "pipeline_fps": 1e3 / mp,
+        "verify": float(params.get("verify", 0.0)),
+        "pipeline_without_verifier_ms": mo,
+        "verified_boxes_per_frame": n_verified / max(len(frames), 1),
         "frame": f"{frames[0].shape[1]}x{frames[0].shape[0]}",
         "threads": 2,
     }
@@ -291,7 +311,10 @@ def main(argv=None) -> int:
     out["timing"] = tm = timing(Path(a.model))
     print(
         f"\n3. time per {tm['frame']} frame, 2 threads: detector end to end {tm['detector_ms']:.2f} ms "
-        f"({tm['detector_fps']:.0f} fps); whole pipeline step {tm['pipeline_ms']:.2f} ms ({tm['pipeline_fps']:.0f} fps)"
+        f"({tm['detector_fps']:.0f} fps); whole pipeline step {tm['pipeline_ms']:.2f} ms "
+        f"({tm['pipeline_fps']:.0f} fps; verify {tm['verify']:g}, {tm['verified_boxes_per_frame']:.1f} boxes "
+        f"verified per frame; without the verifier {tm['pipeline_without_verifier_ms']:.2f} ms, "
+        f"x{tm['pipeline_ms'] / tm['pipeline_without_verifier_ms']:.2f})"
     )
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2, default=float))

@@ -180,8 +180,8 @@ GRID_CONFIDENCE = (0.3, 0.4, 0.5)
 GRID_HITS = ((2, 0), (3, 5), (5, 8))  # (min_hits, confirm_window)
 GRID_TRACK = (0.0, 0.4, 0.5, 0.6, 0.7)
 #: with a verifier: its threshold, and fewer track scores (the grid stays about 10 minutes)
-GRID_VERIFY = (0.0, 0.6, 0.8, 0.9)
-GRID_TRACK_VERIFIED = (0.0, 0.4, 0.5)
+GRID_VERIFY = (0.0, 0.6, 0.7, 0.75, 0.8, 0.9)
+GRID_TRACK_VERIFIED = (0.0, 0.4)
 #: the app's settings are the grid point with the fewest false UAVs per frame (its worst class)
 #: among those whose drone recall and precision (centre rule) both reach PICK_FLOOR; points within
 #: PICK_TIE of that go to the one reporting soonest (fewest min_hits): a follower gets its leader
@@ -244,6 +244,12 @@ def app_params(model: Path) -> dict:
     return p
 
 
+def app_verifier(model: Path) -> Verifier | None:
+    """The verifier the app runs behind this model: the bundled one behind the bundled detector."""
+    same = Path(model).resolve() == default_model().resolve()
+    return Verifier(default_verifier(), threads=2) if same and default_verifier().is_file() else None
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m uavtune.benchmarks.detector_tracks", description=__doc__.split("\n\n")[0]
@@ -273,10 +279,8 @@ def main(argv=None) -> int:
         return 2
     if a.quick:
         names = names[::3]
-    ver_path = a.verifier
-    if ver_path is None and Path(a.model).resolve() == default_model().resolve() and default_verifier().is_file():
-        ver_path = str(default_verifier())
-    verifier = None if a.no_verifier or not ver_path else Verifier(ver_path, threads=2)
+    verifier = Verifier(a.verifier, threads=2) if a.verifier else app_verifier(Path(a.model))
+    verifier = None if a.no_verifier else verifier
     params = app_params(Path(a.model))
     if verifier is None:
         params["verify"] = 0.0

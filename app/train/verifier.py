@@ -284,7 +284,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(default_verifier()))
     ap.add_argument("--detector", default=str(default_model()), help="the detector whose boxes it learns to judge")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--steps", type=int, default=2000, help="optimiser steps (the schedule; reproducible)")
+    ap.add_argument("--steps", type=int, default=4000, help="optimiser steps (the schedule; reproducible)")
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--lr", type=float, default=3e-3)
     ap.add_argument("--every", type=int, default=3, help="every N-th frame of each training clip")
@@ -321,7 +321,7 @@ def main(argv=None) -> int:
         print(f"no labelled clips in {DRONES_DIR}: set UAVTUNE_DATA to the public data folder", file=sys.stderr)
         return 2
     det = Detector(a.detector, threads=a.threads)
-    log(f"the detector's boxes (>= {a.confidence:g}) on every {a.every}th frame of {len(videos)} training clips")
+    log(f"the detector's boxes (>= {a.confidence:g}) on one frame in {a.every} of {len(videos)} training clips")
     p_real, y_real, c_real, _, _ = clip_patches(det, videos, a.every, a.confidence, log=log)
     cls_real = np.array([splits.video_class(v) for v in videos])[c_real]
     g_imgs, g_boxes = generated_scenes(a.seed, a.scenes, a.frames, a.render_cache, log)

@@ -77,11 +77,9 @@ def _frames():
 
 
 def test_finds_generated_truth_boxes(det):
-    from uavtune.session import DEFAULT_FILE_PARAMS
-
-    # the score the app's tracks must keep to be reported (their track score, see the tracker); new
-    # tracks start from boxes at its higher confidence, and continue on weaker ones
-    conf = DEFAULT_FILE_PARAMS[("neighbours", "model")]["track_confidence"]
+    # a score that holds a track (the Kalman tracker's boxes from confidence 0.3 start tracks and
+    # weaker ones continue them)
+    conf = 0.4
     n_truth = n_hit = n_false = 0
     for img, truth, every in _frames():
         d = det.detect(img, confidence=conf, nms_iou=0.45)
@@ -236,30 +234,31 @@ def test_hard_negative_weight_scales_the_background_term_on_its_cells_only():
     assert abs(float(heavy - base) - extra) < 1e-4 and extra > 0
 
 
-def test_the_default_model_runs_at_its_own_confidence(tmp_path):
-    """With the shipped detector the app uses its own confidence (DEFAULT_FILE_PARAMS: 0.4; the
-    declared 0.3 suits COCO models); a model, --set or a preset that says otherwise wins."""
-    from uavtune.session import DEFAULT_FILE_PARAMS, app_defaults
-
-    own = DEFAULT_FILE_PARAMS[("neighbours", "model")]["confidence"]
+def test_the_default_model_runs_with_its_verifier_on(tmp_path):
+    """With the shipped detector the app turns its verifier on (DEFAULT_FILE_PARAMS: verify 0.7;
+    the declared 0 = off suits other models); a model, --set or a preset that says otherwise wins."""
     from uavtune.io.presets import preset_to_json
+    from uavtune.session import DEFAULT_FILE_PARAMS, DEFAULT_FILES, app_defaults
 
+    own = DEFAULT_FILE_PARAMS[("neighbours", "model")]["verify"]
+    assert DEFAULT_FILES[("neighbours", "verifier")].is_file()
     video = ROOT / "samples" / "formation" / "formation.mp4"
-    declared = Neighbours.param_set().defaults()["confidence"]
-    assert declared == pytest.approx(0.3)
+    declared = Neighbours.param_set().defaults()["verify"]
+    assert declared == 0.0 and own > 0
     s = build_session(Inputs(source=str(video), pipeline="neighbours"))
-    assert own != pytest.approx(declared)
-    assert s.params["confidence"] == pytest.approx(own) and s.make_pipeline().params["confidence"] == pytest.approx(own)
+    p = s.make_pipeline()
+    assert s.params["verify"] == pytest.approx(own) and p.params["verify"] == pytest.approx(own)
+    assert p.verifier is not None  # the shipped verifier file filled in
     yolox = DATA / "models" / "yolox_nano" / "yolox_nano.onnx"
     other = yolox if yolox.is_file() else MODEL  # any file given with --model counts as "not the default"
     s = build_session(Inputs(source=str(video), pipeline="neighbours", files={"model": str(other)}))
-    assert s.params["confidence"] == pytest.approx(declared)
-    s = build_session(Inputs(source=str(video), pipeline="neighbours", overrides=["confidence=0.2"]))
-    assert s.params["confidence"] == pytest.approx(0.2)
+    assert s.params["verify"] == pytest.approx(declared)
+    s = build_session(Inputs(source=str(video), pipeline="neighbours", overrides=["verify=0.2"]))
+    assert s.params["verify"] == pytest.approx(0.2)
     pr = tmp_path / "p.json"
-    pr.write_text(preset_to_json("neighbours", {"confidence": 0.35}, "mine"))
-    assert build_session(Inputs(source=str(video), preset=str(pr))).params["confidence"] == pytest.approx(0.35)
-    assert app_defaults("neighbours")["confidence"] == pytest.approx(own)
+    pr.write_text(preset_to_json("neighbours", {"verify": 0.35}, "mine"))
+    assert build_session(Inputs(source=str(video), preset=str(pr))).params["verify"] == pytest.approx(0.35)
+    assert app_defaults("neighbours")["verify"] == pytest.approx(own)
     import uavtune.pipelines as pipelines
 
     assert app_defaults("groundspeed.corners") == pipelines.get_pipeline("groundspeed.corners").param_set().defaults()
@@ -272,11 +271,12 @@ def _reported(clip: str, public_data, frames: int = 60):
 
     from uavtune.io.labels import read_drone_labels
     from uavtune.pipelines.neighbours.matching import centre_hits
-    from uavtune.session import app_defaults
+    from uavtune.session import app_defaults, with_default_files
 
     video = public_data(f"drones/svanstrom/videos/{clip}.mp4")
     labels = read_drone_labels(public_data(f"drones/svanstrom/labels/{clip}.csv"))
-    p = Neighbours(dict(app_defaults("neighbours"), model=str(MODEL), threads=2))
+    # as the app runs it: the shipped detector, its verifier and their settings
+    p = Neighbours(dict(with_default_files("neighbours", app_defaults("neighbours")), threads=2))
     cap = cv2.VideoCapture(str(video))
     out = []
     for i in range(frames):
@@ -300,11 +300,14 @@ def test_the_shipped_model_reports_the_drone_of_a_test_clip(public_data):
     clip = "V_DRONE_008"
     public_data(f"drones/svanstrom/videos/{clip}.mp4")  # skips, naming it, without the public data
     assert splits.split_of(splits.clips())[clip] == "test"
-    rows = _reported(clip, public_data)
+    rows = _reported(clip, public_data, frames=120)
     labelled = [r for r in rows if r[0]]
-    assert len(labelled) >= 50
-    assert sum(r[1] > 0 for r in labelled) >= 0.8 * len(labelled)  # recall of reported UAVs
-    assert sum(r[2] for r in rows) <= 3  # reported UAVs on no drone, over 60 frames
+    assert len(labelled) >= 100
+    # recall of reported UAVs: the verifier's mean P(UAV) needs the first few frames of a track to
+    # pass (here about 0.4 s), then the drone is reported on every frame
+    assert sum(r[1] > 0 for r in labelled) >= 0.85 * len(labelled)
+    assert sum(r[1] > 0 for r in labelled[30:]) >= 0.95 * len(labelled[30:])
+    assert sum(r[2] for r in rows) <= 3  # reported UAVs on no drone, over 120 frames
 
 
 def test_the_shipped_model_reports_no_uav_on_a_bird_of_a_test_clip(public_data):
@@ -319,4 +322,18 @@ def test_the_shipped_model_reports_no_uav_on_a_bird_of_a_test_clip(public_data):
     # a reported UAV on the bird (its centre inside the bird's label) is the false alarm that matters
     # here. The bare twigs at the frame's edges are clutter the tracker still reports at times: the
     # false UAVs per frame of the test split are in the model card, not asserted here.
+    assert sum(r[1] for r in labelled) <= 3, sum(r[1] for r in labelled)
+
+
+def test_the_shipped_model_reports_no_uav_on_an_aeroplane_of_a_test_clip(public_data):
+    """A distant aeroplane looks like a drone to the detector alone (it is reported on most
+    frames); the verifier behind it holds it back."""
+    from uavtune.train import splits
+
+    clip = "V_AIRPLANE_010"
+    public_data(f"drones/svanstrom/videos/{clip}.mp4")  # skips, naming it, without the public data
+    assert splits.split_of(splits.clips())[clip] == "test"
+    rows = _reported(clip, public_data, frames=150)  # the label is the aeroplane
+    labelled = [r for r in rows if r[0]]
+    assert len(labelled) >= 100
     assert sum(r[1] for r in labelled) <= 3, sum(r[1] for r in labelled)

@@ -1,0 +1,74 @@
+"""The patch verifier's training code (uavtune.train.verifier): labels, groups, and an export that
+the app's loader reads and that computes what the trained network computes. The torch parts are
+skipped without torch (it is only in the 'train' extra)."""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from uavtune.pipelines.neighbours.verifier import Verifier
+from uavtune.train import verifier as V
+
+
+def test_boxes_are_labelled_uav_only_with_their_centre_on_a_truth_box():
+    truth = np.array([[100.0, 100.0, 120.0, 110.0]])
+    boxes = np.array(
+        [
+            [102.0, 101.0, 118.0, 109.0],  # on it
+            [103.0, 100.0, 121.0, 111.0],  # on it too, but farther from its centre: one box per truth box
+            [300.0, 300.0, 320.0, 310.0],  # elsewhere
+        ]
+    )
+    assert V.label_boxes(boxes, truth).tolist() == [1, 0, 0]
+    assert V.label_boxes(boxes, np.zeros((0, 4))).tolist() == [0, 0, 0]
+
+
+def test_groups_split_uavs_and_the_places_false_boxes_come_from():
+    y_real = np.array([1, 0, 0, 0, 0, 1])
+    cls = np.array(["drone", "drone", "bird", "airplane", "helicopter", "drone"])
+    y_gen = np.array([0, 1])
+    g = V.groups_of(y_real, cls, y_gen)
+    assert g["uav_real"].tolist() == [0, 5] and g["uav_generated"].tolist() == [7]
+    assert g["clutter_drone_clips"].tolist() == [1] and g["bird_clips"].tolist() == [2]
+    assert g["airplane_clips"].tolist() == [3] and g["helicopter_clips"].tolist() == [4]
+    assert g["clutter_generated"].tolist() == [6]
+    assert sum(V.GROUPS.values()) == pytest.approx(1.0)
+
+
+def _toy_set(n=96):
+    """Bright discs (UAV) against flat noise (not): STORE-px patches."""
+    rng = np.random.default_rng(0)
+    p = rng.normal(120, 6, (n, 3, V.STORE, V.STORE))
+    y = np.arange(n) % 2
+    yy, xx = np.mgrid[0 : V.STORE, 0 : V.STORE] - (V.STORE - 1) / 2
+    p[y == 1] += 80 * (np.hypot(yy, xx) < 5)
+    return np.clip(p, 0, 255).astype(np.uint8), y
+
+
+def test_training_is_deterministic_and_the_export_computes_the_network(tmp_path):
+    torch = pytest.importorskip("torch", reason="torch is only in the 'train' extra")
+    pytest.importorskip("onnx", reason="the export writes metadata with the onnx package")
+    torch.use_deterministic_algorithms(True)
+    torch.set_num_threads(1)
+    patches, y = _toy_set()
+    groups = {"uav_real": np.flatnonzero(y == 1), "clutter_drone_clips": np.flatnonzero(y == 0)}
+    digests = []
+    for k in range(2):
+        torch.manual_seed(0)
+        net = V.train(torch, patches, y, groups, steps=40, batch=32, lr=3e-3, seed=0, log=lambda _m: None)
+        out = tmp_path / f"v{k}.onnx"
+        V.export(torch, net, out, "test")
+        digests.append(hashlib.sha256(out.read_bytes()).hexdigest())
+    assert digests[0] == digests[1]
+    ver = Verifier(tmp_path / "v0.onnx", threads=1)
+    assert (ver.patch, ver.context, ver.min_side_px) == (V.PATCH, V.CONTEXT, V.MIN_SIDE)
+    # the ONNX graph (normalisation inside) against the torch network on the same centre views
+    want = V.predict(torch, net, patches)
+    views = V.centre_view(torch, torch.from_numpy(patches).float()).numpy()
+    got = ver.score_patches(views)
+    assert np.abs(got - want).max() < 1e-4
+    # and it has learnt the toy task
+    assert (got[y == 1] > 0.5).mean() > 0.9 and (got[y == 0] < 0.5).mean() > 0.9
