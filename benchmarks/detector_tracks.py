@@ -247,7 +247,7 @@ def app_params(model: Path) -> dict:
 def app_verifier(model: Path) -> Verifier | None:
     """The verifier the app runs behind this model: the bundled one behind the bundled detector."""
     same = Path(model).resolve() == default_model().resolve()
-    return Verifier(default_verifier(), threads=2) if same and default_verifier().is_file() else None
+    return Verifier(default_verifier()) if same and default_verifier().is_file() else None
 
 
 def main(argv=None) -> int:
@@ -279,7 +279,7 @@ def main(argv=None) -> int:
         return 2
     if a.quick:
         names = names[::3]
-    verifier = Verifier(a.verifier, threads=2) if a.verifier else app_verifier(Path(a.model))
+    verifier = Verifier(a.verifier) if a.verifier else app_verifier(Path(a.model))
     verifier = None if a.no_verifier else verifier
     params = app_params(Path(a.model))
     if verifier is None:

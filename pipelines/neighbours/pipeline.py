@@ -396,7 +396,7 @@ class Neighbours(Pipeline):
             return  # an injected detector's boxes may carry their P(UAV) (Detections.verify)
         if not path:
             raise InputError(f"verify = {float(p['verify']):g} needs a verifier: pass --set verifier=F.onnx")
-        self.verifier = load_verifier(path, int(p["threads"]))
+        self.verifier = load_verifier(path, 1)  # one thread: see Verifier
 
     def set_params(self, values: dict[str, Any]) -> bool:
         values = self.paramset.validate(values)
@@ -414,12 +414,12 @@ class Neighbours(Pipeline):
                 raise
         elif self.detector is not None:
             self.detector.check_classes(self._classes)
-        if any(old.get(k) != self.params.get(k) for k in ("verifier", "verify", "threads")):
+        if any(old.get(k) != self.params.get(k) for k in ("verifier", "verify")):
             self.verifier = None
             try:
                 self._load_verifier()
             except InputError:
-                self.params.update({k: old[k] for k in ("verifier", "verify", "threads")})
+                self.params.update({k: old[k] for k in ("verifier", "verify")})
                 self._load_verifier()
                 raise
         self._configure_follower()

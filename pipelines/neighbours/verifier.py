@@ -58,14 +58,18 @@ def crop_patches(image: np.ndarray, boxes: np.ndarray, patch: int, context: floa
 class Verifier:
     """The patch classifier (module docstring) on onnxruntime."""
 
-    def __init__(self, path: str | os.PathLike, *, threads: int = 2):
+    def __init__(self, path: str | os.PathLike, *, threads: int = 1):
         import onnxruntime as ort
 
         self.path = str(path)
         try:
             so = ort.SessionOptions()
+            # one thread by default: a few 32x32 patches per frame are too little work to share,
+            # and a second session's spinning thread pool slows the detector's inference beside it
+            # (2.2 ms -> 6.3 ms per 640x512 frame, measured with two 2-thread sessions in one process)
             so.intra_op_num_threads = int(threads)
             so.inter_op_num_threads = 1
+            so.add_session_config_entry("session.intra_op.allow_spinning", "0")
             self.session = ort.InferenceSession(self.path, so, providers=["CPUExecutionProvider"])
         except Exception as e:  # onnxruntime raises several types for unreadable files
             first = (str(e).strip().splitlines() or [type(e).__name__])[0]

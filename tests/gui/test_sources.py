@@ -46,7 +46,7 @@ def test_a_sample_brings_its_pipeline_parameters_and_files():
     name, params = sample_start("sample:formation")
     assert name == "neighbours"
     assert params["object_width_m"] == pytest.approx(0.704)  # the sample's own parameter
-    assert params["confidence"] == pytest.approx(0.5)  # the shipped detector's threshold
+    assert params["verify"] == pytest.approx(0.7)  # the shipped detector runs with its verifier
     assert sample_start("sample:nadir")[0] == "groundspeed.corners"
     assert sample_start("flight.mp4") is None
     # the same parameters the command line resolves for the sample
