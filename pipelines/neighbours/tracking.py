@@ -69,6 +69,14 @@ from .layouts import iou_matrix
 
 #: weight of the newest detection in the track score (an exponential running mean)
 TRACK_SCORE_WEIGHT = 0.25
+#: the verifier's mean over a track: the plain mean of its first VERIFY_MEMORY detections, then an
+#: exponential running mean with weight 1 / VERIFY_MEMORY; 0 = the plain mean over the whole track.
+#: 0 by measurement: on the validation split of the CC0 clips (confidence 0.3, min_hits 2, verify
+#: 0.7) the whole-track mean gave drone recall 0.941 and 0.000 / 0.125 / 0.087 false UAVs per frame
+#: (bird / aeroplane / helicopter), a memory of 30 detections 0.921 and 0.006 / 0.168 / 0.067, of 90
+#: 0.924 and 0.000 / 0.130 / 0.071: forgetting lets a drone the verifier doubted at first in sooner,
+#: but hides a drone whose patches turn doubtful later, and lets an aircraft in on a drone-like stretch
+VERIFY_MEMORY = 0
 
 
 @dataclass(eq=False)  # compared by identity (the fields hold arrays)
@@ -86,7 +94,7 @@ class Track:
     confirmed: bool = False
     frames: int = 1  # frames the track has lived through (its first included)
     track_score: float = 0.0  # running mean of its detections' scores (TRACK_SCORE_WEIGHT)
-    verify_sum: float = 0.0  # sum of its detections' verifier probabilities (P(UAV))
+    verify_avg: float = 0.0  # the mean of its detections' verifier probabilities P(UAV) (VERIFY_MEMORY)
     verify_n: int = 0  # detections that had one
     # Kalman state (KalmanTracker only)
     x: np.ndarray | None = None
@@ -99,7 +107,7 @@ class Track:
     @property
     def verify_mean(self) -> float:
         """The mean verifier probability of its detections (1 when none had one)."""
-        return self.verify_sum / self.verify_n if self.verify_n else 1.0
+        return self.verify_avg if self.verify_n else 1.0
 
 
 def _centres(boxes: np.ndarray) -> np.ndarray:
@@ -211,8 +219,9 @@ class _Base:
             at = dict(zip(idx.tolist(), p.tolist(), strict=True))
             for tr, i in self._pending:
                 if math.isfinite(at[i]):
-                    tr.verify_sum += at[i]
                     tr.verify_n += 1
+                    w = 1.0 / min(tr.verify_n, VERIFY_MEMORY) if VERIFY_MEMORY else 1.0 / tr.verify_n
+                    tr.verify_avg += w * (at[i] - tr.verify_avg)
             self._pending = []
         return self.confirmed()
 

@@ -665,20 +665,20 @@ def test_3d_view_shows_both_velocities_in_compare_mode(bench):
     assert len(Ts) == 1  # one scale for both arrows
 
 
-def test_typing_another_model_takes_the_default_models_confidence_back(tmp_path):
-    """The shipped detector runs at its own confidence (app/session.DEFAULT_FILE_PARAMS); typing
-    another model into the GUI's model field brings the declared 0.3 back, emptying it brings the
-    model's own again, and a confidence the user set stays."""
+def test_typing_another_model_turns_the_default_models_verifier_off_and_back(tmp_path):
+    """The shipped detector runs with its verifier on (app/session.DEFAULT_FILE_PARAMS: verify);
+    typing another model into the GUI's model field brings the declared 0 (off) back, emptying it
+    brings the model's own again, and a value the user set stays."""
     import shutil
 
     from uavtune.gui.server import Workbench
     from uavtune.session import DEFAULT_FILE_PARAMS, DEFAULT_FILES, Inputs, build_session
 
-    own = DEFAULT_FILE_PARAMS[("neighbours", "model")]["confidence"]
+    own = DEFAULT_FILE_PARAMS[("neighbours", "model")]["verify"]
     from tests.helpers import ROOT as root
 
     inp = Inputs(source=str(root / "samples" / "formation" / "formation.mp4"), pipeline="neighbours")
-    declared = pipelines.get_pipeline("neighbours").param_set().defaults()["confidence"]
+    declared = pipelines.get_pipeline("neighbours").param_set().defaults()["verify"]
     other = tmp_path / "other.onnx"
     shutil.copy(DEFAULT_FILES[("neighbours", "model")], other)
     wb = Workbench(
@@ -686,21 +686,21 @@ def test_typing_another_model_takes_the_default_models_confidence_back(tmp_path)
     )
     try:
         c, app = _connect(wb, 9)
-        assert own != pytest.approx(declared) and dict(app.last_painted["params"])["confidence"] == pytest.approx(own)
-        model_cb, conf = _callback(app.parameters.g_param["model"]), app.parameters.g_param["confidence"]
+        assert own != pytest.approx(declared) and dict(app.last_painted["params"])["verify"] == pytest.approx(own)
+        model_cb, conf = _callback(app.parameters.g_param["model"]), app.parameters.g_param["verify"]
         model_cb(SimpleNamespace(client=c, target=SimpleNamespace(value=str(other))))
         assert app.worker.wait_idle(30) and app.errors == []
-        assert dict(app.last_painted["params"])["confidence"] == pytest.approx(declared) == conf.value
+        assert dict(app.last_painted["params"])["verify"] == pytest.approx(declared) == conf.value
         model_cb(SimpleNamespace(client=c, target=SimpleNamespace(value="")))
         assert app.worker.wait_idle(30)
         assert app.errors == [] and conf.value == pytest.approx(own), (app.errors, conf.value)
         lp = dict(app.last_painted["params"])  # an empty model field runs the shipped model again
-        assert lp["confidence"] == pytest.approx(own) and lp["model"] == str(DEFAULT_FILES[("neighbours", "model")])
+        assert lp["verify"] == pytest.approx(own) and lp["model"] == str(DEFAULT_FILES[("neighbours", "model")])
         _callback(conf)(SimpleNamespace(client=c, target=SimpleNamespace(value=0.42)))
         model_cb(SimpleNamespace(client=c, target=SimpleNamespace(value=str(other))))
         assert app.worker.wait_idle(30) and app.errors == []
         lp = dict(app.last_painted["params"])
-        assert lp["confidence"] == pytest.approx(0.42) and lp["model"] == str(other)
+        assert lp["verify"] == pytest.approx(0.42) and lp["model"] == str(other)
     finally:
         wb.close()
 

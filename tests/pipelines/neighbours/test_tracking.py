@@ -264,3 +264,24 @@ def test_without_verifier_probabilities_verify_lets_every_track_through():
     assert len(out) == 1 and out[0].verify_n == 0 and out[0].verify_mean == 1.0
     with pytest.raises(ValueError, match="2 probabilities for 1 boxes"):
         tr.update(np.array([box(100, 100)], float), np.array([0.9]), 0.2, verify=[0.5, 0.5])
+
+
+def test_the_verifier_mean_forgets_after_its_memory(monkeypatch):
+    """A drone the verifier doubts while it is far (P 0.05 for 40 frames) and is sure of once near
+    (P 0.95): the plain mean of the first VERIFY_MEMORY detections, then an exponential mean of
+    weight 1 / VERIFY_MEMORY, reaches 0.7 after k high frames with 0.95 - 0.9 (1 - 1/M)^k >= 0.7."""
+    import math
+
+    from uavtune.pipelines.neighbours import tracking
+
+    m = 30
+    monkeypatch.setattr(tracking, "VERIFY_MEMORY", m)  # the app's 0 is the plain mean (test above)
+    want = math.ceil(math.log(0.25 / 0.9) / math.log(1 - 1 / m))
+    tr = make_tracker("kalman", min_hits=2, verify=0.7, high=0.5, low=0.1, lost_timeout_s=5.0)
+    first = None
+    for k in range(40 + 3 * m):
+        p = 0.05 if k < 40 else 0.95
+        out = tr.update(np.array([box(100, 100)], float), np.array([0.9]), k / 30, verify=[p])
+        if out and first is None:
+            first = k - 40 + 1  # high frames seen when it is first reported
+    assert first == want
