@@ -77,6 +77,11 @@ TRACK_SCORE_WEIGHT = 0.25
 #: 0.924 and 0.000 / 0.130 / 0.071: forgetting lets a drone the verifier doubted at first in sooner,
 #: but hides a drone whose patches turn doubtful later, and lets an aircraft in on a drone-like stretch
 VERIFY_MEMORY = 0
+#: the boxes whose verifier probability counts: all that join a track (True), or only those at or
+#: above the Kalman tracker's ``high`` threshold (False). True by measurement (validation split,
+#: confidence 0.3, min_hits 2, verify 0.7): all boxes gave recall 0.941, precision 0.997 and
+#: 0.000 / 0.125 / 0.087 false UAVs per frame, the high boxes only 0.941, 0.982 and 0.000 / 0.146 / 0.114
+VERIFY_LOW_BOXES = True
 
 
 @dataclass(eq=False)  # compared by identity (the fields hold arrays)
@@ -203,12 +208,14 @@ class _Base:
             raise ValueError(f"verify: {len(self._p)} probabilities for {len(scores)} boxes")
         self._pending = []
         self._boxes_n = len(scores)
+        self._scores = scores
         return boxes, scores
 
     def _verified(self, tr: Track, i: int) -> None:
         """Box ``i`` of this frame joined the track: its verifier probability will count in the mean."""
         if self._p is not None and 0 <= i < self._boxes_n:
-            self._pending.append((tr, i))
+            if VERIFY_LOW_BOXES or self._scores[i] >= getattr(self, "high", 0.0):
+                self._pending.append((tr, i))
 
     def _done(self) -> list[Track]:
         """The end of a frame: the verifier probabilities of the boxes that joined a track (a
