@@ -285,3 +285,18 @@ def test_the_verifier_mean_forgets_after_its_memory(monkeypatch):
         if out and first is None:
             first = k - 40 + 1  # high frames seen when it is first reported
     assert first == want
+
+
+@pytest.mark.parametrize("low_boxes, want", [(True, 0.5), (False, 0.9)])
+def test_the_verifier_mean_over_every_box_or_the_high_ones_only(monkeypatch, low_boxes, want):
+    """A track alternating high boxes (score 0.9, P 0.9) and low ones (score 0.2, P 0.1): the mean
+    over every box is 0.5; over the high ones only (VERIFY_LOW_BOXES False) 0.9."""
+    from uavtune.pipelines.neighbours import tracking
+
+    monkeypatch.setattr(tracking, "VERIFY_LOW_BOXES", low_boxes)
+    tr = make_tracker("kalman", min_hits=2, verify=0.0, high=0.5, low=0.1)
+    for k in range(10):
+        hi = k % 2 == 0
+        tr.update(np.array([box(100, 100)], float), np.array([0.9 if hi else 0.2]), k / 30, verify=[0.9 if hi else 0.1])
+    (t,) = tr.tracks
+    assert t.verify_mean == pytest.approx(want) and t.verify_n == (10 if low_boxes else 5)
