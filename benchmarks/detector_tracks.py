@@ -310,6 +310,12 @@ def main(argv=None) -> int:
             r = score(clips, q)
             res["sweep"].append({"confidence": conf, **{k: v for k, v in r.items() if k != "per_clip"}})
             _print(f"  confidence {conf:.2f}", r, brief=True)
+        if ver is not None:  # the verifier's threshold at the app's other settings
+            res["verify_sweep"] = []
+            for vf in GRID_VERIFY:
+                r = score(clips, dict(params, verify=vf))
+                res["verify_sweep"].append({"verify": vf, **{k: v for k, v in r.items() if k != "per_clip"}})
+                _print(f"  verify {vf:.2f}", r, brief=True)
         if a.grid and m == "uav_detector":
             res["grid"] = grid(clips, params, verified=ver is not None)
             best = pick(res["grid"])
