@@ -264,8 +264,9 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--verify-default",
         type=float,
-        default=0.8,
-        help="the verify threshold when the app's settings have none (a verifier given with --verifier)",
+        default=None,
+        help="the verify threshold when the app's settings have none (another model with --verifier); "
+        "default: the one the app runs its own detector and verifier at",
     )
     ap.add_argument("--quick", action="store_true", help="the first 90 frames of every third clip")
     ap.add_argument("--grid", action="store_true", help="also sweep the temporal rule (min_hits, window, score)")
@@ -285,7 +286,10 @@ def main(argv=None) -> int:
     if verifier is None:
         params["verify"] = 0.0
     elif not params.get("verify"):
-        params["verify"] = float(a.verify_default)
+        from uavtune.session import DEFAULT_FILE_PARAMS
+
+        own = DEFAULT_FILE_PARAMS[("neighbours", "model")]["verify"]
+        params["verify"] = float(own if a.verify_default is None else a.verify_default)
     models: dict[str, tuple[Detector, list[int] | None, dict]] = {
         "uav_detector": (Detector(a.model, threads=2), None, params)
     }

@@ -195,6 +195,17 @@ def read_video(path: Path) -> list[np.ndarray]:
     return frames
 
 
+def labelled_clips(videos, data_dir: Path = DRONES_DIR):
+    """Per CC0 clip, in order: (index, name, decoded frames, boxes per frame (read_labels), whether
+    it is a drone clip, i.e. its label a drone rather than a bird or an aircraft)."""
+    from uavtune.train.splits import video_class
+
+    for k, v in enumerate(videos):
+        fr = read_video(data_dir / "videos" / f"{v}.mp4")
+        lab = read_labels(data_dir / "labels" / f"{v}.csv")
+        yield k, v, fr, lab, video_class(v) == "drone"
+
+
 def real_set(videos, every: int = 3, data_dir: Path = DRONES_DIR, log=print):
     """Frames of CC0 clips at the network size (640x512 -> 320x256): (images, drone boxes, other
     boxes, the other boxes' class in the 3-class head: recipe.CLIP_CLASS) per frame. In a V_DRONE
@@ -207,10 +218,7 @@ def real_set(videos, every: int = 3, data_dir: Path = DRONES_DIR, log=print):
 
     imgs, boxes, others, other_cls = [], [], [], []
     t = time.time()
-    for k, v in enumerate(videos):
-        fr = read_video(data_dir / "videos" / f"{v}.mp4")
-        lab = read_labels(data_dir / "labels" / f"{v}.csv")
-        drone = video_class(v) == "drone"
+    for k, v, fr, lab, drone in labelled_clips(videos, data_dir):
         for i in range(0, len(fr), every):
             h, w = fr[i].shape[:2]
             s = min(IN_W / w, IN_H / h)

@@ -99,7 +99,7 @@ from uavtune.resources import default_model
 from uavtune.train import splits
 from uavtune.train.augment import augment, crop
 from uavtune.train.data import add_distractors, generated_set, real_set, renderer_digest
-from uavtune.train.export import export_onnx
+from uavtune.train.export import export_onnx, start_torch, timed_log
 from uavtune.train.model import build_model, class_targets, ignore_mask, losses
 from uavtune.train.recipe import IN_H, IN_W, L1_WEIGHT, MIN_BOX, NAMES, REAL_BOX_WEIGHT, STRIDE
 
@@ -251,17 +251,10 @@ def main(argv=None) -> int:
     t0 = time.time()
     deadline = t0 + a.minutes * 60
 
-    def log(msg):
-        print(f"[{time.time() - t0:7.1f}s] {msg}", flush=True)
-
-    try:
-        import torch
-    except ImportError:
-        print("torch is not installed: pip install -e '.[train]'", file=sys.stderr)
+    log = timed_log(t0)
+    torch = start_torch(a.seed, a.threads)
+    if torch is None:
         return 2
-    torch.manual_seed(a.seed)
-    torch.set_num_threads(a.threads)
-    torch.use_deterministic_algorithms(True)
 
     log(f"rendering {a.scenes} generated scenes x {a.frames} frames at {IN_W}x{IN_H} (seed {a.seed})")
     g_imgs, g_boxes = generated_scenes(a.seed, a.scenes, a.frames, a.render_cache, log, a.threads, a.ring_share)

@@ -16,7 +16,6 @@ from uavtune.train.recipe import IN_H, IN_W, METADATA, STRIDE
 
 def export_onnx(net, Export, out: Path, note: str, stride: int = STRIDE, nc: int = len(METADATA["names"])) -> None:
     """Write ``Export(net)`` to ``out`` (through a temporary file beside it) with the metadata."""
-    import onnx
     import torch
 
     net.eval()
@@ -33,15 +32,50 @@ def export_onnx(net, Export, out: Path, note: str, stride: int = STRIDE, nc: int
         dynamo=False,
         do_constant_folding=True,
     )
-    m = onnx.load(str(tmp))
     md = dict(METADATA, strides=[stride], note=note, names=METADATA["names"][:nc])
     if nc == 1:  # one class: nothing competes with "uav"
         md.pop("uav_classes")
+    props = (("uavtune", json.dumps(md)), ("description", "uavtune tiny UAV detector (uavtune.train.detector)"))
+    finish_onnx(tmp, out, props, "uavtune.train.detector")
+
+
+def finish_onnx(tmp: Path, out: Path, props, producer: str) -> None:
+    """An exported ``tmp`` ONNX file with its metadata replaced by ``props`` ((key, value) pairs),
+    its producer named (no version: the same training gives the same bytes), saved as ``out``."""
+    import onnx
+
+    m = onnx.load(str(tmp))
     del m.metadata_props[:]
-    for k, v in (("uavtune", json.dumps(md)), ("description", "uavtune tiny UAV detector (uavtune.train.detector)")):
+    for k, v in props:
         p = m.metadata_props.add()
         p.key, p.value = k, v
-    m.producer_name = "uavtune.train.detector"
+    m.producer_name = producer
     m.producer_version = ""
     onnx.save(m, str(out))
     tmp.unlink(missing_ok=True)
+
+
+def start_torch(seed: int, threads: int):
+    """torch, seeded, on ``threads`` threads, with deterministic algorithms only; None (after saying
+    how to install it) when torch is missing."""
+    import sys
+
+    try:
+        import torch
+    except ImportError:
+        print("torch is not installed: pip install -e '.[train]'", file=sys.stderr)
+        return None
+    torch.manual_seed(seed)
+    torch.set_num_threads(threads)
+    torch.use_deterministic_algorithms(True)
+    return torch
+
+
+def timed_log(t0: float):
+    """A log function that prints each line after the seconds since ``t0``."""
+    import time
+
+    def log(msg):
+        print(f"[{time.time() - t0:7.1f}s] {msg}", flush=True)
+
+    return log

@@ -37,6 +37,7 @@ import numpy as np
 from uavtune.pipelines.neighbours.matching import match_centres
 from uavtune.pipelines.neighbours.verifier import crop_patches
 from uavtune.resources import default_model, default_verifier
+from uavtune.train.export import finish_onnx, start_torch, timed_log
 from uavtune.train.recipe import DRONES_DIR
 
 #: patches are cut at STORE px and context STORE / PATCH times the verifier's: a random PATCH-px
@@ -63,16 +64,12 @@ def label_boxes(boxes: np.ndarray, truth: np.ndarray) -> np.ndarray:
 
 
 def clip_patches(detector, videos, every: int, confidence: float, data_dir: Path = DRONES_DIR, log=print):
-    """Patches of the detector's boxes on CC0 clips: (patches, labels, clip index, score, box side px)."""
-    from uavtune.train.data import read_labels, read_video
-    from uavtune.train.splits import video_class
+    """Patches of the detector's boxes on CC0 clips: (patches, labels, index of the clip in ``videos``)."""
+    from uavtune.train.data import labelled_clips
 
-    P, Y, C, S, W = [], [], [], [], []
+    P, Y, C = [], [], []
     t = time.time()
-    for k, v in enumerate(videos):
-        fr = read_video(data_dir / "videos" / f"{v}.mp4")
-        lab = read_labels(data_dir / "labels" / f"{v}.csv")
-        drone = video_class(v) == "drone"
+    for k, _name, fr, lab, drone in labelled_clips(videos, data_dir):
         for i in range(0, len(fr), every):
             det = detector.detect(fr[i], confidence=confidence, nms_iou=0.45)
             if not len(det):
@@ -81,28 +78,24 @@ def clip_patches(detector, videos, every: int, confidence: float, data_dir: Path
             P.append(_cut(fr[i], det.boxes))
             Y.append(label_boxes(det.boxes, truth))
             C.append(np.full(len(det), k))
-            S.append(det.scores)
-            W.append(np.maximum(det.boxes[:, 2] - det.boxes[:, 0], det.boxes[:, 3] - det.boxes[:, 1]) + 1)
         if (k + 1) % 10 == 0 or k + 1 == len(videos):
             n, pos = sum(len(y) for y in Y), sum(int(y.sum()) for y in Y)
             log(f"  {k + 1}/{len(videos)} clips: {n} patches, {pos} on drones ({time.time() - t:.0f} s)")
     if not Y:
-        return np.zeros((0, 3, STORE, STORE), np.uint8), *(np.zeros(0, t) for t in (np.int64, np.int64, float, float))
-    return np.concatenate(P), np.concatenate(Y), np.concatenate(C), np.concatenate(S), np.concatenate(W)
+        return np.zeros((0, 3, STORE, STORE), np.uint8), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(P), np.concatenate(Y), np.concatenate(C)
 
 
 def scene_patches(detector, imgs, boxes, confidence: float):
-    """Patches of the detector's boxes on generated scenes (truth boxes in pixel edges)."""
-    P, Y, S, W = [], [], [], []
+    """Patches of the detector's boxes on generated scenes (truth boxes in pixel edges): (patches, labels)."""
+    P, Y = [], []
     for img, b in zip(imgs, boxes, strict=True):
         det = detector.detect(img, confidence=confidence, nms_iou=0.45)
         if not len(det):
             continue
         P.append(_cut(img, det.boxes))
         Y.append(label_boxes(det.boxes, np.asarray(b, float).reshape(-1, 4) - 0.5))
-        S.append(det.scores)
-        W.append(np.maximum(det.boxes[:, 2] - det.boxes[:, 0], det.boxes[:, 3] - det.boxes[:, 1]) + 1)
-    return np.concatenate(P), np.concatenate(Y), np.concatenate(S), np.concatenate(W)
+    return np.concatenate(P), np.concatenate(Y)
 
 
 # -- the network ----------------------------------------------------------------------------------
@@ -249,8 +242,6 @@ def predict(torch, net, patches, batch: int = 1024) -> np.ndarray:
 def export(torch, net, out: Path, note: str) -> None:
     """The verifier as ONNX (dynamic batch) with its patch settings in the metadata, written
     through a temporary file beside ``out``."""
-    import onnx
-
     _, Export = make_net(torch)
     ex = Export(net).eval()
     tmp = out.with_suffix(".tmp.onnx")
@@ -265,18 +256,11 @@ def export(torch, net, out: Path, note: str) -> None:
         dynamo=False,
         do_constant_folding=True,
     )
-    m = onnx.load(str(tmp))
-    del m.metadata_props[:]
-    for k, v in (
+    props = (
         ("uavtune_verifier", json.dumps(dict(META, note=note))),
         ("description", "uavtune patch verifier: P(UAV) of a detection (uavtune.train.verifier)"),
-    ):
-        p = m.metadata_props.add()
-        p.key, p.value = k, v
-    m.producer_name = "uavtune.train.verifier"
-    m.producer_version = ""
-    onnx.save(m, str(out))
-    tmp.unlink(missing_ok=True)
+    )
+    finish_onnx(tmp, out, props, "uavtune.train.verifier")
 
 
 def main(argv=None) -> int:
@@ -301,31 +285,24 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     t0 = time.time()
 
-    def log(msg):
-        print(f"[{time.time() - t0:7.1f}s] {msg}", flush=True)
-
-    try:
-        import torch
-    except ImportError:
-        print("torch is not installed: pip install -e '.[train]'", file=sys.stderr)
+    log = timed_log(t0)
+    torch = start_torch(a.seed, a.threads)
+    if torch is None:
         return 2
     from uavtune.pipelines.neighbours.detector import Detector
     from uavtune.train import splits
     from uavtune.train.detector import generated_scenes
 
-    torch.manual_seed(a.seed)
-    torch.set_num_threads(a.threads)
-    torch.use_deterministic_algorithms(True)
     videos = splits.videos("train")
     if not videos:
         print(f"no labelled clips in {DRONES_DIR}: set UAVTUNE_DATA to the public data folder", file=sys.stderr)
         return 2
     det = Detector(a.detector, threads=a.threads)
     log(f"the detector's boxes (>= {a.confidence:g}) on one frame in {a.every} of {len(videos)} training clips")
-    p_real, y_real, c_real, _, _ = clip_patches(det, videos, a.every, a.confidence, log=log)
+    p_real, y_real, c_real = clip_patches(det, videos, a.every, a.confidence, log=log)
     cls_real = np.array([splits.video_class(v) for v in videos])[c_real]
     g_imgs, g_boxes = generated_scenes(a.seed, a.scenes, a.frames, a.render_cache, log)
-    p_gen, y_gen, _, _ = scene_patches(det, g_imgs, g_boxes, a.confidence)
+    p_gen, y_gen = scene_patches(det, g_imgs, g_boxes, a.confidence)
     del g_imgs
     groups = groups_of(y_real, cls_real, y_gen)
     log("patches: " + ", ".join(f"{k} {len(v)}" for k, v in groups.items()))
