@@ -274,6 +274,48 @@ def outline_scale(Ht: np.ndarray, corners: np.ndarray, w: int, h: int) -> float:
     return float(np.mean([local_scale(Ht, q) for q in transfer(np.linalg.inv(Ht), x)]))
 
 
+def outline_offset(H: np.ndarray | None, Ht: np.ndarray, corners: np.ndarray, w: int, h: int) -> float:
+    """How far the outline the overlay draws lies from the runway's true outline in the frame
+    (frame px): each visible polygon's vertices against the other's runway edges (the image
+    border's edges of a clipped polygon left out), the larger of the two means. Unlike
+    :func:`runway_error` it does not count a slide of the near ground along the runway's own
+    edges, which leaves the drawn outline where it was; inf without an estimate, nan when no
+    runway is in view."""
+    from uavtune.pipelines.runway.geometry import visible_polygon
+
+    if H is None:
+        return math.inf
+    t = visible_polygon(Ht, corners, w, h)
+    if len(t) == 0:
+        return math.nan
+    e = visible_polygon(H, corners, w, h)
+    if len(e) < 3:
+        return math.inf
+
+    def runway_edges(poly):
+        """The edges that are the runway's (not the image border's), and the vertices on them (a
+        corner of the frame the clipped outline fills is no place on the runway)."""
+        a, b = poly, np.roll(poly, -1, axis=0)
+        tol = 1e-6
+        on_border = np.zeros(len(poly), bool)
+        for k, edge in ((0, 0.0), (0, w - 1.0), (1, 0.0), (1, h - 1.0)):
+            on_border |= (np.abs(a[:, k] - edge) < tol) & (np.abs(b[:, k] - edge) < tol)
+        keep = ~on_border
+        return a[keep], b[keep], poly[keep | np.roll(keep, 1)]
+
+    def mean_to(poly_from, poly):
+        pts = runway_edges(poly_from)[2]
+        a, b, _ = runway_edges(poly)
+        if not len(a) or not len(pts):
+            return math.inf
+        ab = b - a
+        f = np.einsum("pij,ij->pi", pts[:, None, :] - a[None], ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+        q = a[None] + np.clip(f, 0, 1)[..., None] * ab[None]
+        return float(np.linalg.norm(pts[:, None, :] - q, axis=2).min(axis=1).mean())
+
+    return max(mean_to(t, e), mean_to(e, t))
+
+
 def aim_error(H: np.ndarray | None, Ht: np.ndarray, touchdown: np.ndarray) -> float:
     """Distance (frame px) between where the estimate and the truth put the touchdown aim point;
     inf without an estimate."""
@@ -306,7 +348,7 @@ def whole(quick: bool, seeds=None) -> int:
     seeds = seeds or ((201,) if quick else (201, 202, 203, 204))
     n = 90 if quick else 180
     configs = [(m, {"matcher": m}) for m in WHOLE_MATCHERS] + list(WHOLE_VARIANTS)
-    rows = {m: {"e": [], "d": [], "t": [], "m": [], "a": []} for m, _ in configs}
+    rows = {m: {"e": [], "d": [], "t": [], "m": [], "a": [], "o": []} for m, _ in configs}
     scales, scale_d = [], []
     print(f"Whole approaches (960 x 540, {n} frames each, one reference at the start; default settings)")
     print("  (each approach rendered once; every configuration runs on the same frames)")
@@ -337,6 +379,7 @@ def whole(quick: bool, seeds=None) -> int:
                 rows[m]["e"].append(e)
                 rows[m]["d"].append(dist[i])
                 rows[m]["a"].append(aim_error(H, truths[i], rw.touchdown))
+                rows[m]["o"].append(outline_offset(H, truths[i], rw.corners, spec.width, spec.height))
                 if res.ok and res.keyframe_H is not None:
                     # the matching's own error: the estimate with its key-frame's H replaced by the truth
                     Hm = res.H @ np.linalg.inv(res.keyframe_H) @ truths[res.keyframe]
@@ -364,6 +407,17 @@ def whole(quick: bool, seeds=None) -> int:
     for m in ("ncc", "orb"):
         a_, d = np.array(rows[m]["a"]), np.array(rows[m]["d"])
         print(f"{'  ' + m:30s}" + _bin_medians(a_, d, "{:>15.2f}") + f"{np.mean(a_ < 3):>8.0%}")
+    head = f"{'drawn outline offset, px':30s}" + "".join(f"{b[2]:>15s}" for b in DISTANCE_BINS)
+    print(head + f"{'<3px':>8s}{'median':>8s}")
+    for m in ("ncc", "orb"):
+        o, d = np.array(rows[m]["o"]), np.array(rows[m]["d"])
+        keep = ~np.isnan(o)
+        line = f"{'  ' + m:30s}" + _bin_medians(o[keep], d[keep], "{:>15.2f}")
+        print(line + f"{np.mean(o[keep] < 3):>8.0%}{np.median(o[keep]):>8.2f}")
+    print(
+        "  (the outline the overlay draws against the true one: vertices to the other's edges; a slide along "
+        "the runway's own edges does not count)"
+    )
     sc, sd_ = np.array(scales), np.array(scale_d)
     print(f"{'frame px per reference px':30s}" + _bin_medians(sc[~np.isnan(sc)], sd_[~np.isnan(sc)], "{:>15.1f}"))
     print(

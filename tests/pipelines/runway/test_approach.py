@@ -216,6 +216,29 @@ def test_benchmark_error_of_the_visible_runway():
     assert runway_error(None, last, corners, 320, 180) == math.inf
 
 
+def test_benchmark_offset_of_the_drawn_outline_ignores_a_slide_along_the_runway():
+    """A runway longer than the frame: moved along its own edges the drawn outline stays where
+    it was (offset 0, while the vertices' transfer error is the slide); moved across, the
+    offset is the move."""
+    from uavtune.benchmarks.runway_bench import outline_offset, runway_error
+
+    corners = np.array([[100.0, -500.0], [140.0, -500.0], [140.0, 700.0], [100.0, 700.0]])
+    truth = np.eye(3)
+    along = np.array([[1, 0, 0], [0, 1, 5.0], [0, 0, 1]])
+    across = np.array([[1, 0, 2.0], [0, 1, 0], [0, 0, 1]])
+    assert outline_offset(along, truth, corners, 320, 180) < 1e-6
+    assert abs(runway_error(along, truth, corners, 320, 180) - 5.0) < 1e-6
+    assert abs(outline_offset(across, truth, corners, 320, 180) - 2.0) < 1e-5
+    assert outline_offset(None, truth, corners, 320, 180) == math.inf
+    # a runway that fills the frame below its far end: the frame's corners are no runway vertices,
+    # only the far threshold's edge counts
+    wide = np.array([[-200.0, 100.0], [520.0, 100.0], [520.0, 900.0], [-200.0, 900.0]])
+    down = np.array([[1, 0, 0], [0, 1, 2.0], [0, 0, 1]])
+    assert outline_offset(truth, truth, wide, 320, 180) < 1e-9
+    assert outline_offset(across, truth, wide, 320, 180) < 1e-9  # along the threshold's own edge
+    assert abs(outline_offset(down, truth, wide, 320, 180) - 2.0) < 1e-9
+
+
 def test_benchmark_scale_at_the_outline_and_aim_point_error():
     """The reference-pixel size of the outline's error grows along the approach (a scaling by 2
     is 2 frame px per reference px); the aim-point error is the shift of the aim point."""
