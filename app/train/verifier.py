@@ -9,11 +9,24 @@ the generated formation scenes of the detector's own recipe, at the tracker's lo
 frame around it at the frame's own resolution, uavtune.pipelines.neighbours.verifier) with a
 label: **UAV** when its centre lies on a labelled drone (the centre rule of
 uavtune.pipelines.neighbours.matching) or on a generated quadcopter's truth box, **not a UAV**
-otherwise: the detector's boxes on the birds, aeroplanes and helicopters of their clips, and on
-clutter anywhere (twigs, tree lines, clouds, the generated scenes' bird-like blobs). Each batch is
-drawn by group (``GROUPS``): half UAVs (real 0.3, generated 0.2), half not (a tenth each from the
-drone clips' clutter, the bird, aeroplane and helicopter clips and the generated clutter), so
-that the few aircraft clips weigh as much as the many frames of clutter.
+otherwise: the detector's boxes on the birds, aeroplanes and helicopters of their clips, on
+clutter anywhere (twigs, tree lines, clouds, the generated scenes' bird-like blobs), and on
+**generated aircraft**: every ``--aircraft-every``-th training frame (3; from the second) gets
+a procedural aeroplane or helicopter pasted in (uavtune.synth.aircraft: any heading, bank and
+view from below, 6-120 px, many liveries), and the detector's boxes on it are negatives. The
+labelled clips hold about a dozen aeroplanes and a dozen helicopters; the generated ones give the
+verifier thousands of airframes, colours and views, so that it learns what an aircraft is rather
+than what those few look like. Each batch is drawn by group (``GROUPS``): UAVs 0.5 (real 0.3,
+generated 0.2) against a tenth each of the drone clips' clutter, the bird, aeroplane and
+helicopter clips, the generated clutter and the generated aircraft (shares normalised: UAVs are
+0.5 / 1.1 of a batch), so that the few aircraft clips weigh as much as the many frames of
+clutter.
+
+Options measured on the validation split (the model card, docs/detector.md, has the figures):
+``--contexts 1.25,3`` stacks a second, wider patch on the first; ``--members K`` trains K
+networks on the same patches from their own seeds and exports the mean of their P(UAV) in one
+file (``--each`` also writes each alone, to measure how much the seed moves the result);
+``--aircraft-every 0`` leaves the generated aircraft out.
 
 The network: five 3x3 conv-BN-ReLU layers (16-32-48-64-64 channels, stride 2 in the second to
 fourth), global average pooling and a linear layer, on 32x32 patches normalised inside the graph
@@ -35,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from uavtune.pipelines.neighbours.matching import match_centres
-from uavtune.pipelines.neighbours.verifier import crop_patches
+from uavtune.pipelines.neighbours.verifier import scale_patches
 from uavtune.resources import default_model, default_verifier
 from uavtune.train.export import finish_onnx, start_torch, timed_log
 from uavtune.train.recipe import DRONES_DIR
@@ -43,16 +56,23 @@ from uavtune.train.recipe import DRONES_DIR
 #: patches are cut at STORE px and context STORE / PATCH times the verifier's: a random PATCH-px
 #: crop of them is the verifier's patch shifted by up to (STORE - PATCH) / 2 px
 PATCH, STORE = 32, 40
-CONTEXT, MIN_SIDE = 1.25, 16.0
+#: the scales the verifier looks at (times the box's longer side): the tight one resolves a drone of
+#: a few pixels, the wide one shows what the detector's box cut off and what is around it
+CONTEXTS, MIN_SIDE = (1.25,), 16.0
 #: the detector's threshold the patches are cut at: the Kalman tracker's low stage (every box that
 #: may continue a track is scored at inference)
 CONFIDENCE = 0.1
-META = {"patch": PATCH, "context": CONTEXT, "min_side_px": MIN_SIDE}
 
 
-def _cut(img: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+def meta(contexts: tuple[float, ...]) -> dict:
+    """The patch settings the export writes into the model (what the app's loader reads)."""
+    return {"patch": PATCH, "context": list(contexts), "min_side_px": MIN_SIDE}
+
+
+def _cut(img: np.ndarray, boxes: np.ndarray, contexts: tuple[float, ...]) -> np.ndarray:
     s = STORE / PATCH
-    return np.clip(crop_patches(img, boxes, STORE, CONTEXT * s, MIN_SIDE * s), 0, 255).astype(np.uint8)
+    cut = scale_patches(img, boxes, STORE, tuple(c * s for c in contexts), MIN_SIDE * s)
+    return np.clip(cut, 0, 255).astype(np.uint8)
 
 
 def label_boxes(boxes: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -63,43 +83,76 @@ def label_boxes(boxes: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return y
 
 
-def clip_patches(detector, videos, every: int, confidence: float, data_dir: Path = DRONES_DIR, log=print):
-    """Patches of the detector's boxes on CC0 clips: (patches, labels, index of the clip in ``videos``)."""
+def clip_patches(
+    detector,
+    videos,
+    every: int,
+    confidence: float,
+    contexts=CONTEXTS,
+    data_dir: Path = DRONES_DIR,
+    log=print,
+    aircraft_every: int = 0,
+    seed: int = 0,
+    aircraft_px: tuple[float, float] = (6.0, 120.0),
+):
+    """Patches of the detector's boxes on CC0 clips: (patches, labels, index of the clip in
+    ``videos``, patches of generated aircraft). With ``aircraft_every`` N, every N-th frame (from
+    the second) also gets a generated aeroplane or helicopter pasted in (uavtune.synth.aircraft),
+    and the detector's boxes on it are cut as the fourth result (all not UAVs)."""
+    from uavtune.synth.aircraft import paste_aircraft
     from uavtune.train.data import labelled_clips
 
-    P, Y, C = [], [], []
+    P, Y, C, A = [], [], [], []
     t = time.time()
     for k, _name, fr, lab, drone in labelled_clips(videos, data_dir):
+        rng = np.random.default_rng([seed, 11, k])
+        for i in range(1, len(fr), aircraft_every) if aircraft_every else ():
+            img = fr[i].copy()
+            box = paste_aircraft(img, rng, sizes=aircraft_px)
+            label = lab[i] if i < len(lab) else np.zeros((0, 4))
+            if not (box[2] > box[0]) or any(_overlap(box, b) for b in label):
+                continue  # nothing drawn, or drawn over the clip's own drone / bird / aircraft
+            det = detector.detect(img, confidence=confidence, nms_iou=0.45)
+            on = label_boxes(det.boxes, box.reshape(1, 4) - 0.5).astype(bool) if len(det) else []
+            if np.any(on):
+                A.append(_cut(img, det.boxes[on], contexts))
         for i in range(0, len(fr), every):
             det = detector.detect(fr[i], confidence=confidence, nms_iou=0.45)
             if not len(det):
                 continue
             truth = lab[i] - 0.5 if (drone and i < len(lab)) else np.zeros((0, 4))  # labels: edges -> centres
-            P.append(_cut(fr[i], det.boxes))
+            P.append(_cut(fr[i], det.boxes, contexts))
             Y.append(label_boxes(det.boxes, truth))
             C.append(np.full(len(det), k))
         if (k + 1) % 10 == 0 or k + 1 == len(videos):
             n, pos = sum(len(y) for y in Y), sum(int(y.sum()) for y in Y)
-            log(f"  {k + 1}/{len(videos)} clips: {n} patches, {pos} on drones ({time.time() - t:.0f} s)")
+            air = f", {sum(len(a) for a in A)} on generated aircraft" if aircraft_every else ""
+            log(f"  {k + 1}/{len(videos)} clips: {n} patches, {pos} on drones{air} ({time.time() - t:.0f} s)")
+    none = np.zeros((0, 3 * len(contexts), STORE, STORE), np.uint8)
+    air = np.concatenate(A) if A else none
     if not Y:
-        return np.zeros((0, 3, STORE, STORE), np.uint8), np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return np.concatenate(P), np.concatenate(Y), np.concatenate(C)
+        return none, np.zeros(0, np.int64), np.zeros(0, np.int64), air
+    return np.concatenate(P), np.concatenate(Y), np.concatenate(C), air
 
 
-def scene_patches(detector, imgs, boxes, confidence: float):
+def _overlap(a, b) -> bool:
+    return bool(min(a[2], b[2]) > max(a[0], b[0]) and min(a[3], b[3]) > max(a[1], b[1]))
+
+
+def scene_patches(detector, imgs, boxes, confidence: float, contexts=CONTEXTS):
     """Patches of the detector's boxes on generated scenes (truth boxes in pixel edges): (patches, labels)."""
     P, Y = [], []
     for img, b in zip(imgs, boxes, strict=True):
         det = detector.detect(img, confidence=confidence, nms_iou=0.45)
         if not len(det):
             continue
-        P.append(_cut(img, det.boxes))
+        P.append(_cut(img, det.boxes, contexts))
         Y.append(label_boxes(det.boxes, np.asarray(b, float).reshape(-1, 4) - 0.5))
     return np.concatenate(P), np.concatenate(Y)
 
 
 # -- the network ----------------------------------------------------------------------------------
-def make_net(torch):
+def make_net(torch, scales: int = len(CONTEXTS)):
     nn = torch.nn
 
     def block(cin, cout, stride):
@@ -109,7 +162,7 @@ def make_net(torch):
         def __init__(self):
             super().__init__()
             self.body = nn.Sequential(
-                *block(3, 16, 1), *block(16, 32, 2), *block(32, 48, 2), *block(48, 64, 2), *block(64, 64, 1)
+                *block(3 * scales, 16, 1), *block(16, 32, 2), *block(32, 48, 2), *block(48, 64, 2), *block(64, 64, 1)
             )
             self.fc = nn.Linear(64, 1)
 
@@ -117,30 +170,37 @@ def make_net(torch):
             return self.fc(self.body(x).mean(dim=(2, 3))).squeeze(1)
 
     class Export(nn.Module):
-        """BGR 0-255 patches in, P(UAV) out: the normalisation is part of the graph."""
+        """BGR 0-255 patches in, P(UAV) out: the normalisation is part of the graph; an ensemble's
+        P is the mean of its members'."""
 
-        def __init__(self, net):
+        def __init__(self, nets):
             super().__init__()
-            self.net = net
+            self.nets = nn.ModuleList(nets if isinstance(nets, list) else [nets])
 
         def forward(self, patches):
-            return torch.sigmoid(self.net(normalise(torch, patches)))
+            x = normalise(torch, patches)
+            if len(self.nets) == 1:
+                return torch.sigmoid(self.nets[0](x))
+            return torch.stack([torch.sigmoid(n(x)) for n in self.nets]).mean(dim=0)
 
     return Net, Export
 
 
 def normalise(torch, x):
-    """Each patch to zero mean and unit spread over its pixels and channels (a floor of 4 grey levels
-    keeps a flat patch of sky from being blown up into noise)."""
-    m = x.mean(dim=(1, 2, 3), keepdim=True)
-    s = x.std(dim=(1, 2, 3), keepdim=True).clamp(min=4.0)
-    return (x - m) / s
+    """Each scale of each patch (three channels) to zero mean and unit spread over its pixels and
+    channels (a floor of 4 grey levels keeps a flat patch of sky from being blown up into noise)."""
+    n, c, h, w = x.shape
+    v = x.reshape(n, c // 3, 3, h, w)
+    m = v.mean(dim=(2, 3, 4), keepdim=True)
+    s = v.std(dim=(2, 3, 4), keepdim=True).clamp(min=4.0)
+    return ((v - m) / s).reshape(n, c, h, w)
 
 
-def augment(torch, x, g):
+def augment(torch, x, g, contexts=CONTEXTS):
     """Random views of STORE-px patches at PATCH px: a scale within +-15 % of the verifier's, a shift
     of up to the margin the STORE-px patch leaves, a horizontal flip; then gain and gamma
-    (x: float 0-255, [N, 3, STORE, STORE])."""
+    (x: float 0-255, [N, 3 K, STORE, STORE]). Every scale of a patch gets the same view: the same
+    zoom and flip, and the same shift in frame pixels (a smaller one in a wider patch's units)."""
     F = torch.nn.functional
     n = x.shape[0]
     u = torch.rand(n, 6, generator=g)
@@ -148,10 +208,15 @@ def augment(torch, x, g):
     f = f.clamp(max=1.0)
     tx, ty = (2 * u[:, 1] - 1) * (1 - f), (2 * u[:, 2] - 1) * (1 - f)
     sx = torch.where(u[:, 3] < 0.5, -f, f)
-    theta = torch.zeros(n, 2, 3)
-    theta[:, 0, 0], theta[:, 0, 2], theta[:, 1, 1], theta[:, 1, 2] = sx, tx, f, ty
-    grid = F.affine_grid(theta, (n, 3, PATCH, PATCH), align_corners=False)
-    x = F.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=False)
+    views = []
+    for k, c in enumerate(contexts):
+        r = contexts[0] / c
+        theta = torch.zeros(n, 2, 3)
+        theta[:, 0, 0], theta[:, 0, 2], theta[:, 1, 1], theta[:, 1, 2] = sx, tx * r, f, ty * r
+        grid = F.affine_grid(theta, (n, 3, PATCH, PATCH), align_corners=False)
+        xk = x[:, 3 * k : 3 * k + 3]
+        views.append(F.grid_sample(xk, grid, mode="bilinear", padding_mode="border", align_corners=False))
+    x = torch.cat(views, dim=1)
     gain = torch.exp((u[:, 4] - 0.5) * 0.6).view(n, 1, 1, 1)
     gamma = torch.exp((u[:, 5] - 0.5) * 0.6).view(n, 1, 1, 1)
     return (255.0 * (x / 255.0).clamp(0, 1) ** gamma * gain).clamp(0, 255)
@@ -163,7 +228,7 @@ def centre_view(torch, x):
     n = x.shape[0]
     theta = torch.zeros(n, 2, 3)
     theta[:, 0, 0] = theta[:, 1, 1] = PATCH / STORE
-    grid = F.affine_grid(theta, (n, 3, PATCH, PATCH), align_corners=False)
+    grid = F.affine_grid(theta, (n, x.shape[1], PATCH, PATCH), align_corners=False)
     return F.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=False)
 
 
@@ -177,11 +242,13 @@ GROUPS = {
     "airplane_clips": 0.10,
     "helicopter_clips": 0.10,
     "clutter_generated": 0.10,
+    "aircraft_generated": 0.10,  # with --aircraft-every (the default): UAVs are then 0.5 / 1.1 of a batch
 }
 
 
-def groups_of(y_real, cls_real, y_gen) -> dict[str, np.ndarray]:
-    """Indices of each group in the concatenation [real patches, generated patches]."""
+def groups_of(y_real, cls_real, y_gen, n_aircraft: int = 0) -> dict[str, np.ndarray]:
+    """Indices of each group in the concatenation [real patches, generated patches, generated
+    aircraft patches]."""
     n = len(y_real)
     out = {
         "uav_real": np.flatnonzero(y_real == 1),
@@ -191,16 +258,23 @@ def groups_of(y_real, cls_real, y_gen) -> dict[str, np.ndarray]:
         "airplane_clips": np.flatnonzero(cls_real == "airplane"),
         "helicopter_clips": np.flatnonzero(cls_real == "helicopter"),
         "clutter_generated": n + np.flatnonzero(y_gen == 0),
+        "aircraft_generated": n + len(y_gen) + np.arange(n_aircraft),
     }
     return {k: v for k, v in out.items() if len(v)}
 
 
-def train(torch, patches, labels, groups, *, steps, batch, lr, seed, log=print, deadline=None):
-    Net, _ = make_net(torch)
+def train(
+    torch, patches, labels, groups, *, steps, batch, lr, seed, contexts=CONTEXTS, member=0, log=print, deadline=None
+):
+    """One network. ``member`` k > 0 of an ensemble starts from its own weights and draws its own
+    batches and views (seeded by ``seed`` and k); member 0 is the network of ``seed`` alone."""
+    Net, _ = make_net(torch, len(contexts))
+    if member:
+        torch.manual_seed(seed + 1000 * member)
     net = Net()
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
-    rng = np.random.default_rng([seed, 7])
-    g = torch.Generator().manual_seed(seed)
+    rng = np.random.default_rng([seed, 7] if member == 0 else [seed, 7, member])
+    g = torch.Generator().manual_seed(seed + 1000 * member)
     names = list(groups)
     share = np.array([GROUPS[k] for k in names])
     share /= share.sum()
@@ -211,7 +285,7 @@ def train(torch, patches, labels, groups, *, steps, batch, lr, seed, log=print, 
     for i in range(steps):
         k = rng.multinomial(batch, share)
         idx = np.concatenate([rng.choice(groups[nm], size=c) for nm, c in zip(names, k, strict=True) if c])
-        x = augment(torch, x_all[idx].float(), g)
+        x = augment(torch, x_all[idx].float(), g, contexts)
         y = y_all[idx]
         for pg in opt.param_groups:
             pg["lr"] = lr * (min(1.0, (i + 1) / 200) * 0.5 * (1 + np.cos(np.pi * i / steps)))
@@ -230,24 +304,27 @@ def train(torch, patches, labels, groups, *, steps, batch, lr, seed, log=print, 
     return net
 
 
-def predict(torch, net, patches, batch: int = 1024) -> np.ndarray:
+def predict(torch, nets, patches, batch: int = 1024) -> np.ndarray:
+    """P(UAV) of the verifier's own views of STORE-px patches: the mean over the ensemble ``nets``
+    (one network or a list)."""
+    nets = nets if isinstance(nets, list) else [nets]
     out = []
     with torch.no_grad():
         for i in range(0, len(patches), batch):
-            x = centre_view(torch, torch.from_numpy(patches[i : i + batch]).float())
-            out.append(torch.sigmoid(net(normalise(torch, x))).numpy())
+            x = normalise(torch, centre_view(torch, torch.from_numpy(patches[i : i + batch]).float()))
+            out.append(torch.stack([torch.sigmoid(n(x)) for n in nets]).mean(dim=0).numpy())
     return np.concatenate(out) if out else np.zeros(0)
 
 
-def export(torch, net, out: Path, note: str) -> None:
-    """The verifier as ONNX (dynamic batch) with its patch settings in the metadata, written
-    through a temporary file beside ``out``."""
-    _, Export = make_net(torch)
-    ex = Export(net).eval()
+def export(torch, nets, out: Path, note: str, contexts=CONTEXTS) -> None:
+    """The verifier (one network or an ensemble's list) as ONNX (dynamic batch) with its patch
+    settings in the metadata, written through a temporary file beside ``out``."""
+    _, Export = make_net(torch, len(contexts))
+    ex = Export(nets).eval()
     tmp = out.with_suffix(".tmp.onnx")
     torch.onnx.export(
         ex,
-        (torch.zeros(2, 3, PATCH, PATCH),),
+        (torch.zeros(2, 3 * len(contexts), PATCH, PATCH),),
         str(tmp),
         input_names=["patches"],
         output_names=["p_uav"],
@@ -257,7 +334,7 @@ def export(torch, net, out: Path, note: str) -> None:
         do_constant_folding=True,
     )
     props = (
-        ("uavtune_verifier", json.dumps(dict(META, note=note))),
+        ("uavtune_verifier", json.dumps(dict(meta(contexts), note=note))),
         ("description", "uavtune patch verifier: P(UAV) of a detection (uavtune.train.verifier)"),
     )
     finish_onnx(tmp, out, props, "uavtune.train.verifier")
@@ -275,6 +352,31 @@ def main(argv=None) -> int:
     ap.add_argument("--confidence", type=float, default=CONFIDENCE, help="the detector threshold boxes are cut at")
     ap.add_argument("--scenes", type=int, default=600, help="generated scenes (the detector recipe's, --frames each)")
     ap.add_argument("--frames", type=int, default=6)
+    ap.add_argument(
+        "--contexts",
+        type=lambda v: tuple(float(c) for c in v.split(",")),
+        default=CONTEXTS,
+        help="the patch scales, times the box's longer side, comma-separated (default %(default)s)",
+    )
+    ap.add_argument(
+        "--members",
+        type=int,
+        default=1,
+        help="networks trained on the same patches from their own seeds; the verifier's P is their mean",
+    )
+    ap.add_argument("--each", action="store_true", help="also write each member alone (to measure their spread)")
+    ap.add_argument(
+        "--aircraft-every",
+        type=int,
+        default=3,
+        help="paste a generated aeroplane or helicopter into every N-th training frame as a negative (0 = none)",
+    )
+    ap.add_argument(
+        "--aircraft-px",
+        type=lambda v: tuple(float(c) for c in v.split(",")),
+        default=(6.0, 120.0),
+        help="the generated aircraft's longest side, smallest and largest px (default %(default)s)",
+    )
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--minutes", type=float, default=60.0, help="wall-time cap (stops early; then machine-dependent)")
     ap.add_argument(
@@ -299,35 +401,64 @@ def main(argv=None) -> int:
         return 2
     det = Detector(a.detector, threads=a.threads)
     log(f"the detector's boxes (>= {a.confidence:g}) on one frame in {a.every} of {len(videos)} training clips")
-    p_real, y_real, c_real = clip_patches(det, videos, a.every, a.confidence, log=log)
+    p_real, y_real, c_real, p_air = clip_patches(
+        det,
+        videos,
+        a.every,
+        a.confidence,
+        a.contexts,
+        log=log,
+        aircraft_every=a.aircraft_every,
+        seed=a.seed,
+        aircraft_px=a.aircraft_px,
+    )
     cls_real = np.array([splits.video_class(v) for v in videos])[c_real]
     g_imgs, g_boxes = generated_scenes(a.seed, a.scenes, a.frames, a.render_cache, log)
-    p_gen, y_gen = scene_patches(det, g_imgs, g_boxes, a.confidence)
+    p_gen, y_gen = scene_patches(det, g_imgs, g_boxes, a.confidence, a.contexts)
     del g_imgs
-    groups = groups_of(y_real, cls_real, y_gen)
+    groups = groups_of(y_real, cls_real, y_gen, len(p_air))
     log("patches: " + ", ".join(f"{k} {len(v)}" for k, v in groups.items()))
-    patches = np.concatenate([p_real, p_gen])
-    labels = np.concatenate([y_real, y_gen])
-    del p_real, p_gen
-    net = train(
-        torch,
-        patches,
-        labels,
-        groups,
-        steps=a.steps,
-        batch=a.batch,
-        lr=a.lr,
-        seed=a.seed,
-        log=log,
-        deadline=t0 + a.minutes * 60,
-    )
+    patches = np.concatenate([p_real, p_gen, p_air])
+    labels = np.concatenate([y_real, y_gen, np.zeros(len(p_air), np.int64)])
+    del p_real, p_gen, p_air
+    deadline = t0 + a.minutes * 60
+    nets = []
+    for k in range(a.members):
+        if nets and time.time() > deadline:
+            log(f"  --minutes reached: {len(nets)} of {a.members} members (the result now depends on this machine)")
+            break
+        if a.members > 1:
+            log(f"member {k + 1}/{a.members}")
+        nets.append(
+            train(
+                torch,
+                patches,
+                labels,
+                groups,
+                steps=a.steps,
+                batch=a.batch,
+                lr=a.lr,
+                seed=a.seed,
+                contexts=a.contexts,
+                member=k,
+                log=log,
+                deadline=deadline,
+            )
+        )
     out = Path(a.out)
-    skip = ("out", "render_cache", "detector", "threads")
+    skip = ("out", "render_cache", "detector", "threads", "each")
     note = "python -m uavtune.train.verifier " + " ".join(
-        f"--{k.replace('_', '-')} {v}" for k, v in vars(a).items() if k not in skip
+        f"--{k.replace('_', '-')} {','.join(f'{c:g}' for c in v) if isinstance(v, tuple) else v}"
+        for k, v in vars(a).items()
+        if k not in skip
     )
-    export(torch, net, out, note)
+    export(torch, nets, out, note, a.contexts)
     log(f"wrote {out} ({out.stat().st_size / 1024:.0f} KB)")
+    if a.each and len(nets) > 1:
+        for k, net in enumerate(nets):
+            one = out.with_name(f"{out.stem}.member{k}{out.suffix}")
+            export(torch, net, one, f"{note} (member {k} alone)", a.contexts)
+            log(f"wrote {one}")
     return 0
 
 

@@ -8,10 +8,19 @@ resampled to ``patch`` x ``patch`` pixels, through a small classifier that gives
 that the patch shows a UAV. The tracker averages these probabilities over each track's detections
 (tracking.py: ``verify``), so a track is judged on its whole history, not on one frame.
 
-The model is an ONNX file with one input ``patches`` ``[N, 3, P, P]`` (float, BGR, 0-255; any
-normalisation is inside the graph) and one output ``p_uav`` ``[N]`` in [0, 1]; its metadata key
-``uavtune_verifier`` holds ``{"patch": P, "context": c, "min_side_px": m}``. The training command
-and the measured figures are in the model card (docs/detector.md).
+A model may look at the box at several scales at once: ``context`` is then a list (the bundled
+verifier: 1.25 and 3), and its patches are stacked along the channels, three per scale, all
+centred on the box. The tight patch resolves a drone of a few pixels; the wide one shows what the
+detector's box may have cut off (an aeroplane's wings around the fuselage it boxed, a
+helicopter's rotor above its cabin) and the sky or ground around it. The wider patches keep
+their ratio to the first one at the ``min_side_px`` floor too, so every scale of a tiny box is
+the same picture a larger box would give, only closer.
+
+The model is an ONNX file with one input ``patches`` ``[N, 3 K, P, P]`` (float, BGR, 0-255, K
+scales; any normalisation is inside the graph) and one output ``p_uav`` ``[N]`` in [0, 1]; its
+metadata key ``uavtune_verifier`` holds ``{"patch": P, "context": c or [c1, ..., cK],
+"min_side_px": m}``. The training command and the measured figures are in the model card
+(docs/detector.md).
 """
 
 from __future__ import annotations
@@ -33,6 +42,15 @@ def patch_sides(boxes: np.ndarray, context: float, min_side_px: float) -> np.nda
     b = np.asarray(boxes, np.float64).reshape(-1, 4)
     side = np.maximum(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]) + 1.0  # pixel-centre boxes: +1 = the pixel extent
     return np.maximum(context * side, min_side_px)
+
+
+def scale_patches(
+    image: np.ndarray, boxes: np.ndarray, patch: int, contexts: tuple[float, ...], min_side_px: float
+) -> np.ndarray:
+    """``(N, 3 K, patch, patch)`` patches at the K ``contexts`` (module docstring): the floor of the
+    k-th scale is ``min_side_px * contexts[k] / contexts[0]``."""
+    c0 = contexts[0]
+    return np.concatenate([crop_patches(image, boxes, patch, c, min_side_px * c / c0) for c in contexts], axis=1)
 
 
 def crop_patches(image: np.ndarray, boxes: np.ndarray, patch: int, context: float, min_side_px: float) -> np.ndarray:
@@ -77,7 +95,7 @@ class Verifier:
         ins, outs = self.session.get_inputs(), self.session.get_outputs()
         if len(ins) != 1 or len(ins[0].shape) != 4 or len(outs) != 1:
             raise InputError(
-                f"{self.path}: not a patch verifier: expected one input [N, 3, P, P] and one output [N], "
+                f"{self.path}: not a patch verifier: expected one input [N, 3 K, P, P] and one output [N], "
                 f"got inputs {[i.shape for i in ins]} and outputs {[o.shape for o in outs]}"
             )
         self.input_name = ins[0].name
@@ -88,15 +106,34 @@ class Verifier:
                 settings.update(json.loads(meta))
             except (json.JSONDecodeError, TypeError):
                 raise InputError(f"{self.path}: metadata uavtune_verifier is not a JSON object") from None
-        self.patch = int(settings["patch"])
-        self.context = float(settings["context"])
-        self.min_side_px = float(settings["min_side_px"])
+        try:
+            self.patch = int(settings["patch"])
+            c = settings["context"]
+            self.contexts = tuple(float(v) for v in (c if isinstance(c, list) else [c]))
+            self.min_side_px = float(settings["min_side_px"])
+        except (TypeError, ValueError):
+            raise InputError(
+                f"{self.path}: metadata uavtune_verifier: expected a whole patch, a context number or list "
+                f"of numbers and a min_side_px number, got {meta}"
+            ) from None
+        if not self.contexts or min(self.contexts) <= 0:
+            raise InputError(f"{self.path}: metadata uavtune_verifier: context must be > 0, got {settings['context']}")
         shape = ins[0].shape
         if isinstance(shape[2], int) and shape[2] != self.patch:
             raise InputError(f"{self.path}: input side {shape[2]} differs from the metadata's patch {self.patch}")
+        if isinstance(shape[1], int) and shape[1] != 3 * len(self.contexts):
+            raise InputError(
+                f"{self.path}: input has {shape[1]} channels, the metadata's {len(self.contexts)} context(s) "
+                f"need {3 * len(self.contexts)}"
+            )
+
+    @property
+    def context(self) -> float:
+        """The first (tightest) scale."""
+        return self.contexts[0]
 
     def patches(self, image: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-        return crop_patches(image, boxes, self.patch, self.context, self.min_side_px)
+        return scale_patches(image, boxes, self.patch, self.contexts, self.min_side_px)
 
     def score_patches(self, patches: np.ndarray) -> np.ndarray:
         if not len(patches):
@@ -110,4 +147,5 @@ class Verifier:
         return self.score_patches(self.patches(image, b)) if len(b) else np.zeros(0)
 
     def describe(self) -> str:
-        return f"{os.path.basename(self.path)} ({self.patch}px patches, x{self.context:g} context)"
+        ctx = " + ".join(f"x{c:g}" for c in self.contexts)
+        return f"{os.path.basename(self.path)} ({self.patch}px patches, {ctx} context)"

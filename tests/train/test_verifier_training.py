@@ -35,26 +35,32 @@ def test_groups_split_uavs_and_the_places_false_boxes_come_from():
     assert g["clutter_drone_clips"].tolist() == [1] and g["bird_clips"].tolist() == [2]
     assert g["airplane_clips"].tolist() == [3] and g["helicopter_clips"].tolist() == [4]
     assert g["clutter_generated"].tolist() == [6]
-    assert sum(V.GROUPS.values()) == pytest.approx(1.0)
+    assert sum(v for k, v in V.GROUPS.items() if k != "aircraft_generated") == pytest.approx(1.0)
 
 
 def _toy_set(n=96):
-    """Bright discs (UAV) against flat noise (not): STORE-px patches."""
+    """Bright discs (UAV) against flat noise (not): STORE-px patches at every scale."""
     rng = np.random.default_rng(0)
-    p = rng.normal(120, 6, (n, 3, V.STORE, V.STORE))
+    p = rng.normal(120, 6, (n, 3 * len(V.CONTEXTS), V.STORE, V.STORE))
     y = np.arange(n) % 2
     yy, xx = np.mgrid[0 : V.STORE, 0 : V.STORE] - (V.STORE - 1) / 2
     p[y == 1] += 80 * (np.hypot(yy, xx) < 5)
     return np.clip(p, 0, 255).astype(np.uint8), y
 
 
-def test_training_is_deterministic_and_the_export_computes_the_network(tmp_path):
+def _torch_toy():
+    """torch (deterministic, one thread; the test skips without torch or onnx), the toy set and its
+    two groups."""
     torch = pytest.importorskip("torch", reason="torch is only in the 'train' extra")
     pytest.importorskip("onnx", reason="the export writes metadata with the onnx package")
     torch.use_deterministic_algorithms(True)
     torch.set_num_threads(1)
     patches, y = _toy_set()
-    groups = {"uav_real": np.flatnonzero(y == 1), "clutter_drone_clips": np.flatnonzero(y == 0)}
+    return torch, patches, y, {"uav_real": np.flatnonzero(y == 1), "clutter_drone_clips": np.flatnonzero(y == 0)}
+
+
+def test_training_is_deterministic_and_the_export_computes_the_network(tmp_path):
+    torch, patches, y, groups = _torch_toy()
     digests = []
     for k in range(2):
         torch.manual_seed(0)
@@ -64,7 +70,7 @@ def test_training_is_deterministic_and_the_export_computes_the_network(tmp_path)
         digests.append(hashlib.sha256(out.read_bytes()).hexdigest())
     assert digests[0] == digests[1]
     ver = Verifier(tmp_path / "v0.onnx", threads=1)
-    assert (ver.patch, ver.context, ver.min_side_px) == (V.PATCH, V.CONTEXT, V.MIN_SIDE)
+    assert (ver.patch, ver.contexts, ver.min_side_px) == (V.PATCH, V.CONTEXTS, V.MIN_SIDE)
     # the ONNX graph (normalisation inside) against the torch network on the same centre views
     want = V.predict(torch, net, patches)
     views = V.centre_view(torch, torch.from_numpy(patches).float()).numpy()
@@ -72,3 +78,24 @@ def test_training_is_deterministic_and_the_export_computes_the_network(tmp_path)
     assert np.abs(got - want).max() < 1e-4
     # and it has learnt the toy task
     assert (got[y == 1] > 0.5).mean() > 0.9 and (got[y == 0] < 0.5).mean() > 0.9
+
+
+def test_an_ensemble_exports_the_mean_of_its_members_and_its_first_member_is_the_single_network(tmp_path):
+    torch, patches, y, groups = _torch_toy()
+
+    def fit(member):
+        return V.train(
+            torch, patches, y, groups, steps=20, batch=32, lr=3e-3, seed=0, member=member, log=lambda _m: None
+        )
+
+    torch.manual_seed(0)
+    single = fit(0)
+    torch.manual_seed(0)
+    nets = [fit(0), fit(1)]
+    p_single, p0, p1 = (V.predict(torch, n, patches) for n in (single, nets[0], nets[1]))
+    assert np.array_equal(p_single, p0)  # member 0 is the network the seed alone gives
+    assert np.abs(p0 - p1).max() > 1e-3  # member 1 is another network
+    V.export(torch, nets, tmp_path / "e.onnx", "test")
+    views = V.centre_view(torch, torch.from_numpy(patches).float()).numpy()
+    got = Verifier(tmp_path / "e.onnx", threads=1).score_patches(views)
+    assert np.abs(got - (p0 + p1) / 2).max() < 1e-4
