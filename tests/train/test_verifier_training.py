@@ -99,3 +99,27 @@ def test_an_ensemble_exports_the_mean_of_its_members_and_its_first_member_is_the
     views = V.centre_view(torch, torch.from_numpy(patches).float()).numpy()
     got = Verifier(tmp_path / "e.onnx", threads=1).score_patches(views)
     assert np.abs(got - (p0 + p1) / 2).max() < 1e-4
+
+
+def test_a_verifier_at_two_scales_loads_with_its_scales_and_a_wrong_count_is_refused(tmp_path):
+    torch, _, y, groups = _torch_toy()
+    onnx = pytest.importorskip("onnx")
+    from uavtune.pipelines.base import InputError
+
+    ctx = (1.25, 3.0)
+    patches = np.concatenate([_toy_set()[0]] * 2, axis=1)  # the same toy picture at both scales
+    net = V.train(torch, patches, y, groups, steps=5, batch=16, lr=3e-3, seed=0, contexts=ctx, log=lambda _m: None)
+    V.export(torch, net, tmp_path / "two.onnx", "test", ctx)
+    ver = Verifier(tmp_path / "two.onnx", threads=1)
+    assert ver.contexts == ctx and ver.context == 1.25
+    img = np.full((120, 160, 3), 90, np.uint8)
+    assert ver.patches(img, np.array([[70.0, 50.0, 80.0, 60.0]])).shape == (1, 6, V.PATCH, V.PATCH)
+    assert 0.0 <= ver.score(img, np.array([[70.0, 50.0, 80.0, 60.0]]))[0] <= 1.0
+    m = onnx.load(str(tmp_path / "two.onnx"))  # the metadata names one scale, the graph takes two
+    for prop in m.metadata_props:
+        if prop.key == "uavtune_verifier":
+            prop.value = prop.value.replace("[1.25, 3.0]", "[1.25]")
+    onnx.save(m, str(tmp_path / "bad.onnx"))
+    with pytest.raises(InputError) as e:
+        Verifier(tmp_path / "bad.onnx")
+    assert "bad.onnx" in str(e.value) and "channels" in str(e.value) and "\n" not in str(e.value)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from uavtune.pipelines.base import InputError
-from uavtune.pipelines.neighbours.verifier import Verifier, crop_patches, patch_sides
+from uavtune.pipelines.neighbours.verifier import Verifier, crop_patches, patch_sides, scale_patches
 
 
 def coordinate_image(w=240, h=180):
@@ -37,6 +37,20 @@ def test_a_patch_is_centred_on_the_box_at_context_times_its_side(box, patch):
     assert p[0].mean() == pytest.approx(cx, abs=1e-3) and p[1].mean() == pytest.approx(cy, abs=1e-3)
     if n % patch == 0:  # an area average of n / patch whole pixels per patch pixel spans n (1 - 1 / patch)
         assert p[0, 0, -1] - p[0, 0, 0] == pytest.approx(n * (1 - 1 / patch), abs=1e-3)
+
+
+def test_the_scales_of_a_patch_keep_their_ratio_down_to_the_floor():
+    """Several contexts: three channels each, all centred on the box, the k-th spanning
+    contexts[k] / contexts[0] times the first, for a tiny box on the floor too."""
+    img = coordinate_image(400, 300)
+    for box in ((180.0, 140.0, 200.0, 150.0), (200.0, 150.0, 202.0, 151.0)):  # 21 px, and 3 px (the floor)
+        p = scale_patches(img, np.array([box]), 32, (1.25, 3.0), 16.0)[0]
+        assert p.shape == (6, 32, 32)
+        cx = (box[0] + box[2]) / 2
+        assert p[0].mean() == pytest.approx(cx, abs=1e-2) and p[3].mean() == pytest.approx(cx, abs=1e-2)
+        span1, span2 = p[0, 0, -1] - p[0, 0, 0], p[3, 0, -1] - p[3, 0, 0]
+        assert span2 / span1 == pytest.approx(3.0 / 1.25, rel=0.05)
+        assert np.array_equal(p[:3], crop_patches(img, np.array([box]), 32, 1.25, 16.0)[0])
 
 
 def test_a_patch_at_the_image_edge_repeats_the_border():
