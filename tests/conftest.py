@@ -7,11 +7,23 @@ datasets runs everything else).
 
 ``UAVTUNE_HOME`` (where saved presets go) is pointed at a fresh temporary folder for the whole
 run, so no test writes into the real user folder.
+
+A test run started in the background of a non-interactive shell (``nohup ... &``) inherits
+SIGINT ignored, and so would every program the tests start: the tests that interrupt a batch, a
+tune or a recording with SIGINT would then test nothing but the ignore. The run therefore gives
+itself Python's own SIGINT handler when it finds SIGINT ignored; the programs it starts get the
+default disposition again. (The product itself keeps an ignored SIGINT ignored, as ``nohup``
+asks.)
 """
 
 from __future__ import annotations
 
+import signal
+
 import pytest
+
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 from tests.helpers import data_file
 
