@@ -35,11 +35,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from uavtune.benchmarks.detector_tracks import app_params, app_verifier, load_clip, score, tally
+from uavtune.benchmarks.detector_tracks import app_params, app_verifier, is_bundled, load_clip, score, tally
 from uavtune.pipelines.base import Frame
 from uavtune.pipelines.neighbours import Neighbours
 from uavtune.pipelines.neighbours.detector import Detector, iou_matrix
-from uavtune.resources import bundled_samples_dir, default_model, public_data_dir
+from uavtune.resources import bundled_samples_dir, public_data_dir
 from uavtune.synth.formation import FormationRenderer, FormationSpec, truth_rows
 from uavtune.train import splits
 
@@ -232,8 +232,7 @@ def timing(model: Path, n: int = 150) -> dict:
     # on), and beside it, frame by frame in the same loop, the same without the verifier
     from uavtune.session import app_defaults, with_default_files
 
-    same = Path(model).resolve() == default_model().resolve()
-    params = with_default_files("neighbours", app_defaults("neighbours")) if same else {}
+    params = with_default_files("neighbours", app_defaults("neighbours")) if is_bundled(model) else {}
     params.update(model=str(model), threads=2)
     p = Neighbours(params)
     p_off = Neighbours(dict(params, verify=0.0))

@@ -232,22 +232,26 @@ def pick(rows: list[dict]) -> dict | None:
     return {k: best[k] for k in ("confidence", "min_hits", "confirm_window", "track_confidence", "verify")}
 
 
+def is_bundled(model: Path) -> bool:
+    """Whether ``model`` is the bundled detector (the app then runs it with its own settings and
+    its verifier)."""
+    return Path(model).resolve() == default_model().resolve()
+
+
 def app_params(model: Path) -> dict:
     """The settings the app runs this model with (uavtune.session), for the replay (an injected
     detector: the model itself is not loaded again)."""
     from uavtune import pipelines
     from uavtune.session import app_defaults
 
-    same = Path(model).resolve() == default_model().resolve()
-    p = app_defaults("neighbours") if same else pipelines.get_pipeline("neighbours").param_set().defaults()
+    p = app_defaults("neighbours") if is_bundled(model) else pipelines.get_pipeline("neighbours").param_set().defaults()
     p.pop("model", None)
     return p
 
 
 def app_verifier(model: Path) -> Verifier | None:
     """The verifier the app runs behind this model: the bundled one behind the bundled detector."""
-    same = Path(model).resolve() == default_model().resolve()
-    return Verifier(default_verifier()) if same and default_verifier().is_file() else None
+    return Verifier(default_verifier()) if is_bundled(model) and default_verifier().is_file() else None
 
 
 def main(argv=None) -> int:

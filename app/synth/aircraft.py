@@ -21,6 +21,9 @@ import numpy as np
 from uavtune.synth.airframe import _BOX_FACES, Part, _box, _circle, attitude, rot_x
 
 SS = 4  # supersampling
+#: the generated aircraft's longest side, px: from what a patch can hardly tell from a drone to
+#: about the largest the labelled clips show
+SIZES_PX = (6.0, 120.0)
 
 #: aircraft colours (BGR): mostly white and grey liveries, some dark and some bright
 _LIVERY = [
@@ -149,7 +152,7 @@ def random_view(rng: np.random.Generator) -> np.ndarray:
 
 
 def paste_aircraft(
-    img: np.ndarray, rng: np.random.Generator, kind: str | None = None, sizes: tuple[float, float] = (6.0, 120.0)
+    img: np.ndarray, rng: np.random.Generator, kind: str | None = None, sizes: tuple[float, float] = SIZES_PX
 ) -> np.ndarray:
     """Paste one random aeroplane or helicopter into ``img`` (BGR uint8, in place): longest side
     within ``sizes`` px (log-uniform), lightly blurred and noised like the video around it, anywhere

@@ -47,17 +47,19 @@ from pathlib import Path
 
 import numpy as np
 
+from uavtune.pipelines.neighbours.layouts import iou_matrix
 from uavtune.pipelines.neighbours.matching import match_centres
 from uavtune.pipelines.neighbours.verifier import scale_patches
 from uavtune.resources import default_model, default_verifier
+from uavtune.synth.aircraft import SIZES_PX
 from uavtune.train.export import finish_onnx, start_torch, timed_log
 from uavtune.train.recipe import DRONES_DIR
 
 #: patches are cut at STORE px and context STORE / PATCH times the verifier's: a random PATCH-px
 #: crop of them is the verifier's patch shifted by up to (STORE - PATCH) / 2 px
 PATCH, STORE = 32, 40
-#: the scales the verifier looks at (times the box's longer side): the tight one resolves a drone of
-#: a few pixels, the wide one shows what the detector's box cut off and what is around it
+#: the scales the verifier looks at (times the box's longer side): one, tight enough to resolve a
+#: drone of a few pixels (a second, wider one was measured and not taken: the model card)
 CONTEXTS, MIN_SIDE = (1.25,), 16.0
 #: the detector's threshold the patches are cut at: the Kalman tracker's low stage (every box that
 #: may continue a track is scored at inference)
@@ -93,7 +95,7 @@ def clip_patches(
     log=print,
     aircraft_every: int = 0,
     seed: int = 0,
-    aircraft_px: tuple[float, float] = (6.0, 120.0),
+    aircraft_px: tuple[float, float] = SIZES_PX,
 ):
     """Patches of the detector's boxes on CC0 clips: (patches, labels, index of the clip in
     ``videos``, patches of generated aircraft). With ``aircraft_every`` N, every N-th frame (from
@@ -110,7 +112,7 @@ def clip_patches(
             img = fr[i].copy()
             box = paste_aircraft(img, rng, sizes=aircraft_px)
             label = lab[i] if i < len(lab) else np.zeros((0, 4))
-            if not (box[2] > box[0]) or any(_overlap(box, b) for b in label):
+            if not (box[2] > box[0]) or (len(label) and iou_matrix(box, label).any()):
                 continue  # nothing drawn, or drawn over the clip's own drone / bird / aircraft
             det = detector.detect(img, confidence=confidence, nms_iou=0.45)
             on = label_boxes(det.boxes, box.reshape(1, 4) - 0.5).astype(bool) if len(det) else []
@@ -133,10 +135,6 @@ def clip_patches(
     if not Y:
         return none, np.zeros(0, np.int64), np.zeros(0, np.int64), air
     return np.concatenate(P), np.concatenate(Y), np.concatenate(C), air
-
-
-def _overlap(a, b) -> bool:
-    return bool(min(a[2], b[2]) > max(a[0], b[0]) and min(a[3], b[3]) > max(a[1], b[1]))
 
 
 def scene_patches(detector, imgs, boxes, confidence: float, contexts=CONTEXTS):
@@ -374,7 +372,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--aircraft-px",
         type=lambda v: tuple(float(c) for c in v.split(",")),
-        default=(6.0, 120.0),
+        default=SIZES_PX,
         help="the generated aircraft's longest side, smallest and largest px (default %(default)s)",
     )
     ap.add_argument("--threads", type=int, default=2)

@@ -8,11 +8,12 @@ resampled to ``patch`` x ``patch`` pixels, through a small classifier that gives
 that the patch shows a UAV. The tracker averages these probabilities over each track's detections
 (tracking.py: ``verify``), so a track is judged on its whole history, not on one frame.
 
-A model may look at the box at several scales at once: ``context`` is then a list (the bundled
-verifier: 1.25 and 3), and its patches are stacked along the channels, three per scale, all
-centred on the box. The tight patch resolves a drone of a few pixels; the wide one shows what the
-detector's box may have cut off (an aeroplane's wings around the fuselage it boxed, a
-helicopter's rotor above its cabin) and the sky or ground around it. The wider patches keep
+A model may look at the box at several scales at once: ``context`` is then a list (such as
+1.25 and 3; the bundled verifier uses one scale, 1.25, see the model card), and its patches are
+stacked along the channels, three per scale, all centred on the box. The tight patch resolves a
+drone of a few pixels; a wide one shows what the detector's box may have cut off (an aeroplane's
+wings around the fuselage it boxed, a helicopter's rotor above its cabin) and the sky or ground
+around it. The wider patches keep
 their ratio to the first one at the ``min_side_px`` floor too, so every scale of a tiny box is
 the same picture a larger box would give, only closer.
 
@@ -126,11 +127,6 @@ class Verifier:
                 f"{self.path}: input has {shape[1]} channels, the metadata's {len(self.contexts)} context(s) "
                 f"need {3 * len(self.contexts)}"
             )
-
-    @property
-    def context(self) -> float:
-        """The first (tightest) scale."""
-        return self.contexts[0]
 
     def patches(self, image: np.ndarray, boxes: np.ndarray) -> np.ndarray:
         return scale_patches(image, boxes, self.patch, self.contexts, self.min_side_px)

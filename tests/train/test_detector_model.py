@@ -264,9 +264,9 @@ def test_the_default_model_runs_with_its_verifier_on(tmp_path):
     assert app_defaults("groundspeed.corners") == pipelines.get_pipeline("groundspeed.corners").param_set().defaults()
 
 
-def _reported(clip: str, public_data, frames: int = 60):
+def _reported(clip: str, public_data, frames: int = 60, **overrides):
     """The UAVs the app reports (pipeline at its settings for the shipped model) on the first frames
-    of a CC0 clip, with the clip's labels."""
+    of a CC0 clip, with the clip's labels; ``overrides`` set parameters otherwise."""
     import cv2
 
     from uavtune.io.labels import read_drone_labels
@@ -276,7 +276,7 @@ def _reported(clip: str, public_data, frames: int = 60):
     video = public_data(f"drones/svanstrom/videos/{clip}.mp4")
     labels = read_drone_labels(public_data(f"drones/svanstrom/labels/{clip}.csv"))
     # as the app runs it: the shipped detector, its verifier and their settings
-    p = Neighbours(dict(with_default_files("neighbours", app_defaults("neighbours")), threads=2))
+    p = Neighbours(dict(with_default_files("neighbours", app_defaults("neighbours")), threads=2, **overrides))
     cap = cv2.VideoCapture(str(video))
     out = []
     for i in range(frames):
@@ -306,7 +306,7 @@ def test_the_shipped_model_reports_the_drone_of_a_test_clip(public_data):
     labelled = [r for r in rows if r[0]]
     assert len(labelled) >= 100
     # recall of reported UAVs: the verifier's mean P(UAV) needs the first few frames of a track to
-    # pass (here about 0.4 s), then the drone is reported on every frame
+    # pass, then the drone is reported on (nearly) every frame
     assert sum(r[1] > 0 for r in labelled) >= 0.85 * len(labelled)
     assert sum(r[1] > 0 for r in labelled[30:]) >= 0.95 * len(labelled[30:])
     assert sum(r[2] for r in rows) <= 3  # reported UAVs on no drone, over 120 frames
@@ -339,3 +339,6 @@ def test_the_shipped_model_reports_no_uav_on_an_aeroplane_of_a_test_clip(public_
     labelled = [r for r in rows if r[0]]
     assert len(labelled) >= 100
     assert sum(r[1] for r in labelled) <= 3, sum(r[1] for r in labelled)
+    # and it is the verifier that holds it back: without it the same tracks report the aeroplane
+    alone = [r for r in _reported(clip, public_data, frames=150, verify=0.0) if r[0]]
+    assert sum(r[1] > 0 for r in alone) >= 0.5 * len(alone), sum(r[1] > 0 for r in alone)

@@ -111,7 +111,7 @@ def test_a_verifier_at_two_scales_loads_with_its_scales_and_a_wrong_count_is_ref
     net = V.train(torch, patches, y, groups, steps=5, batch=16, lr=3e-3, seed=0, contexts=ctx, log=lambda _m: None)
     V.export(torch, net, tmp_path / "two.onnx", "test", ctx)
     ver = Verifier(tmp_path / "two.onnx", threads=1)
-    assert ver.contexts == ctx and ver.context == 1.25
+    assert ver.contexts == ctx
     img = np.full((120, 160, 3), 90, np.uint8)
     assert ver.patches(img, np.array([[70.0, 50.0, 80.0, 60.0]])).shape == (1, 6, V.PATCH, V.PATCH)
     assert 0.0 <= ver.score(img, np.array([[70.0, 50.0, 80.0, 60.0]]))[0] <= 1.0
