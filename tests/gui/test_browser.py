@@ -64,8 +64,11 @@ def free_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def server():
-    env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONUNBUFFERED="1")
+def server(tmp_path_factory):
+    """The server, with its own user folder (``proc.home``: presets, studies), never the user's;
+    what it printed is kept in ``proc.lines`` for a failing test to show."""
+    home = tmp_path_factory.mktemp("home")
+    env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONUNBUFFERED="1", UAVTUNE_HOME=str(home))
     t0 = time.monotonic()
     proc = subprocess.Popen(
         [sys.executable, "-m", "uavtune.cli", "serve", "sample:nadir", "--port", str(free_port())],
@@ -92,6 +95,7 @@ def server():
         pytest.fail("the server printed no URL:\n" + "".join(lines))
     # keep reading: a full pipe would block the server (and shows its output on a failure)
     threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
+    proc.home, proc.lines = home, lines
     yield url, t0, proc
     proc.send_signal(signal.SIGINT)
     try:
@@ -151,13 +155,12 @@ def n_pictures(page) -> int:
 
 def test_workbench_in_chromium(server, tmp_path):
     from uavtune.io.presets import load_preset
-    from uavtune.resources import user_presets_dir
 
     url, t_start, proc = server
     shots = Path(os.environ.get("UAVTUNE_SHOTS") or tmp_path)
     shots.mkdir(parents=True, exist_ok=True)
     preset_name = f"browser-test-{os.getpid()}"
-    saved = user_presets_dir() / f"{preset_name}.json"
+    saved = proc.home / "presets" / f"{preset_name}.json"
     t_test = time.monotonic()
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)

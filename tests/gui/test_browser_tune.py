@@ -14,7 +14,7 @@ pytest.importorskip("optuna")
 
 
 def test_tune_in_the_browser_fills_the_plot_and_sets_b(server, tmp_path):  # noqa: F811
-    url, _, _ = server
+    url, _, proc = server
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         try:
@@ -32,7 +32,11 @@ def test_tune_in_the_browser_fills_the_plot_and_sets_b(server, tmp_path):  # noq
             while time.monotonic() < deadline and "done: 3 of 3 trials finished" not in page.inner_text("body"):
                 time.sleep(1.0)
             body = page.inner_text("body")
-            assert "done: 3 of 3 trials finished" in body and "best so far: trial" in body
+            log = "".join(proc.lines[-60:])
+            assert "done: 3 of 3 trials finished" in body and "best so far: trial" in body, (
+                f"{body}\n--- server:\n{log}"
+            )
+            assert (proc.home / "studies" / "workbench.db").is_file()  # the study went to the server's user folder
             assert page.get_by_text("error of each trial").count() >= 1  # the plot is there
             page.get_by_role("button", name="Apply to B").click()
             page.get_by_text("is set B: compare it with A").wait_for(timeout=30000)

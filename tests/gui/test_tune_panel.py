@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
@@ -46,3 +47,29 @@ def test_tune_without_truth_says_what_is_needed(bench, tmp_path):  # noqa: F811
     assert app.worker.wait_idle(30)
     app.tune.start()
     assert app.tune.proc is None and "tuning needs ground truth" in app.tune.g_status.content
+
+
+def test_a_study_that_stops_says_why_in_the_tab(bench, tmp_path, monkeypatch):  # noqa: F811
+    import shutil
+
+    from uavtune.tune.objective import TRUTH_FILE
+
+    monkeypatch.setenv("UAVTUNE_HOME", str(tmp_path / "home"))
+    c, app = _connect(bench, 11)
+    src = app.sess.inputs.source
+    folder = tmp_path / "copy"
+    folder.mkdir()
+    clip = folder / "clip.mp4"
+    shutil.copy(src, clip)
+    shutil.copy(Path(src).parent / TRUTH_FILE, folder / TRUTH_FILE)
+    app.ctx.request(lambda d: setattr(d, "source", str(clip)))
+    assert app.worker.wait_idle(30)
+    app.tune.g_trials.value = 2
+    app.tune.start()
+    assert app.tune.proc is not None
+    clip.unlink()  # gone before the worker (a fresh interpreter) opens it
+    app.tune.proc.join(120)
+    app.tune.refresh(finished=True)
+    status = app.tune.g_status.content
+    assert "done: 0 of 2 trials finished" in status
+    assert "the study stopped" in status and "clip.mp4" in status, status

@@ -33,7 +33,9 @@ ALL_STAGES = "every stage"
 TUNE_NICE = 10
 
 
-def _tune_process(spec, trials: int, seed: int | None) -> None:  # runs in the worker process
+def _tune_process(spec, trials: int, seed: int | None, errors=None) -> None:  # runs in the worker process
+    """Run the study; a failure ends it with one line on ``errors`` (a queue the tab's poller reads),
+    so the tab says why the study stopped instead of showing a study that simply has no trials."""
     import os
 
     from uavtune.tune.study import run
@@ -44,8 +46,13 @@ def _tune_process(spec, trials: int, seed: int | None) -> None:  # runs in the w
         pass
     try:
         run(spec, trials, None, seed, 1)
-    except UserError:
-        pass  # the poller shows the study as it is; a refused start shows no trials
+    except UserError as err:
+        if errors is not None:
+            errors.put(str(err))
+    except Exception as err:  # a trial that raised: optuna marks it failed and ends the study with it
+        if errors is not None:
+            errors.put(f"{type(err).__name__}: {err}".splitlines()[0])
+        raise  # and the traceback goes to the workbench's log
 
 
 class TunePanel:
@@ -58,6 +65,8 @@ class TunePanel:
         self.front: list[dict[str, Any]] = []
         self.objective_name = "error p95"
         self._poller: threading.Thread | None = None
+        self._errors = None
+        self.error: str | None = None
 
     def build(self, d: Desired) -> None:
         from viser import Icon, uplot
@@ -137,8 +146,10 @@ class TunePanel:
         self.objective_name = objective_name(family_for(sess.pipeline_name))
         self.trials = int(self.g_trials.value)
         self.front = []
+        self.error = None
         ctx = multiprocessing.get_context("spawn")
-        self.proc = ctx.Process(target=_tune_process, args=(self.spec, self.trials, 0), daemon=True)
+        self._errors = ctx.SimpleQueue()
+        self.proc = ctx.Process(target=_tune_process, args=(self.spec, self.trials, 0, self._errors), daemon=True)
         self.proc.start()
         self.g_start.disabled, self.g_stop.disabled = True, False
         self.g_status.content = f"tuning {len(params)} parameters of {sess.pipeline_name}: starting…"
@@ -163,6 +174,8 @@ class TunePanel:
                 pass
             if not alive:
                 self.g_start.disabled, self.g_stop.disabled = False, True
+                if self.error:
+                    self.ctx.notify("tuning stopped", self.error, error=True)
                 return
             time.sleep(1.0)
 
@@ -171,8 +184,11 @@ class TunePanel:
         from uavtune.tune.command import trial_error
         from uavtune.tune.study import front, open_study
 
+        if self._errors is not None and self.error is None and not self._errors.empty():
+            self.error = self._errors.get()
         study = open_study(self.spec, None)
         done = [t for t in study.trials if t.state.name == "COMPLETE" and "error_p95" in t.user_attrs]
+        failed = sum(1 for t in study.trials if t.state.name == "FAIL")
         best = front(study)
         self.front = [
             {
@@ -192,7 +208,12 @@ class TunePanel:
         lead = (
             f"best so far: trial {self.front[0]['number']}, {_label(self.front[0])}" if self.front else "no result yet"
         )
-        self.g_status.content = f"{state}: {len(done)} of {self.trials} trials finished — {lead}"
+        status = f"{state}: {len(done)} of {self.trials} trials finished — {lead}"
+        if failed:
+            status += f"; {failed} failed"
+        if self.error:
+            status += f"\n\n**the study stopped:** {self.error}"
+        self.g_status.content = status
         self._plot(done)
 
     def _plot(self, done) -> None:
