@@ -66,6 +66,7 @@ class TunePanel:
         self.objective_name = "error p95"
         self._poller: threading.Thread | None = None
         self._errors = None
+        self._stopped = False
         self.error: str | None = None
 
     def build(self, d: Desired) -> None:
@@ -146,7 +147,7 @@ class TunePanel:
         self.objective_name = objective_name(family_for(sess.pipeline_name))
         self.trials = int(self.g_trials.value)
         self.front = []
-        self.error = None
+        self.error, self._stopped = None, False
         ctx = multiprocessing.get_context("spawn")
         self._errors = ctx.SimpleQueue()
         self.proc = ctx.Process(target=_tune_process, args=(self.spec, self.trials, 0, self._errors), daemon=True)
@@ -157,6 +158,7 @@ class TunePanel:
         self._poller.start()
 
     def stop(self) -> None:
+        self._stopped = True
         if self.proc is not None and self.proc.is_alive():
             self.proc.terminate()
             self.proc.join(5)
@@ -168,6 +170,10 @@ class TunePanel:
     def _poll_loop(self) -> None:
         while True:
             alive = self.proc is not None and self.proc.is_alive()
+            code = None if alive or self.proc is None else self.proc.exitcode
+            if code and not self._stopped and self.error is None and (self._errors is None or self._errors.empty()):
+                # killed without a word (out of memory, a signal): say so rather than show an empty study
+                self.error = f"the tuning process ended with exit code {code}"
             try:
                 self.refresh(finished=not alive)
             except Exception:  # a study not created yet, a locked database: next second
