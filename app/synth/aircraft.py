@@ -1,11 +1,17 @@
-"""Procedural aircraft that are *not* UAVs: fixed-wing aeroplanes and helicopters, seen from any
-side at a distance, pasted into real frames.
+"""Procedural aircraft pasted into real frames: fixed-wing aeroplanes and helicopters (*not*
+UAVs), and quadcopters (UAVs), seen from any side at a distance.
 
 They teach the patch verifier (uavtune.train.verifier) what an aircraft of a few to a hundred
 pixels looks like from many more airframes, colours and views than the handful of aircraft the
 labelled clips hold. Drawn like the neighbour quadcopters of uavtune.synth.airframe (box parts
 in a body frame, faces shaded by a fixed light, supersampled), but seen orthographically: an
 aircraft far enough away to be mistaken for a near drone shows no perspective.
+
+The quadcopters (the airframes of uavtune.synth.airframe, any colour; the verifier's training
+pastes them with ``--drones-every``) go through the very same drawing, blur, noise and pasting:
+were only the negatives pasted, "drawn and pasted" could itself come to mean "not a UAV", and a
+real drone that happens to look as smooth (a far one, a few pixels against the sky) be taken for
+an aircraft. With both, what tells them apart is the shape.
 
 Body axes as in uavtune.synth.airframe: X forward, Y left, Z up; lengths in units of the
 aircraft's length.
@@ -18,7 +24,7 @@ import math
 import cv2
 import numpy as np
 
-from uavtune.synth.airframe import _BOX_FACES, Part, _box, _circle, attitude, rot_x
+from uavtune.synth.airframe import _BOX_FACES, _PALETTE, Airframe, Part, _box, _circle, attitude, rot_x
 
 SS = 4  # supersampling
 #: the generated aircraft's longest side, px: from what a patch can hardly tell from a drone to
@@ -151,16 +157,46 @@ def random_view(rng: np.random.Generator) -> np.ndarray:
     return rot_x(math.radians(float(rng.uniform(0, 60)))) @ cam_level @ body
 
 
+def quadcopter(rng: np.random.Generator) -> list[Part]:
+    """A quadcopter of uavtune.synth.airframe (x or + frame, any of its colours, dark or light
+    translucent props, sometimes a ring guard), scaled to about length 1."""
+
+    def colour():
+        return _PALETTE[int(rng.integers(len(_PALETTE)))]
+
+    body = colour()
+    arms = body if rng.random() < 0.4 else colour()
+    props = (28, 28, 30) if rng.random() < 0.6 else (200, 200, 205)
+    frame = Airframe(
+        0.5,
+        float(rng.uniform(0.1, 0.16)),
+        "x" if rng.random() < 0.6 else "plus",
+        body,
+        arms,
+        colour(),
+        props,
+        float(rng.uniform(0.35, 0.6)),
+        "ring" if rng.random() < 0.15 else "none",
+    ).build()
+    return frame.parts
+
+
+#: what :func:`paste_aircraft` draws; "quadcopter" is the one UAV
+KINDS = ("aeroplane", "helicopter", "quadcopter")
+
+
 def paste_aircraft(
     img: np.ndarray, rng: np.random.Generator, kind: str | None = None, sizes: tuple[float, float] = SIZES_PX
 ) -> np.ndarray:
-    """Paste one random aeroplane or helicopter into ``img`` (BGR uint8, in place): longest side
-    within ``sizes`` px (log-uniform), lightly blurred and noised like the video around it, anywhere
-    across the frame and in its upper 80 %. Returns the box (x1, y1, x2, y2, pixel edges) of
-    what is drawn at alpha > 0.1 (a faint rotor disc may reach beyond it); zeros when nothing
-    fits."""
+    """Paste one random aircraft of ``kind`` (one of KINDS; default an aeroplane or a helicopter)
+    into ``img`` (BGR uint8, in place): longest side within ``sizes`` px (log-uniform), lightly
+    blurred and noised like the video around it, anywhere across the frame and in its upper 80 %.
+    Returns the box (x1, y1, x2, y2, pixel edges) of what is drawn at alpha > 0.1 (a faint rotor
+    disc may reach beyond it); zeros when nothing fits."""
     kind = kind or ("aeroplane" if rng.random() < 0.5 else "helicopter")
-    parts = aeroplane(rng) if kind == "aeroplane" else helicopter(rng)
+    if kind not in KINDS:
+        raise ValueError(f"kind {kind!r}: expected one of {', '.join(KINDS)}")
+    parts = {"aeroplane": aeroplane, "helicopter": helicopter, "quadcopter": quadcopter}[kind](rng)
     R = random_view(rng)
     ext = np.ptp(np.vstack([p.points for p in parts]) @ R.T, axis=0)[:2].max()
     size = math.exp(rng.uniform(math.log(sizes[0]), math.log(sizes[1])))

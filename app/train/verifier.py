@@ -26,7 +26,12 @@ Options measured on the validation split (the model card, docs/detector.md, has 
 ``--contexts 1.25,3`` stacks a second, wider patch on the first; ``--members K`` trains K
 networks on the same patches from their own seeds and exports the mean of their P(UAV) in one
 file (``--each`` also writes each alone, to measure how much the seed moves the result);
-``--aircraft-every 0`` leaves the generated aircraft out.
+``--aircraft-every 0`` leaves the generated aircraft out; ``--drones-every N`` also pastes a
+**generated quadcopter**, drawn and pasted exactly as the aircraft are (``--drones-px`` its sizes),
+into every N-th frame (from the third) as a UAV, so that "drawn and pasted" does not itself mean
+"not a UAV" and small drones of every colour are seen (group ``uav_pasted``, 0.1: half of a batch
+are then UAVs). Off by default: it gives far drones back and lets large helicopters in, and the
+validation split cannot tell it from the recipe without it (the model card has the figures).
 
 The network: five 3x3 conv-BN-ReLU layers (16-32-48-64-64 channels, stride 2 in the second to
 fourth), global average pooling and a linear layer, on 32x32 patches normalised inside the graph
@@ -96,28 +101,34 @@ def clip_patches(
     aircraft_every: int = 0,
     seed: int = 0,
     aircraft_px: tuple[float, float] = SIZES_PX,
+    drones_every: int = 0,
+    drones_px: tuple[float, float] = SIZES_PX,
 ):
     """Patches of the detector's boxes on CC0 clips: (patches, labels, index of the clip in
-    ``videos``, patches of generated aircraft). With ``aircraft_every`` N, every N-th frame (from
-    the second) also gets a generated aeroplane or helicopter pasted in (uavtune.synth.aircraft),
-    and the detector's boxes on it are cut as the fourth result (all not UAVs)."""
+    ``videos``, patches of generated aircraft, patches of generated quadcopters). With
+    ``aircraft_every`` N, every N-th frame (from the second) also gets a generated aeroplane or
+    helicopter pasted in (uavtune.synth.aircraft), and the detector's boxes on it are cut as the
+    fourth result (all not UAVs); with ``drones_every`` M, every M-th frame (from the third) a
+    generated quadcopter drawn the same way, its boxes the fifth result (all UAVs)."""
     from uavtune.synth.aircraft import paste_aircraft
     from uavtune.train.data import labelled_clips
 
-    P, Y, C, A = [], [], [], []
+    P, Y, C, A, Q = [], [], [], [], []
     t = time.time()
     for k, _name, fr, lab, drone in labelled_clips(videos, data_dir):
         rng = np.random.default_rng([seed, 11, k])
-        for i in range(1, len(fr), aircraft_every) if aircraft_every else ():
+        pasted = [(i, None, A) for i in (range(1, len(fr), aircraft_every) if aircraft_every else ())]
+        pasted += [(i, "quadcopter", Q) for i in (range(2, len(fr), drones_every) if drones_every else ())]
+        for i, kind, into in sorted(pasted, key=lambda x: x[0]):
             img = fr[i].copy()
-            box = paste_aircraft(img, rng, sizes=aircraft_px)
+            box = paste_aircraft(img, rng, kind, sizes=drones_px if kind == "quadcopter" else aircraft_px)
             label = lab[i] if i < len(lab) else np.zeros((0, 4))
             if not (box[2] > box[0]) or (len(label) and iou_matrix(box, label).any()):
                 continue  # nothing drawn, or drawn over the clip's own drone / bird / aircraft
             det = detector.detect(img, confidence=confidence, nms_iou=0.45)
             on = label_boxes(det.boxes, box.reshape(1, 4) - 0.5).astype(bool) if len(det) else []
             if np.any(on):
-                A.append(_cut(img, det.boxes[on], contexts))
+                into.append(_cut(img, det.boxes[on], contexts))
         for i in range(0, len(fr), every):
             det = detector.detect(fr[i], confidence=confidence, nms_iou=0.45)
             if not len(det):
@@ -129,12 +140,14 @@ def clip_patches(
         if (k + 1) % 10 == 0 or k + 1 == len(videos):
             n, pos = sum(len(y) for y in Y), sum(int(y.sum()) for y in Y)
             air = f", {sum(len(a) for a in A)} on generated aircraft" if aircraft_every else ""
+            air += f", {sum(len(q) for q in Q)} on generated quadcopters" if drones_every else ""
             log(f"  {k + 1}/{len(videos)} clips: {n} patches, {pos} on drones{air} ({time.time() - t:.0f} s)")
     none = np.zeros((0, 3 * len(contexts), STORE, STORE), np.uint8)
     air = np.concatenate(A) if A else none
+    quad = np.concatenate(Q) if Q else none
     if not Y:
-        return none, np.zeros(0, np.int64), np.zeros(0, np.int64), air
-    return np.concatenate(P), np.concatenate(Y), np.concatenate(C), air
+        return none, np.zeros(0, np.int64), np.zeros(0, np.int64), air, quad
+    return np.concatenate(P), np.concatenate(Y), np.concatenate(C), air, quad
 
 
 def scene_patches(detector, imgs, boxes, confidence: float, contexts=CONTEXTS):
@@ -241,12 +254,13 @@ GROUPS = {
     "helicopter_clips": 0.10,
     "clutter_generated": 0.10,
     "aircraft_generated": 0.10,  # with --aircraft-every (the default): UAVs are then 0.5 / 1.1 of a batch
+    "uav_pasted": 0.10,  # with --drones-every: UAVs are then 0.6 / 1.2 of a batch, half
 }
 
 
-def groups_of(y_real, cls_real, y_gen, n_aircraft: int = 0) -> dict[str, np.ndarray]:
+def groups_of(y_real, cls_real, y_gen, n_aircraft: int = 0, n_quad: int = 0) -> dict[str, np.ndarray]:
     """Indices of each group in the concatenation [real patches, generated patches, generated
-    aircraft patches]."""
+    aircraft patches, generated quadcopter patches]."""
     n = len(y_real)
     out = {
         "uav_real": np.flatnonzero(y_real == 1),
@@ -257,6 +271,7 @@ def groups_of(y_real, cls_real, y_gen, n_aircraft: int = 0) -> dict[str, np.ndar
         "helicopter_clips": np.flatnonzero(cls_real == "helicopter"),
         "clutter_generated": n + np.flatnonzero(y_gen == 0),
         "aircraft_generated": n + len(y_gen) + np.arange(n_aircraft),
+        "uav_pasted": n + len(y_gen) + n_aircraft + np.arange(n_quad),
     }
     return {k: v for k, v in out.items() if len(v)}
 
@@ -370,10 +385,22 @@ def main(argv=None) -> int:
         help="paste a generated aeroplane or helicopter into every N-th training frame as a negative (0 = none)",
     )
     ap.add_argument(
+        "--drones-every",
+        type=int,
+        default=0,
+        help="paste a generated quadcopter (drawn like the aircraft) into every N-th training frame as a UAV (0: none)",
+    )
+    ap.add_argument(
         "--aircraft-px",
         type=lambda v: tuple(float(c) for c in v.split(",")),
         default=SIZES_PX,
         help="the generated aircraft's longest side, smallest and largest px (default %(default)s)",
+    )
+    ap.add_argument(
+        "--drones-px",
+        type=lambda v: tuple(float(c) for c in v.split(",")),
+        default=SIZES_PX,
+        help="the generated quadcopters' longest side, smallest and largest px (default %(default)s)",
     )
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--minutes", type=float, default=60.0, help="wall-time cap (stops early; then machine-dependent)")
@@ -399,7 +426,7 @@ def main(argv=None) -> int:
         return 2
     det = Detector(a.detector, threads=a.threads)
     log(f"the detector's boxes (>= {a.confidence:g}) on one frame in {a.every} of {len(videos)} training clips")
-    p_real, y_real, c_real, p_air = clip_patches(
+    p_real, y_real, c_real, p_air, p_quad = clip_patches(
         det,
         videos,
         a.every,
@@ -409,16 +436,18 @@ def main(argv=None) -> int:
         aircraft_every=a.aircraft_every,
         seed=a.seed,
         aircraft_px=a.aircraft_px,
+        drones_every=a.drones_every,
+        drones_px=a.drones_px,
     )
     cls_real = np.array([splits.video_class(v) for v in videos])[c_real]
     g_imgs, g_boxes = generated_scenes(a.seed, a.scenes, a.frames, a.render_cache, log)
     p_gen, y_gen = scene_patches(det, g_imgs, g_boxes, a.confidence, a.contexts)
     del g_imgs
-    groups = groups_of(y_real, cls_real, y_gen, len(p_air))
+    groups = groups_of(y_real, cls_real, y_gen, len(p_air), len(p_quad))
     log("patches: " + ", ".join(f"{k} {len(v)}" for k, v in groups.items()))
-    patches = np.concatenate([p_real, p_gen, p_air])
-    labels = np.concatenate([y_real, y_gen, np.zeros(len(p_air), np.int64)])
-    del p_real, p_gen, p_air
+    patches = np.concatenate([p_real, p_gen, p_air, p_quad])
+    labels = np.concatenate([y_real, y_gen, np.zeros(len(p_air), np.int64), np.ones(len(p_quad), np.int64)])
+    del p_real, p_gen, p_air, p_quad
     deadline = t0 + a.minutes * 60
     nets = []
     for k in range(a.members):
@@ -445,6 +474,8 @@ def main(argv=None) -> int:
         )
     out = Path(a.out)
     skip = ("out", "render_cache", "detector", "threads", "each")
+    if not a.drones_every:  # off: the command line as it reads without the option
+        skip += ("drones_every", "drones_px")
     note = "python -m uavtune.train.verifier " + " ".join(
         f"--{k.replace('_', '-')} {','.join(f'{c:g}' for c in v) if isinstance(v, tuple) else v}"
         for k, v in vars(a).items()
