@@ -29,7 +29,7 @@ def test_tune_in_the_browser_fills_the_plot_and_sets_b(server, tmp_path):  # noq
             page.get_by_role("button", name="Start tuning").click()
             # the study runs at a lower priority than the tab: on a busy machine its trials wait
             deadline = time.monotonic() + 420
-            while time.monotonic() < deadline and "done: 3 of 3 trials finished" not in page.inner_text("body"):
+            while time.monotonic() < deadline and "done: " not in page.inner_text("body"):  # finished, or stopped
                 time.sleep(1.0)
             body = page.inner_text("body")
             log = "".join(proc.lines[-60:])
