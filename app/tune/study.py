@@ -57,7 +57,11 @@ def storage_for(url: str):
         folder = Path(url[len("sqlite:///") :]).parent
         if not folder.is_dir():
             raise UserError(f"--study {url}: folder {folder} does not exist")
-        storage = optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 60}})
+        try:
+            storage = optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 60}})
+        except Exception as e:  # not a database, another optuna's schema, a locked or unreadable file
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise UserError(f"--study {url}: cannot open the study storage ({first})") from None
         _sqlite_wal(storage)
         return storage
     try:

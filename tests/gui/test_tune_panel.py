@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from tests.gui.test_workbench import _connect, bench, tiny_flight  # noqa: F401  (the tab harness and its flight)
@@ -73,3 +74,18 @@ def test_a_study_that_stops_says_why_in_the_tab(bench, tmp_path, monkeypatch):  
     status = app.tune.g_status.content
     assert "done: 0 of 2 trials finished" in status
     assert "the study stopped" in status and "clip.mp4" in status, status
+
+
+def test_a_study_file_that_is_not_a_database_is_named_in_the_tab(bench, tmp_path, monkeypatch):  # noqa: F811
+    home = tmp_path / "home"
+    (home / "studies").mkdir(parents=True)
+    (home / "studies" / "workbench.db").write_bytes(np.random.default_rng(0).bytes(4096))  # not SQLite
+    monkeypatch.setenv("UAVTUNE_HOME", str(home))
+    c, app = _connect(bench, 12)
+    app.tune.g_trials.value = 2
+    app.tune.start()
+    app.tune.proc.join(120)
+    app.tune.refresh(finished=True)
+    status = app.tune.g_status.content
+    assert "the study stopped" in status and "workbench.db: cannot open the study storage" in status, status
+    assert "file is not a database" in status

@@ -116,6 +116,13 @@ def test_bad_input_is_one_line(flight, tmp_path, capsys):
     assert main(["tune", str(d / "flight.mp4"), *base[1:], "--study", "sqlite:////no/such/dir/t.db"]) == 2
     err = capsys.readouterr().err
     assert "folder /no/such/dir does not exist" in err and "Traceback" not in err
+    junk = tmp_path / "junk.db"
+    junk.write_bytes(b"not a database, " * 256)
+    before = junk.read_bytes()
+    assert main(["tune", str(d / "flight.mp4"), *base[1:], "--study", f"sqlite:///{junk}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err and f"{junk}: cannot open the study storage" in err.splitlines()[-1]
+    assert junk.read_bytes() == before  # the user's file is left as it was
 
 
 def test_workers_score_the_mapped_frames_as_decoded_ones(flight, tmp_path):

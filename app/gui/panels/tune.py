@@ -192,7 +192,14 @@ class TunePanel:
 
         if self._errors is not None and self.error is None and not self._errors.empty():
             self.error = self._errors.get()
-        study = open_study(self.spec, None)
+        try:
+            study = open_study(self.spec, None)
+        except UserError as err:  # the storage cannot be read: say so (the worker's own reason first)
+            state = "done" if finished else "running"
+            self.g_status.content = f"{state}: no trials read\n\n**the study stopped:** {self.error or err}"
+            if finished and self.error is None:
+                self.error = str(err)
+            return
         done = [t for t in study.trials if t.state.name == "COMPLETE" and "error_p95" in t.user_attrs]
         failed = sum(1 for t in study.trials if t.state.name == "FAIL")
         best = front(study)
