@@ -83,9 +83,25 @@ def test_a_study_file_that_is_not_a_database_is_named_in_the_tab(bench, tmp_path
     monkeypatch.setenv("UAVTUNE_HOME", str(home))
     c, app = _connect(bench, 12)
     app.tune.g_trials.value = 2
-    app.tune.start()
-    app.tune.proc.join(120)
-    app.tune.refresh(finished=True)
+    app.tune.start()  # refused at once: no worker
     status = app.tune.g_status.content
-    assert "the study stopped" in status and "workbench.db: cannot open the study storage" in status, status
-    assert "file is not a database" in status
+    assert app.tune.proc is None and "cannot tune" in status, status
+    assert "workbench.db: cannot open the study storage" in status and "file is not a database" in status
+
+
+def test_the_study_exists_before_the_worker_starts(bench, tmp_path, monkeypatch):  # noqa: F811
+    """The tab makes the storage and the study itself: the worker and the poller opening a new
+    SQLite file at the same moment would both create its tables, and the second one fails."""
+    import optuna
+
+    monkeypatch.setenv("UAVTUNE_HOME", str(tmp_path / "home"))
+    c, app = _connect(bench, 13)
+    app.tune.g_trials.value = 2
+    app.tune.start()
+    try:
+        db = tmp_path / "home" / "studies" / "workbench.db"
+        assert db.is_file()  # at once: a spawned worker takes a second to import before it opens anything
+        study = optuna.load_study(study_name=app.tune.spec.study_name, storage=f"sqlite:///{db}")
+        assert study.study_name == app.tune.spec.study_name
+    finally:
+        app.tune.stop()

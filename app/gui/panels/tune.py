@@ -143,7 +143,17 @@ class TunePanel:
             max_frames=DEFAULT_MAX_FRAMES,
         )
         from uavtune.tune.command import objective_name
+        from uavtune.tune.study import open_study
 
+        try:
+            # the storage and the study are made here, before the worker starts: a new SQLite file
+            # created by the worker and read by the poller at the same moment is created twice, and
+            # the second creation fails (UNIQUE constraint on its schema version)
+            open_study(self.spec, None)
+        except UserError as err:
+            self.g_status.content = f"**cannot tune:** {err}"
+            self.ctx.notify("cannot tune", str(err), error=True)
+            return
         self.objective_name = objective_name(family_for(sess.pipeline_name))
         self.trials = int(self.g_trials.value)
         self.front = []
