@@ -181,8 +181,9 @@ def quadcopter(rng: np.random.Generator) -> list[Part]:
     return frame.parts
 
 
-#: what :func:`paste_aircraft` draws; "quadcopter" is the one UAV
-KINDS = ("aeroplane", "helicopter", "quadcopter")
+#: what :func:`paste_aircraft` draws, by kind; "quadcopter" is the one UAV
+_MAKERS = {"aeroplane": aeroplane, "helicopter": helicopter, "quadcopter": quadcopter}
+KINDS = tuple(_MAKERS)
 
 
 def paste_aircraft(
@@ -196,7 +197,7 @@ def paste_aircraft(
     kind = kind or ("aeroplane" if rng.random() < 0.5 else "helicopter")
     if kind not in KINDS:
         raise ValueError(f"kind {kind!r}: expected one of {', '.join(KINDS)}")
-    parts = {"aeroplane": aeroplane, "helicopter": helicopter, "quadcopter": quadcopter}[kind](rng)
+    parts = _MAKERS[kind](rng)
     R = random_view(rng)
     ext = np.ptp(np.vstack([p.points for p in parts]) @ R.T, axis=0)[:2].max()
     size = math.exp(rng.uniform(math.log(sizes[0]), math.log(sizes[1])))

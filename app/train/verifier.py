@@ -353,6 +353,25 @@ def export(torch, nets, out: Path, note: str, contexts=CONTEXTS) -> None:
     finish_onnx(tmp, out, props, "uavtune.train.verifier")
 
 
+def _floats(v: str) -> tuple[float, ...]:
+    """A comma-separated list of positive numbers (an option's value)."""
+    try:
+        out = tuple(float(c) for c in v.split(","))
+    except ValueError:
+        out = ()
+    if not out or min(out) <= 0:
+        raise argparse.ArgumentTypeError(f"{v!r}: expected positive numbers separated by commas")
+    return out
+
+
+def _size_range(v: str) -> tuple[float, float]:
+    """The smallest and largest size in px, ``MIN,MAX`` (an option's value)."""
+    out = _floats(v)
+    if len(out) != 2 or out[0] > out[1]:
+        raise argparse.ArgumentTypeError(f"{v!r}: expected the smallest and the largest size in px, e.g. 6,120")
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m uavtune.train.verifier", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(default_verifier()))
@@ -367,7 +386,7 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=6)
     ap.add_argument(
         "--contexts",
-        type=lambda v: tuple(float(c) for c in v.split(",")),
+        type=_floats,
         default=CONTEXTS,
         help="the patch scales, times the box's longer side, comma-separated (default %(default)s)",
     )
@@ -392,13 +411,13 @@ def main(argv=None) -> int:
     )
     ap.add_argument(
         "--aircraft-px",
-        type=lambda v: tuple(float(c) for c in v.split(",")),
+        type=_size_range,
         default=SIZES_PX,
         help="the generated aircraft's longest side, smallest and largest px (default %(default)s)",
     )
     ap.add_argument(
         "--drones-px",
-        type=lambda v: tuple(float(c) for c in v.split(",")),
+        type=_size_range,
         default=SIZES_PX,
         help="the generated quadcopters' longest side, smallest and largest px (default %(default)s)",
     )

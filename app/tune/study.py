@@ -53,21 +53,21 @@ def storage_for(url: str):
         from optuna.storages.journal import JournalFileBackend
 
         return optuna.storages.JournalStorage(JournalFileBackend(url))
-    if url.startswith("sqlite:///"):
+    sqlite = url.startswith("sqlite:///")
+    kw: dict[str, Any] = {}
+    if sqlite:
         folder = Path(url[len("sqlite:///") :]).parent
         if not folder.is_dir():
             raise UserError(f"--study {url}: folder {folder} does not exist")
-        try:
-            storage = optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 60}})
-        except Exception as e:  # not a database, another optuna's schema, a locked or unreadable file
-            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-            raise UserError(f"--study {url}: cannot open the study storage ({first})") from None
-        _sqlite_wal(storage)
-        return storage
+        kw = {"engine_kwargs": {"connect_args": {"timeout": 60}}}
     try:
-        return optuna.storages.RDBStorage(url)
-    except Exception as e:  # SQLAlchemy raises many kinds for a URL it cannot use
-        raise UserError(f"--study {url}: cannot open the study storage ({type(e).__name__}: {e})") from None
+        storage = optuna.storages.RDBStorage(url, **kw)
+    except Exception as e:  # a URL SQLAlchemy cannot use; not a database, another optuna's schema, unreadable
+        first = (str(e).strip().splitlines() or [""])[0]
+        raise UserError(f"--study {url}: cannot open the study storage ({type(e).__name__}: {first})") from None
+    if sqlite:
+        _sqlite_wal(storage)
+    return storage
 
 
 def _sqlite_wal(storage) -> None:

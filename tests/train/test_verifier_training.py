@@ -127,3 +127,18 @@ def test_a_verifier_at_two_scales_loads_with_its_scales_and_a_wrong_count_is_ref
     with pytest.raises(InputError) as e:
         Verifier(tmp_path / "bad.onnx")
     assert "bad.onnx" in str(e.value) and "channels" in str(e.value) and "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "args, said",
+    [
+        (["--aircraft-px", "6"], "'6': expected the smallest and the largest size in px"),
+        (["--drones-px", "30,6"], "'30,6': expected the smallest and the largest size in px"),
+        (["--contexts", "1.25,wide"], "'1.25,wide': expected positive numbers separated by commas"),
+    ],
+)
+def test_a_bad_size_or_scale_option_is_refused_in_one_line(args, said, capsys):
+    with pytest.raises(SystemExit) as e:
+        V.main(["--out", "unused.onnx", *args])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and said in err.splitlines()[-1] and "Traceback" not in err

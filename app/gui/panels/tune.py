@@ -33,7 +33,7 @@ ALL_STAGES = "every stage"
 TUNE_NICE = 10
 
 
-def _tune_process(spec, trials: int, seed: int | None, errors=None) -> None:  # runs in the worker process
+def _tune_process(spec, trials: int, seed: int | None, errors) -> None:  # runs in the worker process
     """Run the study; a failure ends it with one line on ``errors`` (a queue the tab's poller reads),
     so the tab says why the study stopped instead of showing a study that simply has no trials."""
     import os
@@ -47,11 +47,9 @@ def _tune_process(spec, trials: int, seed: int | None, errors=None) -> None:  # 
     try:
         run(spec, trials, None, seed, 1)
     except UserError as err:
-        if errors is not None:
-            errors.put(str(err))
+        errors.put(str(err))
     except Exception as err:  # a trial that raised: optuna marks it failed and ends the study with it
-        if errors is not None:
-            errors.put(f"{type(err).__name__}: {err}".splitlines()[0])
+        errors.put(f"{type(err).__name__}: {err}".splitlines()[0])
         raise  # and the traceback goes to the workbench's log
 
 
@@ -181,12 +179,12 @@ class TunePanel:
         while True:
             alive = self.proc is not None and self.proc.is_alive()
             code = None if alive or self.proc is None else self.proc.exitcode
-            if code and not self._stopped and self.error is None and (self._errors is None or self._errors.empty()):
+            if code and not self._stopped and self.error is None and self._errors.empty():
                 # killed without a word (out of memory, a signal): say so rather than show an empty study
                 self.error = f"the tuning process ended with exit code {code}"
             try:
                 self.refresh(finished=not alive)
-            except Exception:  # a study not created yet, a locked database: next second
+            except Exception:  # a locked database: next second
                 pass
             if not alive:
                 self.g_start.disabled, self.g_stop.disabled = False, True
