@@ -35,7 +35,7 @@ PARAMS = [
             15,
             step=2,
             unit="px",
-            help="median filter kernel (odd; 1 = off) (the auto-land paper, §II.C)",
+            help="median filter kernel at acquisition (odd; 1 = off) (the auto-land paper, §II.C)",
         ),
         Float(
             "canny_low",
@@ -84,7 +84,7 @@ PARAMS = [
             True,
             help="orb / sift: refine their estimate by one pre-warped NCC pass (sub-pixel Harris matches)",
         ),
-        Int("patch", 11, 5, 31, step=2, unit="px", help="NCC / SSD patch side"),
+        Int("patch", 11, 5, 31, step=2, unit="px", help="NCC / SSD patch side at acquisition (no prediction)"),
         Float(
             "search_radius",
             24.0,
@@ -143,6 +143,24 @@ PARAMS = [
         "tracking",
         Bool("tracking", True, help="pre-warp the reference by the previous H (video)"),
         Int("passes", 1, 1, 4, step=1, help="pre-warped matching passes per tracked frame"),
+        Int(
+            "track_patch",
+            17,
+            5,
+            31,
+            step=2,
+            unit="px",
+            help="NCC / SSD patch side while tracking or re-acquiring (patch: at acquisition)",
+        ),
+        Int(
+            "track_median_kernel",
+            1,
+            1,
+            15,
+            step=2,
+            unit="px",
+            help="median filter kernel while tracking or re-acquiring (median_kernel: at acquisition; 1 = off)",
+        ),
         Enum(
             "predict",
             "constant-velocity",

@@ -123,6 +123,8 @@ class RunwayAlignment(Pipeline):
         self._ref_image = ref
         self._ref: Reference | None = None
         self._ref_key = None
+        self._track_ref: Anchor | None = None  # the reference as a tracked frame's anchor
+        self._track_key = None
         self._H: np.ndarray | None = None  # the last frame's estimate (tracking)
         self._H_before: np.ndarray | None = None  # the one before (motion prediction)
         self._last_H: np.ndarray | None = None  # the last accepted estimate (re-acquisition)
@@ -157,6 +159,35 @@ class RunwayAlignment(Pipeline):
             self._ref_key = key
             self._anchor = None
         return self._ref
+
+    def _mode_params(self, tracked: bool) -> dict:
+        """The parameters of a frame's mode: at acquisition (no prediction) as set; while
+        tracking or re-acquiring the patch side and the median filter are ``track_patch`` and
+        ``track_median_kernel``. Acquisition compares patches across the whole viewpoint change
+        between reference and frame, where a small, smoothed patch suffers least from the
+        distortion; a tracked frame is compared with an anchor pre-warped onto it, where the
+        distortion is gone and a larger patch of unfiltered grey places each match more precisely.
+        A median filter rounds the fine texture it keeps differently at the anchor's and at the
+        frame's scale, and along an approach that scale grows in one direction, so its shift
+        does not average out over a chain of key-frames. Measured on eight generated whole
+        approaches (seeds 7, 11, 13, 23, 31, 37, 41, 43 of ``whole_approach``; the defaults
+        were chosen there, docs/runway.md has the figures)."""
+        p = self.params
+        if not tracked:
+            return p
+        return dict(p, patch=p["track_patch"], median_kernel=p["track_median_kernel"])
+
+    def _track_reference(self, ref: Reference, p: dict) -> Anchor:
+        """The reference as the anchor of a tracked frame: its grey filtered with the tracking
+        mode's median kernel and its corners kept clear of the border by that mode's patch
+        (the reference itself when both are those of acquisition)."""
+        if int(p["median_kernel"]) == int(self.params["median_kernel"]) and p["patch"] == self.params["patch"]:
+            return ref
+        key = (ref, int(p["median_kernel"]), int(p["patch"]))
+        if self._track_ref is None or self._track_key != key:
+            gray = preprocess.median(ref.gray_raw, int(p["median_kernel"]))
+            self._track_ref, self._track_key = Anchor(gray, p), key
+        return self._track_ref
 
     def _initial(self, ref: Reference, w: int, h: int) -> np.ndarray:
         """Identity for equal sizes, else the scaling that maps the reference onto the frame."""
@@ -194,14 +225,14 @@ class RunwayAlignment(Pipeline):
         return H / H[2, 2], m.reshape(-1).astype(bool)
 
     def _match_patches(
-        self, ref: Reference, gray: np.ndarray, fc: np.ndarray, H0: np.ndarray, radius: float, tm: StageTimer
+        self, ref: Anchor, gray: np.ndarray, fc: np.ndarray, H0: np.ndarray, radius: float, tm: StageTimer, p: dict
     ):
-        """One pre-warped NCC/SSD pass: (reference px, frame px, scores).
+        """One pre-warped NCC/SSD pass: (reference px, frame px, scores); ``p``: the parameters
+        of the mode (:meth:`_mode_params`).
 
         The reference corners are carried into the frame by H0 (rounded to integer pixels),
         and their patches are sampled from the reference through H0^-1, i.e. from the
         reference pre-warped by H0 (matching.sample_patches)."""
-        p = self.params
         h, w = gray.shape[:2]
         half = int(p["patch"]) // 2
         q = transfer(H0, ref.pts)
@@ -252,11 +283,10 @@ class RunwayAlignment(Pipeline):
         tm.lap("match")
         return a, b, np.ones(len(a), np.float32), pb
 
-    def _frame_corners(self, gray: np.ndarray, pts: np.ndarray, H0: np.ndarray | None):
+    def _frame_corners(self, gray: np.ndarray, pts: np.ndarray, H0: np.ndarray | None, p: dict):
         """Harris corners of the frame and the response. With a prediction ``H0`` (tracking),
         only in the region where an anchor corner ``pts`` can find a partner (the sky of an
         approach view, say, holds none): around the predicted anchor corners."""
-        p = self.params
         h, w = gray.shape[:2]
         half = int(p["patch"]) // 2
         x0, y0, x1, y1 = 0, 0, w, h
@@ -323,16 +353,16 @@ class RunwayAlignment(Pipeline):
             inl = res.inliers
             self._pending = (gray.copy(), res.H.copy(), res.ref_points[inl], res.points[inl], index)
 
-    def _build_anchor(self, res: RunwayResult, ref: Reference) -> None:
-        """Build the pending key-frame (taken from the previous frame). With ``drift_check`` its H
-        is re-estimated from that frame's inliers pooled with the reference's own corners matched
-        in reference coordinates (anchors.reference_matches); ``res.drift_px`` says how far that
-        moved the aim point, ``res.n_reference`` how many reference corners were inliers."""
-        p = self.params
+    def _build_anchor(self, res: RunwayResult, ref: Reference, p: dict) -> None:
+        """Build the pending key-frame (taken from the previous frame) with the tracking mode's
+        parameters ``p``. With ``drift_check`` its H is re-estimated from that frame's inliers
+        pooled with the reference's own corners matched in reference coordinates
+        (anchors.reference_matches); ``res.drift_px`` says how far that moved the aim point,
+        ``res.n_reference`` how many reference corners were inliers."""
         gray, H, src, dst, index = self._pending
         self._pending = None
         if p["drift_check"]:
-            ra, rb = reference_matches(ref, gray, H, p, ws=self._ws)
+            ra, rb = reference_matches(self._track_reference(ref, p), gray, H, p, ws=self._ws)
             n = len(src)
             H2, inl2 = self._estimate(np.vstack((src, ra)), np.vstack((dst, rb)), seed=index * 7 + 5)
             if H2 is not None and _sane(H2) and inl2.sum() >= n:
@@ -351,7 +381,10 @@ class RunwayAlignment(Pipeline):
         img = frame.image
         h, w = img.shape[:2]
         res = RunwayResult(frame=frame.index, t_s=frame.t, frame_size=(w, h))
-        gray_raw, gray = preprocess.gray_median(img, int(p["median_kernel"]), self._ws)
+        tracking = bool(p["tracking"]) and self._H is not None and self._ref_image is not None
+        reacquire = not tracking and bool(p["tracking"]) and bool(p["reacquire"]) and self._last_H is not None
+        q = self._mode_params(tracking or reacquire)  # patch side and median filter of this mode
+        gray_raw, gray = preprocess.gray_median(img, int(q["median_kernel"]), self._ws)
         tm.lap("prepare")
 
         if self._ref_image is None:  # the first frame becomes the reference
@@ -369,12 +402,10 @@ class RunwayAlignment(Pipeline):
         ref = self._reference()
         res.reference_size = (ref.w, ref.h)
         feature = p["matcher"] in ("orb", "sift")
-        tracking = bool(p["tracking"]) and self._H is not None
-        reacquire = not tracking and bool(p["tracking"]) and bool(p["reacquire"]) and self._last_H is not None
         if tracking and self._pending is not None:
-            self._build_anchor(res, ref)
+            self._build_anchor(res, ref, q)
         if tracking or reacquire:  # the last anchor, predicted by the last estimate
-            anchor = self._anchor or ref
+            anchor = self._anchor or self._track_reference(ref, q)
             H0 = self._predict() if tracking else self._last_H
         else:  # from the start: the reference, the initial scaling
             anchor, self._anchor, self._pending = ref, None, None
@@ -391,7 +422,7 @@ class RunwayAlignment(Pipeline):
         fc = np.zeros((0, 2), np.float32)
         resp = None
         if not features_first:
-            fc, resp = self._frame_corners(gray, anchor.pts, H0a if tracking else None)
+            fc, resp = self._frame_corners(gray, anchor.pts, H0a if tracking else None, q)
             tm.lap("corners")
         passes = int(p["passes"]) if tracking else 1 + 1  # acquisition: + one pre-warped pass
         if features_first and p["refine_ncc"]:
@@ -402,9 +433,9 @@ class RunwayAlignment(Pipeline):
         for k in range(passes):
             if not features_first or (k > 0 and p["refine_ncc"]):
                 if features_first and k == 1:
-                    hc, _ = self._frame_corners(gray, anchor.pts, None)
+                    hc, _ = self._frame_corners(gray, anchor.pts, None, q)
                     tm.lap("corners")
-                a_k, b_k, sc_k = self._match_patches(anchor, gray, hc, H0a, radius, tm)
+                a_k, b_k, sc_k = self._match_patches(anchor, gray, hc, H0a, radius, tm, q)
                 a_k = anchor.to_reference(a_k)
             else:
                 gate = H0a if (tracking or reacquire or k > 0) else None
@@ -481,7 +512,9 @@ class RunwayAlignment(Pipeline):
                 math.degrees(math.atan2(res.touchdown[1] - cam.cy, cam.fy)),
             )
         if p["hough"] or "edges" in self.want:
-            e = preprocess.edges(gray, float(p["canny_low"]), float(p["canny_high"]))
+            # the edges of the pre-processed grey (median_kernel), whichever grey the mode matched
+            eg = gray if res.mode in ("acquire", "reference") else preprocess.median(gray_raw, int(p["median_kernel"]))
+            e = preprocess.edges(eg, float(p["canny_low"]), float(p["canny_high"]))
             if "edges" in self.want:
                 res.intermediates["edges"] = e
             if p["hough"]:

@@ -159,3 +159,56 @@ def test_overlay_and_readouts_tell_key_frames_and_re_acquisition():
     last.keyframe, last.scale = -1, None
     b = draw_runway(frames[-1].copy(), last)
     assert np.any(a != b)
+
+
+def _grey(img: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+
+
+def test_tracked_frames_use_the_tracking_patch_and_median(sequence):
+    """A key-frame (an anchor of tracked frames) is the frame's grey through the tracking mode's
+    median filter, and the reference as an anchor of tracked frames is filtered the same way;
+    the frames are matched with that grey (the zoom is still held within a pixel)."""
+    ref, frames, truth = sequence
+    over = {"track_median_kernel": 5, "track_patch": 15}
+    pipe = pipelines.get_pipeline("runway")(over, Context(extra={"reference": ref}))
+    seen = {}
+    for i, img in enumerate(frames):
+        res = pipe.step(Frame(i, i / 30, img))
+        assert res.ok and frame_error(res.H, truth[i]) < 1.0, f"frame {i}: {res.note}"
+        a = pipe._anchor
+        if a is not None:
+            seen[a.index] = a
+    assert len(seen) >= 3
+    for k, a in seen.items():
+        assert np.array_equal(a.gray, cv2.medianBlur(_grey(frames[k]), 5)), f"key-frame {k}"
+    tracked_ref = pipe._track_reference(pipe._reference(), pipe._mode_params(True))
+    assert np.array_equal(tracked_ref.gray, cv2.medianBlur(_grey(ref), 5))
+    # corners of every anchor leave room for the tracking patch (half of 15, + 1) at the border
+    for a in (*seen.values(), tracked_ref):
+        assert a.pts[:, 0].min() >= 8 and a.pts[:, 0].max() <= W - 9
+
+
+def test_a_single_image_does_not_depend_on_the_tracking_settings(sequence):
+    """Acquisition (no prediction: a single image, the first frame of a video) matches with
+    ``patch`` and ``median_kernel`` alone."""
+    ref, frames, _ = sequence
+    out = []
+    for over in ({}, {"track_patch": 5, "track_median_kernel": 9}):
+        pipe = pipelines.get_pipeline("runway")(over, Context(extra={"reference": ref}))
+        out.append(pipe.step(Frame(3, 0.1, frames[3])))
+    assert out[0].ok and out[0].mode == "acquire"
+    assert np.array_equal(out[0].H, out[1].H) and out[0].n_inliers == out[1].n_inliers
+    pipe = pipelines.get_pipeline("runway")({"median_kernel": 5}, Context(extra={"reference": ref}))
+    assert not np.array_equal(pipe.step(Frame(3, 0.1, frames[3])).H, out[0].H)  # while patch and median do count
+
+
+def test_the_edges_view_keeps_the_pre_processing_median_while_tracking(sequence):
+    ref, frames, _ = sequence
+    pipe = pipelines.get_pipeline("runway")({"median_kernel": 5}, Context(extra={"reference": ref}))
+    pipe.want = {"edges"}
+    for i in range(3):
+        res = pipe.step(Frame(i, i / 30, frames[i]))
+    assert res.mode == "track"
+    expect = cv2.Canny(cv2.medianBlur(_grey(frames[2]), 5), 50.0, 150.0, L2gradient=True)
+    assert np.array_equal(res.intermediates["edges"], expect)
