@@ -227,6 +227,7 @@ WHOLE_VARIANTS = (
     ("ncc, no key-frames", {"keyframes": False}),
     ("ncc, no drift check", {"drift_check": False}),
     ("ncc, predict last H", {"predict": "last"}),
+    ("ncc, tracking as acq.", {"track_patch": 11, "track_median_kernel": 3}),
 )
 DISTANCE_BINS = (
     (600.0, math.inf, "> 600 m"),
@@ -316,6 +317,24 @@ def outline_offset(H: np.ndarray | None, Ht: np.ndarray, corners: np.ndarray, w:
     return max(mean_to(t, e), mean_to(e, t))
 
 
+def corners_in_view(H: np.ndarray | None, Ht: np.ndarray, corners: np.ndarray, w: int, h: int) -> float:
+    """Mean distance (frame px) between where the estimate and the truth put the runway's own
+    four corners, over those the truth puts in the image (in front of the camera); inf without
+    an estimate, nan when none is in view. Past the threshold only the far corners count."""
+    from uavtune.pipelines.runway.homography import transfer
+
+    c = np.asarray(corners, np.float64).reshape(-1, 2)
+    q = np.column_stack((c, np.ones(len(c)))) @ Ht.T
+    front = q[:, 2] > 1e-9
+    x = q[:, :2] / np.where(front, q[:, 2], 1.0)[:, None]
+    seen = front & (x[:, 0] >= 0) & (x[:, 0] <= w - 1) & (x[:, 1] >= 0) & (x[:, 1] <= h - 1)
+    if not seen.any():
+        return math.nan
+    if H is None:
+        return math.inf
+    return float(np.linalg.norm(transfer(H, c[seen]) - x[seen], axis=1).mean())
+
+
 def aim_error(H: np.ndarray | None, Ht: np.ndarray, touchdown: np.ndarray) -> float:
     """Distance (frame px) between where the estimate and the truth put the touchdown aim point;
     inf without an estimate."""
@@ -348,7 +367,7 @@ def whole(quick: bool, seeds=None) -> int:
     seeds = seeds or ((201,) if quick else (201, 202, 203, 204))
     n = 90 if quick else 180
     configs = [(m, {"matcher": m}) for m in WHOLE_MATCHERS] + list(WHOLE_VARIANTS)
-    rows = {m: {"e": [], "d": [], "t": [], "m": [], "a": [], "o": []} for m, _ in configs}
+    rows = {m: {"e": [], "d": [], "t": [], "m": [], "a": [], "o": [], "c": []} for m, _ in configs}
     scales, scale_d = [], []
     print(f"Whole approaches (960 x 540, {n} frames each, one reference at the start; default settings)")
     print("  (each approach rendered once; every configuration runs on the same frames)")
@@ -380,6 +399,7 @@ def whole(quick: bool, seeds=None) -> int:
                 rows[m]["d"].append(dist[i])
                 rows[m]["a"].append(aim_error(H, truths[i], rw.touchdown))
                 rows[m]["o"].append(outline_offset(H, truths[i], rw.corners, spec.width, spec.height))
+                rows[m]["c"].append(corners_in_view(H, truths[i], rw.corners, spec.width, spec.height))
                 if res.ok and res.keyframe_H is not None:
                     # the matching's own error: the estimate with its key-frame's H replaced by the truth
                     Hm = res.H @ np.linalg.inv(res.keyframe_H) @ truths[res.keyframe]
@@ -418,6 +438,14 @@ def whole(quick: bool, seeds=None) -> int:
         "  (the outline the overlay draws against the true one: vertices to the other's edges; a slide along "
         "the runway's own edges does not count)"
     )
+    head = f"{'runway corners in view, px':30s}" + "".join(f"{b[2]:>15s}" for b in DISTANCE_BINS)
+    print(head + f"{'<3px':>8s}{'median':>8s}")
+    for m in ("ncc", "orb"):
+        c, d = np.array(rows[m]["c"]), np.array(rows[m]["d"])
+        keep = ~np.isnan(c)
+        line = f"{'  ' + m:30s}" + _bin_medians(c[keep], d[keep], "{:>15.2f}")
+        print(line + f"{np.mean(c[keep] < 3):>8.0%}{np.median(c[keep]):>8.2f}")
+    print("  (the runway's own four corners where the frame shows them; past the threshold the far corners)")
     sc, sd_ = np.array(scales), np.array(scale_d)
     print(f"{'frame px per reference px':30s}" + _bin_medians(sc[~np.isnan(sc)], sd_[~np.isnan(sc)], "{:>15.1f}"))
     print(
