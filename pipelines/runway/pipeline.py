@@ -463,7 +463,9 @@ class RunwayAlignment(Pipeline):
             self._last_H, self._lost = (res.H.copy() if p["tracking"] else None), 0
             res.scale = local_scale(res.H, self._scale_point(ref))
             if p["tracking"] and p["keyframes"]:
-                self._update_anchor(res, anchor, ref, gray, frame.index)
+                # a key-frame serves tracked frames: after an acquisition, the tracking mode's grey
+                kg = gray if (tracking or reacquire) else preprocess.median(gray_raw, int(p["track_median_kernel"]))
+                self._update_anchor(res, anchor, ref, kg, frame.index)
         else:
             if res.n_matches < 4:
                 res.note = f"no estimate: only {res.n_matches} matches"
