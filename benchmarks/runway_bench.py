@@ -322,12 +322,12 @@ def corners_in_view(H: np.ndarray | None, Ht: np.ndarray, corners: np.ndarray, w
     four corners, over those the truth puts in the image (in front of the camera); inf without
     an estimate, nan when none is in view. Past the threshold only the far corners count."""
     from uavtune.pipelines.runway.homography import transfer
+    from uavtune.pipelines.runway.matching import inside
 
     c = np.asarray(corners, np.float64).reshape(-1, 2)
-    q = np.column_stack((c, np.ones(len(c)))) @ Ht.T
-    front = q[:, 2] > 1e-9
-    x = q[:, :2] / np.where(front, q[:, 2], 1.0)[:, None]
-    seen = front & (x[:, 0] >= 0) & (x[:, 0] <= w - 1) & (x[:, 1] >= 0) & (x[:, 1] <= h - 1)
+    c = c[c @ Ht[2, :2] + Ht[2, 2] > 1e-9]  # in front of the camera
+    x = transfer(Ht, c)
+    seen = inside(x, w, h, 0)
     if not seen.any():
         return math.nan
     if H is None:
@@ -354,6 +354,18 @@ def _bin_medians(v: np.ndarray, d: np.ndarray, fmt: str) -> str:
         b = (d >= lo) & (d < hi)
         out += fmt.format(np.median(v[b])) if b.any() else f"{'-':>15s}"
     return out
+
+
+def _binned_table(rows: dict, key: str, title: str, note: str) -> None:
+    """Print one per-frame error ``key`` of ncc and orb by distance bin, the share within 3 px and
+    the median (frames where it is undefined left out), then ``note``."""
+    print(f"{title:30s}" + "".join(f"{b[2]:>15s}" for b in DISTANCE_BINS) + f"{'<3px':>8s}{'median':>8s}")
+    for m in ("ncc", "orb"):
+        v, d = np.array(rows[m][key]), np.array(rows[m]["d"])
+        keep = ~np.isnan(v)
+        line = f"{'  ' + m:30s}" + _bin_medians(v[keep], d[keep], "{:>15.2f}")
+        print(line + f"{np.mean(v[keep] < 3):>8.0%}{np.median(v[keep]):>8.2f}")
+    print(note)
 
 
 def whole(quick: bool, seeds=None) -> int:
@@ -427,25 +439,19 @@ def whole(quick: bool, seeds=None) -> int:
     for m in ("ncc", "orb"):
         a_, d = np.array(rows[m]["a"]), np.array(rows[m]["d"])
         print(f"{'  ' + m:30s}" + _bin_medians(a_, d, "{:>15.2f}") + f"{np.mean(a_ < 3):>8.0%}")
-    head = f"{'drawn outline offset, px':30s}" + "".join(f"{b[2]:>15s}" for b in DISTANCE_BINS)
-    print(head + f"{'<3px':>8s}{'median':>8s}")
-    for m in ("ncc", "orb"):
-        o, d = np.array(rows[m]["o"]), np.array(rows[m]["d"])
-        keep = ~np.isnan(o)
-        line = f"{'  ' + m:30s}" + _bin_medians(o[keep], d[keep], "{:>15.2f}")
-        print(line + f"{np.mean(o[keep] < 3):>8.0%}{np.median(o[keep]):>8.2f}")
-    print(
+    _binned_table(
+        rows,
+        "o",
+        "drawn outline offset, px",
         "  (the outline the overlay draws against the true one: vertices to the other's edges; a slide along "
-        "the runway's own edges does not count)"
+        "the runway's own edges does not count)",
     )
-    head = f"{'runway corners in view, px':30s}" + "".join(f"{b[2]:>15s}" for b in DISTANCE_BINS)
-    print(head + f"{'<3px':>8s}{'median':>8s}")
-    for m in ("ncc", "orb"):
-        c, d = np.array(rows[m]["c"]), np.array(rows[m]["d"])
-        keep = ~np.isnan(c)
-        line = f"{'  ' + m:30s}" + _bin_medians(c[keep], d[keep], "{:>15.2f}")
-        print(line + f"{np.mean(c[keep] < 3):>8.0%}{np.median(c[keep]):>8.2f}")
-    print("  (the runway's own four corners where the frame shows them; past the threshold the far corners)")
+    _binned_table(
+        rows,
+        "c",
+        "runway corners in view, px",
+        "  (the runway's own four corners where the frame shows them; past the threshold the far corners)",
+    )
     sc, sd_ = np.array(scales), np.array(scale_d)
     print(f"{'frame px per reference px':30s}" + _bin_medians(sc[~np.isnan(sc)], sd_[~np.isnan(sc)], "{:>15.1f}"))
     print(

@@ -382,7 +382,7 @@ class RunwayAlignment(Pipeline):
         img = frame.image
         h, w = img.shape[:2]
         res = RunwayResult(frame=frame.index, t_s=frame.t, frame_size=(w, h))
-        tracking = bool(p["tracking"]) and self._H is not None and self._ref_image is not None
+        tracking = bool(p["tracking"]) and self._H is not None
         reacquire = not tracking and bool(p["tracking"]) and bool(p["reacquire"]) and self._last_H is not None
         q = self._mode_params(tracking or reacquire)  # patch side and median filter of this mode
         gray_raw, gray = preprocess.gray_median(img, int(q["median_kernel"]), self._ws)

@@ -292,3 +292,31 @@ def test_the_runway_is_drawn_after_the_threshold_is_passed():
     g = np.linalg.inv(K @ pose.R_wc.T @ np.column_stack(([1.0, 0, 0], [0.0, 1, 0], -pose.C)))
     q = g @ np.array([end[0], end[1], 1.0])
     assert abs(q[1] / q[2]) < 1e-6  # on the ground line Y = 0
+
+
+def test_benchmark_corners_in_view_counts_only_the_corners_the_frame_shows():
+    """The runway's own corners: at first sight all four count (a shift is its size); at the
+    flare the threshold is behind the camera and only the far corners count, so an error put on
+    the threshold alone does not show; a corner outside the image does not count either."""
+    from uavtune.benchmarks.runway_bench import corners_in_view
+    from uavtune.synth.approach import camera_for, truth_h, whole_approach
+
+    spec = whole_approach(3, width=320, height=180, n_frames=10)
+    K, ref = camera_for(spec).K, nominal_pose(spec, spec.ref_distance_m)
+    corners = project(K, ref, runway_points(spec)["corners"])
+    path = poses(spec)
+    first, last = truth_h(K, ref, path[0]), truth_h(K, ref, path[-1])
+    shift = np.array([[1, 0, 0.7], [0, 1, 0], [0, 0, 1.0]])
+    assert abs(corners_in_view(shift @ first, first, corners, 320, 180) - 0.7) < 1e-6
+    assert corners_in_view(None, first, corners, 320, 180) == math.inf
+    # at the flare the threshold is behind the camera: a scaling about the image centre is
+    # measured at the far corners alone (by hand: each one's distance from the centre, times 0.01)
+    w = np.asarray(corners, float) @ last[2, :2] + last[2, 2]
+    assert (w[:2] <= 0).all() and (w[2:] > 0).all()
+    grow = np.array([[1.01, 0, -0.01 * 159.5], [0, 1.01, -0.01 * 89.5], [0, 0, 1.0]])
+    far = transfer(last, corners[2:])
+    expect = float(np.mean(0.01 * np.linalg.norm(far - [159.5, 89.5], axis=1)))
+    assert abs(corners_in_view(grow @ last, last, corners, 320, 180) - expect) < 1e-9
+    # a frame that shows no corner
+    off = np.array([[1, 0, 5000.0], [0, 1, 0], [0, 0, 1.0]]) @ first
+    assert math.isnan(corners_in_view(first, off, corners, 320, 180))
