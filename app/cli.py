@@ -294,6 +294,14 @@ def cmd_run(a) -> int:
             print(truth.summary(), file=sys.stderr)
     elif stats.skipped:
         print(f"uavtune: warning: {stats.skipped} corrupt frame(s) skipped", file=sys.stderr)
+    if stats.missing_at_end:
+        n = stats.frames + stats.skipped
+        print(
+            f"uavtune: warning: {a.source}: the video ends after {n} frames but its container declares "
+            f"{n + stats.missing_at_end}: the last {stats.missing_at_end} could not be decoded "
+            "(a cut or damaged file?)",
+            file=sys.stderr,
+        )
     if stats.frames == 0:
         raise UserError(f"{a.source}: no frame could be decoded")
     return 0
@@ -303,7 +311,7 @@ def cmd_batch(a) -> int:
     from uavtune.batch import run_batch
     from uavtune.batch.work import Job
     from uavtune.io.sources import _check_fps
-    from uavtune.session import given_source
+    from uavtune.session import check_parameters, given_source
 
     for spec in a.inputs:
         given_source(spec, "INPUT", "a video, an image folder, a folder of flights or a manifest CSV")
@@ -312,6 +320,7 @@ def cmd_batch(a) -> int:
         raise UserError(f"--altitude {a.altitude:g}: expected a height above ground in (0, 100000) m")
     if a.preset and not Path(a.preset).is_file():
         raise UserError(f"--preset {a.preset}: file not found")
+    check_parameters(a.pipeline, a.preset, a.overrides)  # once, before any flight
     job = Job(
         pipeline=a.pipeline,
         preset=a.preset,
@@ -466,7 +475,9 @@ def cmd_bench(a) -> int:
     quick = a.quick and "--quick" in Path(spec.origin).read_text()
     if a.minutes is not None and a.what != "soak":
         raise UserError(f"--minutes is for `uavtune bench soak`, not {a.what}")
-    sys.argv = [module] + (["--quick"] if quick else []) + (["--minutes", str(a.minutes)] if a.minutes else [])
+    sys.argv = (
+        [module] + (["--quick"] if quick else []) + (["--minutes", str(a.minutes)] if a.minutes is not None else [])
+    )
     try:
         runpy.run_module(module, run_name="__main__", alter_sys=True)
     except SystemExit as e:

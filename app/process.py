@@ -24,6 +24,7 @@ class RunStats:
     frames: int = 0  # frames processed (decoded)
     estimates: int = 0  # frames whose result is ``ok``
     skipped: int = 0  # frames the source could not decode (skipped and counted)
+    missing_at_end: int = 0  # frames a video's container declares past its decodable end (a cut file)
     label: str = ""  # what ``values`` are (the family's plotted quantity, e.g. "speed (m/s)")
     values: dict[int, float | None] = field(default_factory=dict)  # frame -> the family's plotted value
 
@@ -110,6 +111,7 @@ def process(
             finally:
                 sess.source.close()
     stats.skipped = getattr(sess.source, "skipped", 0)
+    stats.missing_at_end = getattr(sess.source, "missing_at_end", 0)
     return stats
 
 

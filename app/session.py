@@ -334,6 +334,37 @@ def folder_needs_fps(spec: str) -> bool:
         return False  # a broken sidecar: opening the folder says what is wrong with it
 
 
+def check_parameters(pipeline: str | None, preset_path: str | None, overrides: list[str]) -> str | None:
+    """The pipeline, the preset and the ``--set`` overrides checked without a source, as
+    :func:`build_session` resolves them (UserError, one line, on the first fault): for a command
+    that applies them to many sources (``uavtune batch``) and must refuse them once, before the
+    first. Returns the pipeline's name, or None when only a source would tell it (a sample's)."""
+    from uavtune.io.presets import load_preset
+
+    if preset_path:
+        check_input_file(preset_path, "--preset")
+    preset = load_preset(preset_path) if preset_path else None
+    name = pipeline or (preset.pipeline if preset else None)
+    if not name:
+        for text in overrides:
+            if "=" not in text:
+                raise UserError(f"--set {text}: expected KEY=VALUE")
+        return None
+    try:
+        cls = pipelines.get_pipeline(name)
+    except pipelines.UnknownPipeline as e:
+        raise UserError(str(e)) from None
+    if preset and preset.pipeline != name:
+        raise UserError(f"{preset_path}: preset is for pipeline {preset.pipeline!r}, not {name!r}")
+    ps = cls.param_set()
+    try:
+        ps.resolve({}, preset.params if preset else {}, where="sample.json")
+        ps.parse_overrides(list(overrides))
+    except ParamError as e:
+        raise UserError(str(e)) from None
+    return name
+
+
 def build_session(inp: Inputs) -> Session:
     from uavtune.io.camera import camera_for_source, load_camera
     from uavtune.io.flightlog import load_any, srt_beside

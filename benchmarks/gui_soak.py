@@ -187,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
         cwd = os.getcwd()
         os.chdir(root)  # the server may open what is under the folder it starts in
         try:
-            proc, url, _ = _start_server(str(flights[0]), "groundspeed.corners")
+            proc, url, _ = _start_server(str(flights[0]), "groundspeed.corners", str(root / "home"))
         finally:
             os.chdir(cwd)
         sampler = Sampler(proc.pid)

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -326,3 +327,30 @@ def test_bench_minutes_is_only_for_the_soak(capsys):
     assert main(["bench", "gui", "--minutes", "1"]) == 2
     err = capsys.readouterr().err
     assert "--minutes is for `uavtune bench soak`, not gui" in err and len(err.strip().splitlines()) == 1
+    assert main(["bench", "soak", "--minutes", "0"]) == 2  # 0 is passed on (and refused), not dropped
+    err = capsys.readouterr().err
+    assert "--minutes and --window-minutes must be > 0" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_cut_video_says_how_many_declared_frames_it_could_not_decode(tmp_path, capsys):
+    rng = np.random.default_rng(3)
+    base = (rng.random((120, 160)) * 255).astype(np.uint8)
+    path = tmp_path / "clip.avi"
+    wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (160, 120))
+    for i in range(30):
+        wr.write(cv2.cvtColor(np.roll(base, 2 * i, axis=1), cv2.COLOR_GRAY2BGR))
+    wr.release()
+    args = ["--pipeline", "groundspeed.corners", "--altitude", "30", "--quiet"]
+    assert run_cli("run", str(path), *args, "--csv", str(tmp_path / "full.csv")) == 0
+    assert "container declares" not in capsys.readouterr().err  # a whole file: nothing to say
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    assert run_cli("run", str(cut), *args, "--csv", str(tmp_path / "cut.csv")) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    n = len(read_csv(tmp_path / "cut.csv"))
+    assert 5 < n < 30
+    warning = [e for e in err if "container declares" in e]
+    assert warning == [
+        f"uavtune: warning: {cut}: the video ends after {n} frames but its container declares 30: "
+        f"the last {30 - n} could not be decoded (a cut or damaged file?)"
+    ], err

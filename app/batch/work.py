@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from uavtune.batch.flights import Flight
-from uavtune.errors import UserError
+from uavtune.errors import UserError, check_input_file
 from uavtune.io.presets import atomic_write_text
 
 FLIGHT_FILE = "flight.json"
@@ -143,6 +143,16 @@ def run_flight(
             files=dict(job.files),
         )
         sess = build_session(inp)
+        given_truth = None
+        if flight.truth:  # a manifest's truth: read before the run, refused when it holds none
+            check_input_file(flight.truth, "truth")
+            if not Path(flight.truth).is_file():
+                raise UserError(f"truth {flight.truth}: file not found")
+            given_truth = read_truth(flight.truth)
+            if not given_truth:
+                raise UserError(
+                    f"truth {flight.truth}: no rows with a frame number (expected a CSV with a 'frame' column)"
+                )
         row["pipeline"] = sess.pipeline_name
         row["frames"] = len(sess.source)
         recorder = None
@@ -164,7 +174,7 @@ def run_flight(
         )
         if stats.frames == 0:
             raise UserError(f"{flight.source}: no frame could be decoded")
-        truth = read_truth(flight.truth) if flight.truth else load_truth(flight.source)
+        truth = given_truth if flight.truth else load_truth(flight.source)
         vals = [v for v in stats.values.values() if v is not None and math.isfinite(v)]
         errs = []
         tkey = fam.truth_primary

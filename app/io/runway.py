@@ -48,13 +48,29 @@ def load_reference(path: str) -> np.ndarray:
     return img
 
 
-def _point(v: Any, what: str) -> np.ndarray:
-    try:
-        a = np.asarray(v, np.float64)
-    except (TypeError, ValueError):
-        a = None
+#: how far outside the reference image a runway point may lie, in image sizes: a runway may run
+#: out of the reference's view, but a point much farther is a typo (and overflows the mapping)
+FAR_OUTSIDE = 10.0
+
+
+def _point(v: Any, what: str, size: tuple[int, int] | None = None) -> np.ndarray:
+    a = None
+    if isinstance(v, (list, tuple)) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        try:
+            a = np.asarray(v, np.float64)
+        except (TypeError, ValueError):
+            a = None
     if a is None or a.shape != (2,) or not np.all(np.isfinite(a)):
         raise ValueError(f"{what} must be an [x, y] pixel pair, got {json.dumps(v)[:60]}")
+    if size is not None:
+        w, h = size
+        if not (
+            -FAR_OUTSIDE * w <= a[0] <= (FAR_OUTSIDE + 1) * w and -FAR_OUTSIDE * h <= a[1] <= (FAR_OUTSIDE + 1) * h
+        ):
+            raise ValueError(
+                f"{what} = {json.dumps(v)[:60]} lies far outside the {w}x{h} px reference "
+                f"(expected pixels of the reference image, within {FAR_OUTSIDE:g} image sizes of it)"
+            )
     return a
 
 
@@ -89,25 +105,47 @@ def runway_from_dict(d: Any, source: str = "") -> RunwaySpec:
     c = d["corners"]
     if not isinstance(c, list):
         raise ValueError("corners must be a list of four [x, y] pixel pairs")
-    corners = np.array([_point(v, f"corners[{i}]") for i, v in enumerate(c)]).reshape(-1, 2)
+    size = (int(rs[0]), int(rs[1]))
+    corners = np.array([_point(v, f"corners[{i}]", size) for i, v in enumerate(c)]).reshape(-1, 2)
     why = outline_problem(corners)
     if why:
         raise ValueError(why)
-    td = _point(d["touchdown"], "touchdown")
+    inside = (
+        (corners[:, 0] >= -0.5)
+        & (corners[:, 0] <= size[0] - 0.5)
+        & (corners[:, 1] >= -0.5)
+        & (corners[:, 1] <= size[1] - 0.5)
+    )
+    if not inside.any():
+        raise ValueError(f"no corner of the runway lies in the {size[0]}x{size[1]} px reference (expected its pixels)")
+    td = _point(d["touchdown"], "touchdown", size)
+    margin = 0.05 * float(np.linalg.norm(corners.max(axis=0) - corners.min(axis=0)))
+    off = -cv2.pointPolygonTest(corners.astype(np.float32).reshape(-1, 1, 2), (float(td[0]), float(td[1])), True)
+    if off > margin:
+        raise ValueError(
+            f"touchdown {json.dumps(d['touchdown'])[:60]} lies {off:.0f} px off the runway outline "
+            "(expected the aim point on the runway)"
+        )
     thr = cl = None
     for key in ("threshold", "centreline"):
         if d.get(key) is not None:
             v = d[key]
             if not isinstance(v, list) or len(v) != 2:
                 raise ValueError(f"{key} must be two [x, y] pixel pairs")
-            arr = np.array([_point(q, f"{key}[{i}]") for i, q in enumerate(v)])
+            arr = np.array([_point(q, f"{key}[{i}]", size) for i, q in enumerate(v)])
             if np.linalg.norm(arr[0] - arr[1]) < 1e-6:
                 raise ValueError(f"{key}: the two points coincide")
             if key == "threshold":
                 thr = arr
             else:
                 cl = arr
+    for key in ("runway_length_m", "runway_width_m"):
+        v = d.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 1e5):
+            raise ValueError(f"{key} must be a length in metres > 0, got {json.dumps(v)[:60]}")
     name = d.get("name", "")
+    if not isinstance(name, str):
+        raise ValueError(f"name must be text, got {json.dumps(name)[:60]}")
     return RunwaySpec(
         corners=corners,
         touchdown=td,

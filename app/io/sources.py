@@ -194,6 +194,10 @@ class VideoSource(Source):
         super().__init__(path, fps if fps is not None else self.container_fps, first.shape[1], first.shape[0])
         count = cap.get(cv2.CAP_PROP_FRAME_COUNT)
         self._count = int(count) if math.isfinite(count) and count >= 1 else 1
+        self._declared = self._count  # the container's count, kept after an iteration corrects it
+        #: frames the container declares past the end of the decodable stream (a cut file): set by an
+        #: iteration when they are more than 1 % of the count (an estimated count may be off by a frame)
+        self.missing_at_end = 0
         self._exact = False
         self._cap = cap
         self._next = 1  # index the next plain cap.read() of self._cap returns
@@ -297,6 +301,8 @@ class VideoSource(Source):
             # trailing failures cannot be told from the end of the stream: the stream ends there
             self._count = max(1, pending[0] if pending else index)
             self._exact = True
+            short = self._declared - self._count
+            self.missing_at_end = short if short > max(1, self._declared // 100) else 0
         finally:
             cap.release()
 

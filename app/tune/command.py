@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any
 
-from uavtune.errors import UserError, check_output_path
+from uavtune.errors import UserError, check_output_path, check_outputs_apart
 from uavtune.progress import Progress
 
 
@@ -28,6 +29,29 @@ def _table(rows: list[list[str]]) -> str:
 
 def _fmt(v: float) -> str:
     return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
+
+
+#: the plots written beside a tuned preset (``--out``)
+PLOT_SUFFIXES = (".pareto.png", ".history.png")
+
+
+def _sqlite_file(url: str | None) -> str | None:
+    """The file of an Optuna ``sqlite:///`` storage URL (an input of the run), else None."""
+    if url and url.startswith("sqlite:///"):
+        return url[len("sqlite:///") :] or None
+    return None
+
+
+def _save(fig, path: Path) -> None:
+    """A plot written atomically: beside its name first, then moved onto it (a symbolic link is
+    followed, as for the preset)."""
+    path = Path(os.path.realpath(path))
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
+    try:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _plots(study, out: Path, unit: str, name: str = "error p95") -> list[Path]:
@@ -47,14 +71,14 @@ def _plots(study, out: Path, unit: str, name: str = "error p95") -> list[Path]:
         if len(study.directions) > 1:
             ax = ovm.plot_pareto_front(study, target_names=[f"{name} ({unit})", "ms per frame"])
             ax.set_xscale("log")  # a missed frame counts as the cap: without it the front is squeezed
-            path = out.with_suffix(".pareto.png")
-            ax.figure.savefig(path, dpi=110, bbox_inches="tight")
+            path = out.with_suffix(PLOT_SUFFIXES[0])
+            _save(ax.figure, path)
             written.append(path)
             ax = ovm.plot_optimization_history(study, target=lambda t: t.values[0], target_name=f"{name} ({unit})")
         else:
             ax = ovm.plot_optimization_history(study)
-        path = out.with_suffix(".history.png")
-        ax.figure.savefig(path, dpi=110, bbox_inches="tight")
+        path = out.with_suffix(PLOT_SUFFIXES[1])
+        _save(ax.figure, path)
         written.append(path)
     return written
 
@@ -84,14 +108,43 @@ def tune_command(a) -> int:
         raise UserError(f"--jobs {a.jobs}: expected 1 or more worker processes")
     if a.objective not in OBJECTIVES:
         raise UserError(f"--objective {a.objective}: expected one of {', '.join(OBJECTIVES)}")
+    if a.timeout is not None and not a.timeout > 0:
+        raise UserError(f"--timeout {a.timeout}: expected seconds > 0")
+    if a.max_frames < 1:
+        raise UserError(f"--max-frames {a.max_frames}: expected 1 or more frames per trial")
+    if a.params is not None and not a.params.strip(" ,"):
+        raise UserError("--params '': expected parameter names (a,b,...); leave it out to search all")
+    if a.params and a.stage:
+        raise UserError("--params and --stage: give one of them (the parameters, or a stage's)")
     out = check_output_path(a.out, "--out") if a.out else None
+    plots = {}
+    if out is not None:
+        for suffix in PLOT_SUFFIXES:
+            plots[f"--out's plot {suffix}"] = check_output_path(out.with_suffix(suffix), "--out's plot")
     inputs = Inputs.from_args(a)
     sess = build_session(inputs)
     sess.source.close()
     fam = family_for(sess.pipeline_name)
     if fam.frame_error is None:
         raise UserError(f"pipeline {sess.pipeline_name}: no tuning objective for its family ({fam.name})")
+    check_outputs_apart(
+        {"--out": out, **plots},
+        {
+            "source": str(getattr(sess.source, "path", a.source)),
+            "preset": a.preset,
+            "truth": a.truth,
+            "camera": a.camera,
+            "telemetry": a.telemetry or getattr(sess.telemetry, "path", None),
+            "validation source": a.validate,
+            "study": _sqlite_file(a.study),
+        },
+    )
     find_truth(a.source, a.truth, fam)  # fails early, with what truth is needed
+    vinputs = None
+    if a.validate:  # checked before the study runs: a typo must not cost the whole search
+        vinputs = dataclasses.replace(inputs, source=a.validate, pipeline=sess.pipeline_name)
+        build_session(vinputs).source.close()
+        find_truth(a.validate, None, fam)
     ps = sess.pipeline_cls.param_set()
     names = [n.strip() for n in a.params.split(",") if n.strip()] if a.params else None
     params = choose(ps, names, a.stage)
@@ -144,7 +197,7 @@ def tune_command(a) -> int:
     best_params = {**dict(spec.start), **tidy_all(ps, best.params)}
     print(f"best: trial {best.number}: " + ", ".join(f"{k}={v}" for k, v in sorted(tidy_all(ps, best.params).items())))
     if a.validate:
-        vsess = build_session(dataclasses.replace(inputs, source=a.validate))
+        vsess = build_session(vinputs)
         ev = Evaluator(vsess, find_truth(a.validate, None, fam), a.max_frames)
         vrows = [header]
         for t in shown:

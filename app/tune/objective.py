@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from uavtune.errors import UserError
+from uavtune.errors import UserError, check_input_file
 from uavtune.families import family_for
 from uavtune.io.truth import TRUTH_FILE, read_truth
 from uavtune.pipelines.base import Frame
@@ -75,6 +75,9 @@ def find_truth(source: str, truth: str | None, family=None) -> dict[int, Any]:
     generators' one row per frame by default); UserError saying what is needed when there is none."""
     reader = getattr(family, "truth_reader", None) or read_truth
     if truth:
+        check_input_file(truth, "--truth")
+        if not Path(truth).is_file():
+            raise UserError(f"--truth {truth}: file not found")
         rows = reader(truth)
         if not rows:
             what = (

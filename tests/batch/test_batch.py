@@ -167,3 +167,35 @@ def test_ray_engine_gives_the_local_summary(flights, tmp_path, ray_cluster):
         r.pop("wall_s")
     assert a == b
     assert ray_cluster.is_initialized()  # the batch used the running cluster and left it running
+
+
+def test_batch_wide_settings_are_refused_once_before_any_flight(flights, tmp_path, capsys):
+    base = ["batch", str(flights / "calm"), "--pipeline", "groundspeed.corners", "--quiet"]
+    for extra, expect in (
+        (["--set", "foo=1"], "--set: unknown parameter 'foo'"),
+        (["--set", "max_corners"], "expected key=value"),
+        (["--set", "max_corners=5"], "max_corners = '5' is not valid"),
+    ):
+        out = tmp_path / f"out{len(extra[1])}"
+        assert main([*base, "--out", str(out), *extra]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and expect in err and "Traceback" not in err, err
+        assert not out.exists()  # refused before the output folder is made
+    preset = tmp_path / "nan.json"
+    preset.write_text('{"schema": 1, "pipeline": "groundspeed.corners", "params": {"quality_level": NaN}}')
+    assert main([*base, "--out", str(tmp_path / "o"), "--preset", str(preset)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "quality_level = nan is not valid" in err and len(err.splitlines()) == 1
+
+
+def test_a_manifest_truth_that_is_missing_or_holds_none_fails_its_flight(flights, tmp_path, capsys):
+    d = flights / "calm"
+    shutil.copy(d / "flight.mp4", tmp_path / "clip.mp4")
+    (tmp_path / "garbage.csv").write_text("no,frame,numbers\nx,y,z\n")
+    for truth, expect in (("nope.csv", "file not found"), ("garbage.csv", "no rows with a frame number")):
+        man = tmp_path / f"m_{truth}"
+        man.write_text(f"source,truth,altitude\nclip.mp4,{truth},40\n")
+        out = tmp_path / f"out_{truth}"
+        assert main(["batch", str(man), "--out", str(out), "--pipeline", "groundspeed.corners", "--quiet"]) == 2
+        row = _summary(out)["clip"]
+        assert row["status"] == "failed" and expect in row["reason"] and truth in row["reason"], row

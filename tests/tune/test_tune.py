@@ -220,3 +220,52 @@ def test_an_interrupted_study_keeps_every_finished_trial(flight, tmp_path, sig):
     assert main([*args, "--trials", "2"]) == 0  # resumed
     after = complete()
     assert {k: after[k] for k in before} == before and len(after) == len(before) + 2
+
+
+def test_outputs_never_land_on_the_runs_inputs_and_validate_is_checked_first(flight, tmp_path, capsys):
+    d, poor = flight
+    video = tmp_path / "clip.mp4"
+    video.write_bytes((d / "flight.mp4").read_bytes())
+    truth = tmp_path / "truth.csv"
+    truth.write_bytes((d / "truth.csv").read_bytes())
+    preset = tmp_path / "start.json"
+    preset.write_bytes(poor.read_bytes())
+    db = tmp_path / "s.db"
+    base = ["tune", str(video), "--pipeline", "groundspeed.corners", "--altitude", "40", "--trials", "1", "--quiet"]
+    base += ["--study", f"sqlite:///{db}"]
+    kept = {p: p.read_bytes() for p in (video, preset, truth)}
+    for out, what, extra in (
+        (video, "the source", []),
+        (preset, "the preset", ["--preset", str(preset)]),
+        (truth, "the truth", ["--truth", str(truth)]),
+        (db, "the study", []),
+    ):
+        if what == "the study":
+            db.write_bytes(b"")
+        assert main([*base, *extra, "--out", str(out)]) == 2, what
+        err = capsys.readouterr().err.strip()
+        assert f"is {what} of this run" in err and len(err.splitlines()) == 1, err
+        db.unlink(missing_ok=True)
+    # the plots written beside the preset (NAME.pareto.png, NAME.history.png) are outputs too
+    picture = tmp_path / "best.pareto.png"
+    picture.write_bytes(b"frame,speed_mps\n0,1\n")
+    assert main([*base, "--truth", str(picture), "--out", str(tmp_path / "best.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "best.pareto.png: is the truth of this run" in err, err
+    kept[picture] = picture.read_bytes()
+    for p, b in kept.items():
+        assert p.read_bytes() == b  # nothing the user had was touched
+    # a second source that cannot be opened is refused before the study starts (no storage made)
+    assert main([*base, "--validate", str(tmp_path / "nope.mp4")]) == 2
+    assert "nope.mp4" in capsys.readouterr().err
+    assert not db.exists()
+    for extra, expect in (
+        (["--timeout", "-5"], "--timeout -5.0: expected seconds > 0"),
+        (["--max-frames", "0"], "--max-frames 0"),
+        (["--params", ""], "--params ''"),
+        (["--params", "max_corners", "--stage", "detect"], "give one of them"),
+        (["--truth", str(tmp_path / "missing.csv")], "missing.csv: file not found"),
+    ):
+        assert main([*base, *extra]) == 2
+        err = capsys.readouterr().err.strip()
+        assert expect in err and len(err.splitlines()) == 1, err
