@@ -190,8 +190,29 @@ def _smooth_signals(rng: np.random.Generator, t: np.ndarray, period: float, n: i
     return out
 
 
+#: the bounds of a height error *below* the glide path, as fractions of the nominal height: an
+#: error within HEIGHT_ERR_FREE of it is taken as drawn, a larger one is squeezed smoothly (C1)
+#: toward HEIGHT_ERR_MAX. A position error of fixed size (4-12 m for ``whole_approach``) is right
+#: far out, but 100 m before the aim point the glide path is 5 m up: unbounded, it put the camera
+#: a few decimetres above the runway, or under it, on some seeds, a view no approach flies (the
+#: glide-slope indicator's full deflection is about a quarter of the height). Above the glide
+#: path the error is left as drawn.
+HEIGHT_ERR_FREE, HEIGHT_ERR_MAX = 0.25, 0.5
+
+
+def _bounded_height_error(dz: float, nominal: float) -> float:
+    """``dz`` kept above -HEIGHT_ERR_MAX of the nominal height, unchanged above -HEIGHT_ERR_FREE."""
+    if nominal <= 0 or dz >= 0:
+        return dz
+    x, a, b = abs(dz) / nominal, HEIGHT_ERR_FREE, HEIGHT_ERR_MAX
+    if x <= a:
+        return dz
+    return math.copysign((a + (b - a) * math.tanh((x - a) / (b - a))) * nominal, dz)
+
+
 def poses(spec: ApproachSpec) -> list[Pose]:
-    """The true pose of every frame: the nominal glide path plus the navigation error."""
+    """The true pose of every frame: the nominal glide path plus the navigation error (the height
+    error bounded by the height: :data:`HEIGHT_ERR_MAX`)."""
     n = spec.n_frames
     t = np.arange(n) / spec.fps
     rng = np.random.default_rng([spec.seed, 0xA99])
@@ -204,7 +225,9 @@ def poses(spec: ApproachSpec) -> list[Pose]:
         s = i / (n - 1) if n > 1 else 0.0
         d = spec.start_m + (spec.end_m - spec.start_m) * s
         nom = nominal_pose(spec, d)
-        out.append(Pose(nom.C + pos[:, i], float(att[0, i]), nom.pitch_deg + float(att[1, i]), float(att[2, i])))
+        dp = pos[:, i].copy()
+        dp[2] = _bounded_height_error(float(dp[2]), float(nom.C[2]))
+        out.append(Pose(nom.C + dp, float(att[0, i]), nom.pitch_deg + float(att[1, i]), float(att[2, i])))
     return out
 
 

@@ -196,6 +196,26 @@ def test_whole_approaches_run_from_first_sight_to_the_flare():
     assert abs(dist[0] - specs[0].start_m) < 15 and abs(dist[-1] - specs[0].end_m) < 15
 
 
+def test_whole_approaches_never_fly_far_below_the_glide_path():
+    from uavtune.synth.approach import HEIGHT_ERR_FREE, HEIGHT_ERR_MAX, _bounded_height_error, whole_approach
+
+    worst = 1.0
+    for seed in range(600):
+        spec = whole_approach(seed, n_frames=90)
+        for i, p in enumerate(poses(spec)):
+            d = spec.start_m + (spec.end_m - spec.start_m) * i / (spec.n_frames - 1)  # the frame's place on the path
+            worst = min(worst, p.C[2] / nominal_pose(spec, d).C[2])
+    # the unbounded error put seed 502's camera under the runway; now never below half the glide path
+    assert 1.0 - HEIGHT_ERR_MAX - 1e-9 <= worst < 1.0 - HEIGHT_ERR_FREE
+    # small errors and every error upward are as drawn; the squeeze is continuous and monotone
+    nom = 8.0
+    for dz in (-1.9, -0.5, 0.0, 3.0, 30.0):
+        assert _bounded_height_error(dz, nom) == dz
+    xs = np.linspace(-40.0, 0.0, 4001)
+    ys = np.array([_bounded_height_error(x, nom) for x in xs])
+    assert np.all(np.diff(ys) >= 0) and np.max(np.abs(np.diff(ys))) < 0.011 and ys.min() >= -HEIGHT_ERR_MAX * nom - 1e-9
+
+
 def test_benchmark_error_of_the_visible_runway():
     """The whole-approach benchmark's error: zero for the truth, the shift for a shifted
     estimate; near the end the threshold is behind the camera and the outline is clipped."""
