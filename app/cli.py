@@ -7,7 +7,7 @@ import os
 import sys
 from pathlib import Path
 
-from uavtune.errors import Interrupted, UserError, check_output_path, check_outputs_apart
+from uavtune.errors import Interrupted, UserError, check_output_path, check_outputs_apart, make_output_folder
 
 
 class _Parser(argparse.ArgumentParser):
@@ -211,8 +211,8 @@ def cmd_run(a) -> int:
 
     if a.fps is not None and not a.fps > 0:
         raise UserError(f"--fps {a.fps}: expected a frame rate > 0")
-    csv_path = check_output_path(a.csv, "--csv") if a.csv else None
-    rrd_path = check_output_path(a.rrd, "--rrd") if a.rrd else None
+    csv_path = check_output_path(a.csv, "--csv") if a.csv is not None else None
+    rrd_path = check_output_path(a.rrd, "--rrd") if a.rrd is not None else None
     sess = build_session(_session_inputs(a))
     inputs = {
         "source": str(getattr(sess.source, "path", a.source)),
@@ -392,10 +392,10 @@ def cmd_samples(a) -> int:
     from uavtune.synth import samples
 
     root = None
-    if a.out and not a.regenerate:
+    if a.out is not None and not a.regenerate:
         raise UserError("samples --out DIR: only with --regenerate")
     if a.regenerate:
-        root = Path(a.out) if a.out else samples.SAMPLES_DIR
+        root = make_output_folder(a.out, "--out", "the samples") if a.out is not None else samples.SAMPLES_DIR
         if a.out is None and not samples.in_checkout():
             raise UserError(
                 "samples --regenerate: the bundled samples are part of the installed package; "

@@ -23,7 +23,9 @@ def check_output_path(path, flag: str) -> Path:
     refused, since the atomic write would replace it with a file. A symbolic link is followed:
     the file it points to is written, and the link stays. A name the file system refuses (too
     long, a read-only or virtual file system such as /proc) is refused here too, by creating and
-    removing the temporary file the write would use."""
+    removing the temporary file the write would use. An empty name is refused (it names no file)."""
+    if not os.fspath(path).strip():
+        raise UserError(f"{flag} {os.fspath(path)!r}: empty, expected the name of a file to write")
     p = Path(path)
     n = len(os.fsencode(p.name))
     if n > 255:
@@ -59,6 +61,42 @@ def check_output_path(path, flag: str) -> Path:
         forget_temp(tmp, remove=True)
     except OSError as e:
         raise UserError(f"{flag} {path}: cannot write in {parent} ({e.strerror or e})") from None
+    return p
+
+
+def check_output_folder(path, flag: str, what: str) -> Path:
+    """UserError (one line) unless ``path`` names a folder or a new name: an empty name, a file, a
+    device or another non-folder is refused. ``what`` says what the folder is for ("the samples",
+    "the batch's outputs"). Nothing is made here (:func:`make_output_folder` makes it)."""
+    text = os.fspath(path)
+    if not text.strip():
+        raise UserError(f"{flag} {text!r}: empty, expected a folder to write {what} into")
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return Path(path)
+    except OSError as e:
+        raise UserError(f"{flag} {text}: cannot be used as the output folder ({e.strerror or e})") from None
+    if not stat.S_ISDIR(mode):
+        raise UserError(f"{flag} {text}: is {file_kind(mode) or 'a file'}, expected a folder to write {what} into")
+    return Path(path)
+
+
+def make_output_folder(path, flag: str, what: str) -> Path:
+    """The folder ``path`` (:func:`check_output_folder`), made when it is missing (with its
+    parents); UserError (one line) when it cannot be made or nothing can be written in it."""
+    p = check_output_folder(path, flag, what)
+    text = os.fspath(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"{flag} {text}: cannot create the output folder ({e.strerror or e})") from None
+    try:
+        fd, tmp = temp_beside(p / "uavtune-check")
+        os.close(fd)
+        forget_temp(tmp, remove=True)
+    except OSError as e:
+        raise UserError(f"{flag} {text}: cannot write in the output folder ({e.strerror or e})") from None
     return p
 
 

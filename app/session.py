@@ -287,7 +287,12 @@ def sample_info(spec: str) -> tuple[Path, dict] | None:
         return None
     from uavtune.synth.samples import sample_path
 
-    name = spec.split(":", 1)[1] or DEFAULT_SAMPLE
+    name = spec.split(":", 1)[1]
+    if not name.strip():
+        from uavtune.synth.samples import list_samples
+
+        known = ", ".join(f"sample:{s['name']}" for s in list_samples()) or "none"
+        raise UserError(f"{spec!r}: no sample name, expected sample:NAME (known: {known})")
     try:
         folder = Path(sample_path(name))
     except KeyError as e:
@@ -438,10 +443,10 @@ def build_session(inp: Inputs) -> Session:
     cam_path = inp.camera or (str(sample[0] / sample[1]["camera"]) if sample and sample[1].get("camera") else None)
     bag_camera = source.camera() if bag and not cam_path else None
     if bag_camera is not None:
-        camera = camera_for_source(bag_camera, source.width, source.height)
         camera_desc = f"{source_spec}'s camera_info"
+        camera = camera_for_source(bag_camera, source.width, source.height, where=camera_desc)
     elif cam_path:
-        camera = camera_for_source(load_camera(cam_path), source.width, source.height)
+        camera = camera_for_source(load_camera(cam_path), source.width, source.height, where=str(cam_path))
         # a sample's own camera is named by the sample (its path is inside the installed package)
         camera_desc = f"{source_spec}'s {sample[1]['camera']}" if sample and not inp.camera else str(cam_path)
     else:

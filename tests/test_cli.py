@@ -354,3 +354,44 @@ def test_a_cut_video_says_how_many_declared_frames_it_could_not_decode(tmp_path,
         f"uavtune: warning: {cut}: the video ends after {n} frames but its container declares 30: "
         f"the last {30 - n} could not be decoded (a cut or damaged file?)"
     ], err
+
+
+def test_empty_output_names_and_an_empty_sample_name_are_refused(capsys, tmp_path, flight):
+    gs = ["--pipeline", "groundspeed.corners", "--altitude", "30", "--quiet"]
+    for flag in ("--csv", "--rrd"):
+        bad(capsys, "run", str(flight / "flight.mp4"), *gs, flag, "", expect=[f"{flag} ''", "empty", "file"])
+    out = tmp_path / "o.csv"
+    bad(capsys, "run", "sample:", "--csv", str(out), expect=["'sample:'", "expected sample:NAME", "sample:nadir"])
+    assert not out.exists()
+
+
+def test_a_camera_of_another_aspect_ratio_is_named_by_its_file(capsys, tmp_path, flight):
+    cam = tmp_path / "wide.json"
+    cam.write_text(json.dumps({"width": 800, "height": 600, "fx": 700, "fy": 700, "cx": 399.5, "cy": 299.5}))
+    gs = ["--pipeline", "groundspeed.corners", "--altitude", "30", "--quiet"]
+    err = bad(capsys, "run", str(flight / "flight.mp4"), *gs, "--camera", str(cam), expect=["800x600", "480x270"])
+    assert err.startswith(f"uavtune: error: {cam}: "), err
+
+
+def test_telemetry_out_of_range_or_ragged_is_refused_by_file_line_and_column(capsys, tmp_path, flight):
+    base = ["run", str(flight / "flight.mp4"), "--pipeline", "groundspeed.corners", "--quiet"]
+    out = tmp_path / "o.csv"
+    for name, text, expect in (
+        ("huge.csv", "t_s,altitude_m\n0,1e308\n1,30\n", ["line 2", "altitude_m", "(0, 100000) m"]),
+        ("roll.csv", "t_s,altitude_m,roll_deg\n0,30,0\n1,30,95\n", ["line 3", "roll_deg", "-90..90 deg"]),
+        ("yaw.csv", "t_s,altitude_m,yaw_deg\n0,30,1e30\n1,30,0\n", ["line 2", "yaw_deg", "1000000 deg"]),
+        ("ragged.csv", "t_s,altitude_m\n0,30,5\n1,30\n", ["line 2", "3 cells", "header 2"]),
+    ):
+        tel = tmp_path / name
+        tel.write_text(text)
+        bad(capsys, *base, "--telemetry", str(tel), "--csv", str(out), expect=[f"{tel}: ", *expect])
+    assert not out.exists()
+
+
+def test_samples_out_must_be_a_folder_that_can_be_made(capsys, tmp_path):
+    f = tmp_path / "file.txt"
+    f.write_text("mine")
+    bad(capsys, "samples", "--regenerate", "--out", "/dev/null", expect=["--out /dev/null", "is a device", "folder"])
+    bad(capsys, "samples", "--regenerate", "--out", str(f), expect=[str(f), "is a file", "folder to write the samples"])
+    bad(capsys, "samples", "--regenerate", "--out", "/proc/uavtune-x", expect="cannot create the output folder")
+    assert f.read_text() == "mine"

@@ -12,6 +12,7 @@ others run on the engine, and the summary covers every flight, in the order of t
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -20,7 +21,7 @@ from uavtune.batch.engines import run_local, run_ray
 from uavtune.batch.flights import find_flights
 from uavtune.batch.report import write_report, write_summary
 from uavtune.batch.work import Job, cached
-from uavtune.errors import UserError
+from uavtune.errors import UserError, check_output_folder, make_output_folder
 from uavtune.progress import Progress
 
 
@@ -36,19 +37,18 @@ def run_batch(
 ) -> int:
     """Run the batch; 0 when every flight is ok, 2 when some failed (their reasons are in the
     summary)."""
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out_dir}: exists and is not a folder")
+    out = check_output_folder(out_dir, "--out", "the batch's outputs")
     if jobs < 1:
         raise UserError(f"--jobs {jobs}: expected 1 or more worker processes")
+    check_out_apart(inputs, out_dir)
     flights = find_flights(inputs, skip=out)
     if not flights:
         raise UserError("batch: no flights in the inputs")
     for f in flights:
         if f.name in ("summary.csv", "report.html", "preset.json"):
             raise UserError(f"{f.source}: its flight name {f.name!r} is taken by the batch's own files")
-    out.mkdir(parents=True, exist_ok=True)
-    if job.preset:
+    out = make_output_folder(out_dir, "--out", "the batch's outputs")
+    if job.preset and not _same_file(job.preset, out / "preset.json"):
         shutil.copyfile(job.preset, out / "preset.json")
     done = {f.name: doc for f in flights if (doc := cached(f, job, out)) is not None}
     todo = [f for f in flights if f.name not in done]
@@ -85,6 +85,34 @@ def run_batch(
         if d["row"]["status"] != "ok" and not quiet:
             print(f"  {d['row']['flight']}: {d['row']['reason']}", file=sys.stderr)
     return 0 if n_failed == 0 else 2
+
+
+def _same_file(a, b) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def check_out_apart(inputs: list[str], out_dir: str) -> None:
+    """UserError (one line) when the output folder is one of the input folders (the flight search
+    skips the output folder, so it would find nothing there; a folder *inside* an input folder is
+    fine), or when the batch's summary.csv would replace a manifest given as an input."""
+    out = Path(out_dir)
+    for spec in inputs:
+        if spec.startswith("sample:"):
+            continue
+        p = Path(spec)
+        if p.is_dir() and _same_file(p, out):
+            raise UserError(
+                f"--out {out_dir}: is the input folder {spec}; expected an output folder apart from the "
+                "inputs (a new folder, or one inside the input folder)"
+            )
+        if p.is_file() and _same_file(p, out / "summary.csv"):
+            raise UserError(
+                f"--out {out_dir}: the batch's summary.csv would replace the manifest {spec}; "
+                "choose another output folder"
+            )
 
 
 def _frame_count(flights: list, fps: float | None) -> int | None:

@@ -98,16 +98,40 @@ def _manifest_path(row: dict, key: str, base: Path) -> str | None:
 
 
 def read_manifest(path: Path) -> list[Flight]:
+    """The flights of a manifest CSV. Its header names columns of :data:`MANIFEST_COLUMNS` only (an
+    unknown one, say a misspelt ``altitude``, is refused rather than dropped), each once, with
+    ``source`` among them; every row has one cell per column. Blank lines are skipped."""
     try:
         with open(path, newline="") as f:
-            rows = list(csv.DictReader(f))
+            reader = csv.reader(f)
+            header = next(reader, [])
+            lines = [(reader.line_num, row) for row in reader if any(c.strip() for c in row)]
     except (OSError, UnicodeDecodeError, csv.Error) as e:
         raise UserError(f"{path}: cannot read the manifest ({e})") from None
+    names = [h.strip() for h in header]
+    known = ", ".join(MANIFEST_COLUMNS)
+    for name in names:
+        if not name:
+            raise UserError(
+                f"{path}, line 1: a column without a name (a stray comma?); expected columns among: {known}"
+            )
+        if name not in MANIFEST_COLUMNS:
+            raise UserError(f"{path}, line 1: unknown column {name!r} (expected columns among: {known})")
+        if names.count(name) > 1:
+            raise UserError(f"{path}, line 1: column {name!r} appears twice")
     out = []
-    for k, row in enumerate(rows, start=2):
+    for k, cells in lines:
+        if len(cells) != len(names):
+            raise UserError(
+                f"{path}, line {k}: the row has {len(cells)} cells but the header {len(names)} "
+                f"({','.join(names)}); expected one cell per column"
+            )
+        row = dict(zip(names, cells))
         src = (row.get("source") or "").strip()
         if not src:
             raise UserError(f"{path}, line {k}: empty source")
+        if src.startswith("sample:") and not src.split(":", 1)[1].strip():
+            raise UserError(f"{path}, line {k}: source {src!r} names no sample, expected sample:NAME")
 
         alt = (row.get("altitude") or "").strip()
         try:
@@ -148,6 +172,8 @@ def find_flights(inputs: list[str], skip: Path | None = None) -> list[Flight]:
     flights: list[Flight] = []
     for spec in inputs:
         if spec.startswith("sample:"):
+            if not spec.split(":", 1)[1].strip():
+                raise UserError(f"{spec!r}: no sample name, expected sample:NAME")
             flights.append(Flight(_name(spec.split(":", 1)[1]), spec))
             continue
         p = Path(spec)

@@ -1,10 +1,22 @@
 """Telemetry CSV: ``t_s,altitude_m[,roll_deg,pitch_deg,yaw_deg]``.
 
-The header names the columns (any order, surrounding spaces ignored; other columns are ignored).
-``t_s`` (seconds on the video's clock) and ``altitude_m`` (height above the ground, metres) are
-required; the angles are optional. Times must strictly increase. Blank lines and lines starting
-with ``#`` are skipped. Every cell of a used column must be a finite number: a bad cell is an
-error naming the file, the line and the column, never a silently dropped row.
+The header names the columns (any order, surrounding spaces ignored). ``t_s`` (seconds on the
+video's clock) and ``altitude_m`` (height above the ground, metres) are required; the angles are
+optional. Other columns (a log's extra fields: battery, GPS, ...) are ignored, and the table's
+:attr:`~TelemetryTable.notes` name them, so a misspelt angle column is seen rather than silently
+dropped. Times must strictly increase. Blank lines and lines starting with ``#`` are skipped.
+Every row has one cell per header column (a row with more or fewer cells is an error naming the
+line), and every cell of a used column must be a finite number within its range: a bad cell is an
+error naming the file, the line and the column, never a silently dropped row. The ranges:
+
+- ``altitude_m``: 0 < h < 100000 m, the range ``--altitude`` takes;
+- ``roll_deg`` and ``pitch_deg``: -90 <= angle <= 90 deg. A multirotor can roll past 90 deg in a
+  flip, but the camera then looks above the horizon and no pipeline's ground projection (nor the
+  levelling of the corners pipeline) means anything there; such a row is refused rather than
+  kept, so the user sees where it is (cut those rows, or the flip, from the CSV);
+- ``yaw_deg``: any angle within +-1000000 deg. Yaw is an angle, so values past 360 are fine (a
+  log's unwrapped yaw of a long orbit); beyond a million degrees (2777 turns) the number is
+  garbage, not a heading, and float rounding leaves no heading in it anyway.
 
 :meth:`TelemetryTable.at` interpolates linearly between samples and holds the end values outside
 the covered range (use :meth:`TelemetryTable.check_covers` to refuse a video that runs beyond
@@ -27,6 +39,13 @@ from uavtune.pipelines.base import Telemetry
 
 REQUIRED = ("t_s", "altitude_m")
 OPTIONAL = ("roll_deg", "pitch_deg", "yaw_deg")
+#: column -> (low, high, inclusive, what is expected): the range of each used value (module docstring)
+RANGES = {
+    "altitude_m": (0.0, 1e5, False, "a height above the ground in (0, 100000) m"),
+    "roll_deg": (-90.0, 90.0, True, "a roll within -90..90 deg (beyond it the camera does not face the ground)"),
+    "pitch_deg": (-90.0, 90.0, True, "a pitch within -90..90 deg (beyond it the camera does not face the ground)"),
+    "yaw_deg": (-1e6, 1e6, True, "a yaw angle within +-1000000 deg"),
+}
 
 
 #: a flight log's height under this is not used (the vehicle is on the ground or below its take-off point)
@@ -179,29 +198,36 @@ def load_telemetry(path: str | os.PathLike) -> TelemetryTable:
             if dup:
                 raise UserError(f"{where}: column {dup[0]!r} appears twice in the header")
             idx = {c: names.index(c) for c in used}
+            other = [n for n in names if n and n not in used]
             data: dict[str, list[float]] = {c: [] for c in used}
             prev_t = None
             for line, row in rows:
-                values = {}
-                for c in used:
-                    i = idx[c]
-                    if i >= len(row):
+                if len(row) != len(names):
+                    short = [c for c in used if idx[c] >= len(row)]
+                    if short:
                         raise UserError(
-                            f"{where}: line {line}: column {c!r} is missing "
+                            f"{where}: line {line}: column {short[0]!r} is missing "
                             f"(the row has {len(row)} cells, the header {len(names)})"
                         )
-                    cell = row[i].strip()
+                    raise UserError(
+                        f"{where}: line {line}: the row has {len(row)} cells but the header {len(names)} "
+                        "(expected one cell per column)"
+                    )
+                values = {}
+                for c in used:
+                    cell = row[idx[c]].strip()
                     try:
                         v = float(cell)
                     except ValueError:
                         v = float("nan")
                     if not math.isfinite(v):
                         raise UserError(f"{where}: line {line}, column {c}: {cell!r} is not a number")
-                    if c == "altitude_m" and v <= 0:
-                        raise UserError(
-                            f"{where}: line {line}, column altitude_m: {cell!r} is not valid: expected a "
-                            "height above the ground > 0 m"
-                        )
+                    if c in RANGES:
+                        lo, hi, inclusive, expected = RANGES[c]
+                        if not (lo <= v <= hi if inclusive else lo < v < hi):
+                            raise UserError(
+                                f"{where}: line {line}, column {c}: {cell!r} is out of range: expected {expected}"
+                            )
                     values[c] = v
                 t = values["t_s"]
                 if prev_t is not None and t <= prev_t:
@@ -219,4 +245,8 @@ def load_telemetry(path: str | os.PathLike) -> TelemetryTable:
     if not data["t_s"]:
         raise UserError(f"{where}: no data rows after the header")
     t = np.array(data.pop("t_s"))
-    return TelemetryTable(where, t, {c: np.array(v) for c, v in data.items()})
+    table = TelemetryTable(where, t, {c: np.array(v) for c, v in data.items()})
+    if other:
+        known = ", ".join(REQUIRED + OPTIONAL)
+        table.notes.append(f"column(s) {', '.join(repr(n) for n in other)} ignored (the columns read: {known})")
+    return table

@@ -31,6 +31,7 @@ import sys
 import tempfile
 import threading
 import time
+import warnings
 from pathlib import Path
 
 from uavtune.access import SECURITY_HEADERS, clean_path, default_origins
@@ -65,6 +66,12 @@ def rerun_executable() -> str | None:
 
 
 def _check_rrd(file: str | os.PathLike) -> Path:
+    """``file`` as a Path when it holds a Rerun recording, else UserError (one line).
+
+    A recording without its footer (a writer that stopped early, a copy cut short, or a file
+    written without one) is still shown: Rerun reads it up to its last complete message. Rerun's
+    own warning about it spans several lines and quotes its source; it is replaced by one line on
+    stderr (``uavtune: warning: FILE: ...``), as for a cut video."""
     p = Path(file)
     if not p.exists():
         raise UserError(f"{file}: no such file")
@@ -75,7 +82,10 @@ def _check_rrd(file: str | os.PathLike) -> Path:
     try:
         from rerun.chunk import RrdReader
 
-        if not RrdReader(str(p)).recordings():
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            recordings = RrdReader(str(p)).recordings()
+        if not recordings:
             raise UserError(f"{file}: holds no Rerun recording")
     except UserError:
         raise
@@ -83,6 +93,16 @@ def _check_rrd(file: str | os.PathLike) -> Path:
         raise UserError(
             f"{file}: not a Rerun recording ({str(e).splitlines()[0] if str(e) else type(e).__name__})"
         ) from None
+    texts = [str(w.message) for w in caught if w.category.__name__ == "RerunWarning"]
+    if any("footer" in t.lower() for t in texts):
+        print(
+            f"uavtune: warning: {file}: the recording has no footer: it was cut short or damaged (or written "
+            "without one); the viewer shows it up to its last complete message",
+            file=sys.stderr,
+            flush=True,
+        )
+    elif texts:
+        print(f"uavtune: warning: {file}: {' '.join(texts[0].split())[:300]}", file=sys.stderr, flush=True)
     return p
 
 

@@ -116,7 +116,7 @@ def tune_command(a) -> int:
         raise UserError("--params '': expected parameter names (a,b,...); leave it out to search all")
     if a.params and a.stage:
         raise UserError("--params and --stage: give one of them (the parameters, or a stage's)")
-    out = check_output_path(a.out, "--out") if a.out else None
+    out = check_output_path(a.out, "--out") if a.out is not None else None
     plots = {}
     if out is not None:
         for suffix in PLOT_SUFFIXES:

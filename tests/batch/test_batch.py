@@ -199,3 +199,62 @@ def test_a_manifest_truth_that_is_missing_or_holds_none_fails_its_flight(flights
         assert main(["batch", str(man), "--out", str(out), "--pipeline", "groundspeed.corners", "--quiet"]) == 2
         row = _summary(out)["clip"]
         assert row["status"] == "failed" and expect in row["reason"] and truth in row["reason"], row
+
+
+def _one_line_error(capsys, *needles: str) -> str:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    for n in needles:
+        assert n in err, err
+    return err
+
+
+def test_the_output_folder_is_a_folder_apart_from_the_inputs(flights, tmp_path, capsys):
+    base = ["batch", "--pipeline", "groundspeed.corners", "--altitude", "40", "--quiet"]
+    calm = flights / "calm"
+    before = sorted(p.name for p in calm.iterdir())
+    assert main([*base, str(calm), "--out", str(calm)]) == 2
+    _one_line_error(capsys, f"--out {calm}: is the input folder", "apart from the inputs")
+    assert sorted(p.name for p in calm.iterdir()) == before  # nothing written into it
+    f = tmp_path / "file.txt"
+    f.write_text("mine")
+    assert main([*base, str(calm), "--out", str(f)]) == 2
+    _one_line_error(capsys, f"--out {f}: is a file", "expected a folder")
+    assert f.read_text() == "mine"
+    assert main([*base, str(calm), "--out", "/proc/uavtune-x"]) == 2
+    _one_line_error(capsys, "--out /proc/uavtune-x: cannot create the output folder (")
+    assert main([*base, str(calm), "--out", ""]) == 2
+    _one_line_error(capsys, "--out '': empty, expected a folder")
+    man = tmp_path / "m" / "summary.csv"
+    man.parent.mkdir()
+    man.write_text(f"source,altitude\n{calm / 'flight.mp4'},40\n")
+    assert main([*base, str(man), "--out", str(man.parent)]) == 2
+    _one_line_error(capsys, "summary.csv would replace the manifest")
+    assert man.read_text().startswith("source,altitude\n")
+
+
+def test_a_manifest_row_matches_its_header_of_known_columns(flights, tmp_path, capsys):
+    shutil.copy(flights / "calm" / "flight.mp4", tmp_path / "clip.mp4")
+    base = ["batch", "--pipeline", "groundspeed.corners", "--quiet"]
+    for name, text, needles in (
+        ("ragged.csv", "source,altitude\nclip.mp4,40,extra\n", ["line 2", "3 cells", "header 2"]),
+        ("short.csv", "source,altitude,camera\n\nclip.mp4,40\n", ["line 3", "2 cells", "header 3"]),
+        ("unknown.csv", "source,altitud\nclip.mp4,40\n", ["line 1", "unknown column 'altitud'", "altitude, preset"]),
+        ("twice.csv", "source,altitude,altitude\nclip.mp4,40,40\n", ["line 1", "'altitude' appears twice"]),
+        ("nosample.csv", "source\nsample:\n", ["line 2", "expected sample:NAME"]),
+    ):
+        (tmp_path / name).write_text(text)
+        out = tmp_path / f"out_{name}"
+        assert main([*base, str(tmp_path / name), "--out", str(out)]) == 2
+        _one_line_error(capsys, f"{tmp_path / name}, ", *needles)
+        assert not out.exists()
+
+
+def test_an_output_folder_inside_the_input_folder_is_skipped_by_the_search(flights, tmp_path):
+    inp = tmp_path / "in"
+    shutil.copytree(flights / "calm", inp / "calm")
+    out = inp / "out"
+    base = ["batch", str(inp), "--pipeline", "groundspeed.corners", "--quiet", "--out", str(out)]
+    assert main(base) == 0
+    assert list(_summary(out)) == ["calm"]
+    assert main(base) == 0 and list(_summary(out)) == ["calm"]  # its own outputs are not flights

@@ -483,6 +483,43 @@ def test_telemetry_bad_rows(tmp_path):
     one_line_error(e, "missing.csv")
 
 
+def test_telemetry_values_within_physical_ranges(tmp_path):
+    p = tmp_path / "tel.csv"
+    p.write_text("t_s,altitude_m,roll_deg,pitch_deg,yaw_deg\n0,99999,90,-90,720\n1,0.01,-90,90,-1e6\n")
+    tab = load_telemetry(p)  # the ends of every range are accepted; yaw past 360 is an angle
+    assert tab.at(0.0).roll_deg == 90.0 and tab.at(0.0).yaw_deg == pytest.approx(0.0, abs=1e-9)
+    cases = {
+        "t_s,altitude_m\n0,1e308\n": ("line 2", "altitude_m", "'1e308'", "(0, 100000) m"),
+        "t_s,altitude_m\n0,100000\n": ("line 2", "altitude_m", "(0, 100000) m"),
+        "t_s,altitude_m,roll_deg\n0,10,0\n1,10,95\n": ("line 3", "roll_deg", "'95'", "-90..90 deg"),
+        "t_s,altitude_m,pitch_deg\n0,10,-91\n": ("line 2", "pitch_deg", "-90..90 deg"),
+        "t_s,altitude_m,yaw_deg\n0,10,1e30\n": ("line 2", "yaw_deg", "'1e30'", "1000000 deg"),
+    }
+    for text, needles in cases.items():
+        p.write_text(text)
+        with pytest.raises(UserError) as e:
+            load_telemetry(p)
+        one_line_error(e, "tel.csv", *needles)
+
+
+def test_telemetry_rows_match_the_header_and_other_columns_are_named(tmp_path):
+    p = tmp_path / "tel.csv"
+    for text, needles in {
+        "t_s,altitude_m\n0,40,5\n1,40\n": ("line 2", "3 cells", "header 2"),
+        "t_s,altitude_m,battery\n0,40,12\n1,40\n": ("line 3", "2 cells", "header 3"),
+    }.items():
+        p.write_text(text)
+        with pytest.raises(UserError) as e:
+            load_telemetry(p)
+        one_line_error(e, "tel.csv", *needles)
+    p.write_text("t_s,altitude_m,rol_deg\n0,40,1\n1,40,2\n")
+    tab = load_telemetry(p)
+    assert tab.at(0.5).roll_deg is None and tab.at(0.5).altitude_m == 40.0
+    assert tab.notes == [
+        "column(s) 'rol_deg' ignored (the columns read: t_s, altitude_m, roll_deg, pitch_deg, yaw_deg)"
+    ]
+
+
 # -- presets ---------------------------------------------------------------------------------------
 @register
 class TinyPipeline(Pipeline):

@@ -736,6 +736,22 @@ def test_view_rejects_bad_files(tmp_path):
             viewer.view(f)
 
 
+def test_a_cut_recording_is_viewable_with_one_warning_line(corners_run, tmp_path, capsys):
+    assert viewer._check_rrd(corners_run[1]) == corners_run[1]
+    assert capsys.readouterr().err == ""  # a whole recording: nothing to say
+    data = corners_run[1].read_bytes()
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(data[: len(data) // 2])
+    assert viewer._check_rrd(cut) == cut  # still shown: Rerun reads up to the last complete message
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"uavtune: warning: {cut}: "), err
+    assert "cut short or damaged" in err[0] and "_rrd_reader" not in err[0]
+    cut.write_bytes(data[:4])
+    with pytest.raises(UserError) as e:
+        viewer._check_rrd(cut)
+    assert str(e.value).startswith(f"{cut}: not a Rerun recording") and "\n" not in str(e.value)
+
+
 def test_spawn_without_display_is_one_line_error(corners_run, monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
