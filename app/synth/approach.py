@@ -556,6 +556,10 @@ def main(argv=None) -> int:
     ap.add_argument("--whole", type=int, metavar="SEED", help="write the whole approach drawn from SEED")
     ap.add_argument("--out", metavar="DIR", help="with --whole: the folder to write")
     ap.add_argument("--frames", type=int, default=180, help="with --whole: the number of frames (default 180)")
+    ap.add_argument(
+        "--start", type=float, metavar="M", help="with --whole: first sight (and the reference) M metres out"
+    )
+    ap.add_argument("--size", metavar="WxH", default="960x540", help="with --whole: the frame size (default 960x540)")
     a = ap.parse_args(argv)
     if a.whole is None:
         print(regenerate_sample())
@@ -564,7 +568,17 @@ def main(argv=None) -> int:
         ap.error("--whole needs --out DIR")
     if a.frames < 2:
         ap.error(f"--frames {a.frames}: need at least 2")
-    spec = whole_approach(a.whole, n_frames=a.frames)
+    try:
+        w, h = (int(v) for v in a.size.lower().split("x"))
+    except ValueError:
+        ap.error(f"--size {a.size}: expected WIDTHxHEIGHT in pixels, e.g. 1280x720")
+    spec = whole_approach(a.whole, n_frames=a.frames, width=w, height=h)
+    if a.start is not None:
+        spec = dataclasses.replace(spec, start_m=a.start, ref_distance_m=a.start)
+    try:
+        spec.validate()
+    except ValueError as e:
+        ap.error(str(e))
     print(write_approach(spec, Path(a.out)))
     return 0
 

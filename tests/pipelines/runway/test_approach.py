@@ -216,6 +216,20 @@ def test_whole_approaches_never_fly_far_below_the_glide_path():
     assert np.all(np.diff(ys) >= 0) and np.max(np.abs(np.diff(ys))) < 0.011 and ys.min() >= -HEIGHT_ERR_MAX * nom - 1e-9
 
 
+def test_the_generator_writes_a_longer_larger_whole_approach(tmp_path):
+    from uavtune.synth.approach import main as generate
+
+    out = tmp_path / "long"
+    assert generate(["--whole", "5", "--frames", "2", "--start", "1500", "--size", "320x180", "--out", str(out)]) == 0
+    spec = json.loads((out / "approach.json").read_text())
+    assert spec["start_m"] == spec["ref_distance_m"] == 1500.0 and (spec["width"], spec["height"]) == (320, 180)
+    assert cv2.imread(str(out / "reference.png")).shape == (180, 320, 3)
+    with pytest.raises(SystemExit):
+        generate(["--whole", "5", "--size", "big", "--out", str(tmp_path / "x")])
+    with pytest.raises(SystemExit):
+        generate(["--whole", "5", "--start", "20", "--out", str(tmp_path / "y")])
+
+
 def test_benchmark_error_of_the_visible_runway():
     """The whole-approach benchmark's error: zero for the truth, the shift for a shifted
     estimate; near the end the threshold is behind the camera and the outline is clipped."""
