@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import math
 import os
 import sys
@@ -368,7 +369,7 @@ def _binned_table(rows: dict, key: str, title: str, note: str) -> None:
     print(note)
 
 
-def whole(quick: bool, seeds=None) -> int:
+def whole(quick: bool, seeds=None, frames: int | None = None, start: float | None = None, size=(960, 540)) -> int:
     import cv2
 
     import uavtune.pipelines as pipelines
@@ -377,14 +378,17 @@ def whole(quick: bool, seeds=None) -> int:
     from uavtune.synth.approach import ApproachRenderer, whole_approach
 
     seeds = seeds or ((201,) if quick else (201, 202, 203, 204))
-    n = 90 if quick else 180
+    n = frames or (90 if quick else 180)
+    W, H = size
     configs = [(m, {"matcher": m}) for m in WHOLE_MATCHERS] + list(WHOLE_VARIANTS)
     rows = {m: {"e": [], "d": [], "t": [], "m": [], "a": [], "o": [], "c": []} for m, _ in configs}
     scales, scale_d = [], []
-    print(f"Whole approaches (960 x 540, {n} frames each, one reference at the start; default settings)")
+    print(f"Whole approaches ({W} x {H}, {n} frames each, one reference at the start; default settings)")
     print("  (each approach rendered once; every configuration runs on the same frames)")
     for sd in seeds:
-        spec = whole_approach(sd, n_frames=n)
+        spec = whole_approach(sd, n_frames=n, width=W, height=H)
+        if start is not None:  # first sight (and the reference) farther out or nearer
+            spec = dataclasses.replace(spec, start_m=start, ref_distance_m=start)
         r = ApproachRenderer(spec)
         ref, rw = r.reference(), runway_from_dict(r.runway_json())
         imgs = [r.render(i) for i in range(n)]
@@ -511,6 +515,9 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-approach", action="store_true")
     ap.add_argument("--skip-whole", action="store_true", help="skip the whole approaches")
     ap.add_argument("--seeds", help="whole approaches: these seeds of whole_approach (comma-separated) instead")
+    ap.add_argument("--frames", type=int, help="whole approaches: frames per approach (default 180)")
+    ap.add_argument("--start", type=float, metavar="M", help="whole approaches: first sight M metres out")
+    ap.add_argument("--size", default="960x540", metavar="WxH", help="whole approaches: frame size (default 960x540)")
     ap.add_argument(
         "--threads",
         type=int,
@@ -537,7 +544,20 @@ def main(argv=None) -> int:
             except ValueError:
                 print(f"error: --seeds {a.seeds!r}: expected comma-separated integers", file=sys.stderr)
                 return 2
-        whole(a.quick, seeds)
+        try:
+            size = tuple(int(v) for v in a.size.lower().split("x"))
+            if len(size) != 2 or min(size) < 64:
+                raise ValueError
+        except ValueError:
+            print(f"error: --size {a.size!r}: expected WIDTHxHEIGHT in pixels (>= 64), e.g. 1280x720", file=sys.stderr)
+            return 2
+        if a.frames is not None and a.frames < 2:
+            print(f"error: --frames {a.frames}: expected 2 or more", file=sys.stderr)
+            return 2
+        if a.start is not None and not a.start > 100:
+            print(f"error: --start {a.start:g}: expected a first sight beyond 100 m", file=sys.stderr)
+            return 2
+        whole(a.quick, seeds, a.frames, a.start, size)
     return 0
 
 

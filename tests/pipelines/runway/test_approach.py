@@ -354,3 +354,17 @@ def test_benchmark_corners_in_view_counts_only_the_corners_the_frame_shows():
     # a frame that shows no corner
     off = np.array([[1, 0, 5000.0], [0, 1, 0], [0, 0, 1.0]]) @ first
     assert math.isnan(corners_in_view(first, off, corners, 320, 180))
+
+
+def test_benchmark_refuses_a_bad_whole_approach_shape(capsys):
+    from uavtune.benchmarks.runway_bench import main as bench
+
+    base = ["--skip-oxford", "--skip-approach"]
+    for extra, expect in (
+        (["--size", "big"], "--size 'big'"),
+        (["--frames", "1"], "--frames 1"),
+        (["--start", "20"], "--start 20"),
+    ):
+        assert bench([*base, *extra]) == 2
+        err = capsys.readouterr().err.strip()
+        assert expect in err and len(err.splitlines()) == 1, err
