@@ -47,7 +47,7 @@ from ..params import Bool, Enum, File, Float, Int, ParamError, Str, stage
 from .detector import Detections, Detector
 from .follower import Follower, FollowerCommand, image_offset
 from .geometry import relative_position
-from .tracking import make_tracker
+from .tracking import VERIFY_STATS, make_tracker
 from .verifier import Verifier
 
 NO_MODEL = "no model: pass --model F.onnx (a YOLO-family ONNX detector; e.g. YOLOX-nano with --set classes=4)"
@@ -291,8 +291,16 @@ PARAMS = [
             1.0,
             step=0.01,
             resets=False,
-            help="a track is reported only when the verifier's mean P(UAV) over its detections reaches this "
-            "(0 = off; needs a verifier)",
+            help="a track is reported only when the verifier's P(UAV) over its detections (verify_stat) "
+            "reaches this (0 = off; needs a verifier)",
+        ),
+        Enum(
+            "verify_stat",
+            "mean",
+            choices=VERIFY_STATS,
+            resets=False,
+            help="what of a track's P(UAV) is compared with verify: their mean, or their median (a few "
+            "doubtful frames do not hold a drone back)",
         ),
     ),
     *stage(
@@ -443,6 +451,7 @@ class Neighbours(Pipeline):
             confirm_window=int(p["confirm_window"]),
             track_confidence=float(p["track_confidence"]),
             verify=float(p["verify"]),
+            verify_stat=p["verify_stat"],
             high=float(p["confidence"]),
             low=float(p["low_confidence"]),
         )
@@ -508,6 +517,7 @@ class Neighbours(Pipeline):
                 return det.verify[idx]
 
         self.tracker.verify = float(p["verify"])  # may have changed without a reset
+        self.tracker.verify_stat = p["verify_stat"]
         tracks = self.tracker.update(det.boxes, det.scores, frame.t, verify=source)
         ids = np.zeros(len(det), np.int64)
         for tr in tracks:
@@ -515,7 +525,10 @@ class Neighbours(Pipeline):
                 ids[tr.det_index] = tr.track_id
         res.det_track_ids = ids
         if verify:
-            res.rejected = [(tuple(float(x) for x in tr.box), float(tr.verify_mean)) for tr in self.tracker.rejected()]
+            stat = p["verify_stat"]
+            res.rejected = [
+                (tuple(float(x) for x in tr.box), float(tr.verify_level(stat))) for tr in self.tracker.rejected()
+            ]
         tm.lap("tracking")
 
         cam = self._camera(W, H)
@@ -538,7 +551,7 @@ class Neighbours(Pipeline):
                     rp.range_m,
                     rp.bearing_deg,
                     rp.elevation_deg,
-                    float(tr.verify_mean) if tr.verify_n else float("nan"),
+                    float(tr.verify_level(p["verify_stat"])) if tr.verify_n else float("nan"),
                 )
             )
         tm.lap("localisation")

@@ -47,11 +47,14 @@ cloud or a bush from a drone a few pixels across; what a track does over a few f
   dropped: it keeps its id and is reported again when its score recovers. A tentative track whose
   window ends below the score is dropped and may start again.
 * **The verifier's verdict** (verifier.py): with ``verify`` > 0 every box comes with the patch
-  verifier's P(UAV), and a track is reported only while the mean of it over all its detections
-  reaches ``verify``. The mean over the whole track, not a running one: a bird or an aircraft
-  the verifier sees well on most frames stays out however the detector scores it, and one
-  drone-like frame does not let it in. A track held back this way lives on as any other
-  (``rejected``: drawn as "not a UAV") and gets its public id only when it is first reported.
+  verifier's P(UAV), and a track is reported only while a statistic of it over all its
+  detections (``verify_stat``: their mean, or their median) reaches ``verify``. Over the whole
+  track, not a running window: a bird or an aircraft the verifier sees well on most frames stays
+  out however the detector scores it, and one drone-like frame does not let it in. The median
+  also keeps a drone in that the verifier doubts on a minority of its frames (a far drone against
+  the sky: sure on most frames, P near 0 on some), which the mean holds back for as long as
+  those frames weigh on it. A track held back this way lives on as any other (``rejected``:
+  drawn as "not a UAV") and gets its public id only when it is first reported.
 
 On the validation split of the CC0 clips (uavtune.benchmarks.detector_tracks --split val --grid),
 with the detector the app ships, reporting by the score (not only confirming by it) is what
@@ -60,8 +63,9 @@ removes the false UAVs that the low stage keeps alive: see docs/detector.md for 
 
 from __future__ import annotations
 
+import bisect
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -82,6 +86,8 @@ VERIFY_MEMORY = 0
 #: confidence 0.3, min_hits 2, verify 0.7): all boxes gave recall 0.941, precision 0.997 and
 #: 0.000 / 0.125 / 0.087 false UAVs per frame, the high boxes only 0.941, 0.982 and 0.000 / 0.146 / 0.114
 VERIFY_LOW_BOXES = True
+#: the statistics of a track's P(UAV) that ``verify`` can be compared with (``verify_stat``)
+VERIFY_STATS = ("mean", "median")
 
 
 @dataclass(eq=False)  # compared by identity (the fields hold arrays)
@@ -101,6 +107,7 @@ class Track:
     track_score: float = 0.0  # running mean of its detections' scores (TRACK_SCORE_WEIGHT)
     verify_avg: float = 0.0  # the mean of its detections' verifier probabilities P(UAV) (VERIFY_MEMORY)
     verify_n: int = 0  # detections that had one
+    verify_sorted: list[float] = field(default_factory=list)  # those probabilities, sorted (the median)
     # Kalman state (KalmanTracker only)
     x: np.ndarray | None = None
     P: np.ndarray | None = None
@@ -113,6 +120,18 @@ class Track:
     def verify_mean(self) -> float:
         """The mean verifier probability of its detections (1 when none had one)."""
         return self.verify_avg if self.verify_n else 1.0
+
+    @property
+    def verify_median(self) -> float:
+        """The median verifier probability of its detections (1 when none had one)."""
+        s, n = self.verify_sorted, len(self.verify_sorted)
+        if not n:
+            return 1.0
+        return s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])
+
+    def verify_level(self, stat: str) -> float:
+        """The track's verifier verdict: the ``stat`` (VERIFY_STATS) of its detections' P(UAV)."""
+        return self.verify_median if stat == "median" else self.verify_mean
 
 
 def _centres(boxes: np.ndarray) -> np.ndarray:
@@ -131,6 +150,7 @@ class _Base:
         confirm_window: int = 0,
         track_confidence: float = 0.0,
         verify: float = 0.0,
+        verify_stat: str = "mean",
     ):
         self.max_uavs = int(max_uavs)
         self.gate_px = float(gate_px)
@@ -140,6 +160,9 @@ class _Base:
         self.confirm_window = max(self.min_hits, int(confirm_window))
         self.track_confidence = float(track_confidence)
         self.verify = float(verify)
+        if verify_stat not in VERIFY_STATS:
+            raise ValueError(f"verify_stat {verify_stat!r}: expected one of {', '.join(VERIFY_STATS)}")
+        self.verify_stat = verify_stat
         self._p = None  # this frame's verifier probabilities: per box, or a callable of box indices
         self._pending: list[tuple[Track, int]] = []
         self._boxes_n = 0
@@ -163,7 +186,7 @@ class _Base:
     def _name(self, tr: Track) -> None:
         """A confirmed track gets its public id when it is first reported: at once, or, held back by
         the verifier, once its mean P(UAV) reaches ``verify`` (ids count reported UAVs only)."""
-        if tr.confirmed and not tr.track_id and tr.verify_mean >= self.verify - 1e-12:
+        if tr.confirmed and not tr.track_id and tr.verify_level(self.verify_stat) >= self.verify - 1e-12:
             tr.track_id = self._next_id
             self._next_id += 1
 
@@ -184,7 +207,11 @@ class _Base:
         for tr in self.tracks:
             self._name(tr)
         return sorted(
-            (tr for tr in self.tracks if tr.confirmed and tr.track_score >= lim and tr.verify_mean >= vlim),
+            (
+                tr
+                for tr in self.tracks
+                if tr.confirmed and tr.track_score >= lim and tr.verify_level(self.verify_stat) >= vlim
+            ),
             key=lambda tr: tr.track_id,
         )
 
@@ -196,7 +223,11 @@ class _Base:
         return [
             tr
             for tr in self.tracks
-            if tr.seen and tr.confirmed and tr.track_score >= lim and tr.verify_n and tr.verify_mean < vlim
+            if tr.seen
+            and tr.confirmed
+            and tr.track_score >= lim
+            and tr.verify_n
+            and tr.verify_level(self.verify_stat) < vlim
         ]
 
     def _frame(self, boxes, scores, verify) -> tuple[np.ndarray, np.ndarray]:
@@ -229,6 +260,7 @@ class _Base:
                     tr.verify_n += 1
                     w = 1.0 / min(tr.verify_n, VERIFY_MEMORY) if VERIFY_MEMORY else 1.0 / tr.verify_n
                     tr.verify_avg += w * (at[i] - tr.verify_avg)
+                    bisect.insort(tr.verify_sorted, at[i])
             self._pending = []
         return self.confirmed()
 

@@ -37,11 +37,11 @@ error of the visible runway outline in frame px, by ground distance > 600 / 300-
 
 * reference alone (``keyframes`` off): an estimate on 35 % of the frames, none below 150 m;
 * key-frames with the drift check (the default): an estimate on 100 % of the frames for ncc,
-  ssd, orb and sift; ncc 0.05 / 0.22 / 1.2 / 4.7 px, median 0.32 px, 86 % within 3 px;
-* without the drift check: 0.08 / 0.23 / 1.4 / 2.9 px, median 0.38 px, 89 % within 3 px (the
+  ssd, orb and sift; ncc 0.05 / 0.22 / 1.2 / 4.8 px, median 0.32 px, 86 % within 3 px;
+* without the drift check: 0.08 / 0.23 / 1.4 / 2.8 px, median 0.38 px, 89 % within 3 px (the
   check lowers the median; the share within 3 px moves within what single approaches move by);
 * tracked frames matched like acquisitions (patch 11, median 3; pipeline._mode_params): ncc
-  0.07 / 0.34 / 2.8 / 8.0 px, median 0.73 px, 80 % within 3 px (2026-12-24);
+  0.07 / 0.34 / 2.8 / 7.2 px, median 0.73 px, 80 % within 3 px (2026-12-24);
 * re-acquisition: after five blank frames the first frame back is re-acquired on the last
   key-frame (the key-frame tests); starting over from the reference instead failed on every
   frame from 670 m to 550 m of an 800 m approach (5-8 inliers).

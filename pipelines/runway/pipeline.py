@@ -325,8 +325,7 @@ class RunwayAlignment(Pipeline):
         prediction M H1). Along an approach the ground near the bottom of the view moves
         tens of pixels per frame, more than the search radius, while the motion itself changes
         slowly. On whole generated approaches (``uavtune bench runway``, 2026-12-24) it takes the
-        error below 150 m from 5.2 to 4.7 px and the frames within 3 px from 84 to 86 %, and
-        the last H alone loses one frame in 720."""
+        error below 150 m from 5.2 to 4.8 px and the frames within 3 px from 84 to 86 %."""
         if self.params["predict"] != "constant-velocity" or self._H_before is None:
             return self._H
         M = self._H @ np.linalg.inv(self._H_before)

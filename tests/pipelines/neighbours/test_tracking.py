@@ -256,6 +256,37 @@ def test_a_track_is_reported_only_while_its_mean_verifier_probability_reaches_ve
     assert shown == [True] * 6 + [False] * 4
 
 
+@pytest.mark.parametrize("kind", ["kalman", "seed"])
+def test_with_verify_stat_median_a_few_doubtful_frames_do_not_hold_a_drone_back(kind):
+    """A drone the verifier is sure of on most frames but calls "not a UAV" on every third (P 0.95,
+    0.95, 0.05, ...: a far drone against the sky): the mean falls to 0.65, under verify 0.8, after
+    the third frame and holds it back from then on; the median (0.95) reports it on every frame
+    from its second. A track the verifier doubts on most frames (P 0.1, 0.1, 0.9, ...) is never
+    reported with either. The statistics are checked against the statistics module."""
+    import statistics
+
+    seq_drone = [0.95, 0.95, 0.05] * 10
+    seq_clutter = [0.1, 0.1, 0.9] * 10
+    for stat in ("mean", "median"):
+        tr = make_tracker(kind, max_uavs=5, gate_px=50, min_hits=2, verify=0.8, verify_stat=stat, high=0.5, low=0.1)
+        b = np.array([box(100, 100), box(400, 100)], float)
+        shown = []
+        for k in range(30):
+            out = tr.update(b, np.array([0.9, 0.9]), k / 30, verify=[seq_drone[k], seq_clutter[k]])
+            xs = {round(x.centre[0]) for x in out}
+            assert 400 not in xs, (stat, k)
+            shown.append(100 in xs)
+        if stat == "mean":
+            assert shown[1] and not any(shown[3:]), shown
+        else:
+            assert all(shown[1:]), shown
+        drone = min(tr.tracks, key=lambda t: t.centre[0])
+        assert drone.verify_median == pytest.approx(statistics.median(seq_drone))
+        assert drone.verify_mean == pytest.approx(statistics.mean(seq_drone))
+    with pytest.raises(ValueError, match="verify_stat 'mode'"):
+        make_tracker(kind, verify_stat="mode")
+
+
 def test_without_verifier_probabilities_verify_lets_every_track_through():
     """A frame without probabilities (no verifier ran) leaves the mean at 1: nothing is hidden."""
     tr = make_tracker("kalman", min_hits=2, verify=0.9, high=0.5, low=0.1)
