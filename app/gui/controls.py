@@ -119,3 +119,23 @@ def value_from_control(p: Param, raw: Any) -> Any:
     if p.kind == "file" and isinstance(raw, str) and not raw.strip():
         raw = ""
     return p.coerce(raw)
+
+
+def checked_dropdown(gui, label: str, options, **kw):
+    """``gui.add_dropdown`` whose value is always one of its options. A client can send any value
+    for a dropdown (viser does not check it against the options): a file path sent as the
+    Sample, say, would open a file outside the allowed folders, and an unknown speed or
+    pipeline would fail in a callback. A check registered first, on the event loop, puts such a
+    value back to the last good one before any other callback runs or reads it."""
+    handle = gui.add_dropdown(label, options, **kw)
+    last = [handle.value]
+
+    async def check(_event) -> None:
+        if handle.value in tuple(handle.options):
+            last[0] = handle.value
+            return
+        good = last[0] if last[0] in tuple(handle.options) else tuple(handle.options)[0]
+        handle.value = good
+
+    handle.on_update(check)
+    return handle

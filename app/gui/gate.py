@@ -40,6 +40,7 @@ import contextlib
 import hmac
 import http.client
 import logging
+import re
 import sys
 import threading
 import urllib.parse
@@ -111,6 +112,15 @@ def probe_inner(port: int) -> int:
         return conn.getresponse().status
     finally:
         conn.close()
+
+
+def host_key(header: str | None) -> str:
+    """A Host header as the gate compares it (lower case, with the port): a browser leaves out
+    the scheme's default port (``Host: 127.0.0.1`` for a server on port 80)."""
+    host = (header or "").strip().lower()
+    if host and not re.search(r":\d+$", host):
+        host = f"{host}:80"
+    return host
 
 
 class Gate:
@@ -241,7 +251,7 @@ class Gate:
                 h[k] = v
             return Response(status, reason, h, body)
 
-        host = (request.headers.get("Host") or "").lower()
+        host = host_key(request.headers.get("Host"))
         if host not in self.hosts:
             return respond(403, "Forbidden", f"uavtune: unknown host {host or '(none)'}\n".encode())
         query = urllib.parse.parse_qs(urllib.parse.urlsplit(request.path).query)

@@ -283,9 +283,13 @@ def load_any(path: str | os.PathLike) -> TelemetryTable:
 
 
 def srt_beside(video: str | os.PathLike) -> str | None:
-    """The subtitle file with the video's base name beside it (``DJI_0001.MP4`` -> ``DJI_0001.SRT``)."""
+    """The subtitle file with the video's base name beside it (``DJI_0001.MP4`` -> ``DJI_0001.SRT``).
+
+    Only a regular file that is not a symbolic link counts: the file is found, not named by the
+    user, so it must be what it looks like, in the video's own folder (a link could point
+    anywhere, and the workbench reads files only where the user pointed it)."""
     base, _ = os.path.splitext(os.fspath(video))
     for ext in (".SRT", ".srt", ".Srt"):
-        if os.path.isfile(base + ext):
+        if os.path.isfile(base + ext) and not os.path.islink(base + ext):
             return base + ext
     return None

@@ -44,7 +44,7 @@ import cv2
 import numpy as np
 
 from uavtune.errors import UserError, check_input_file
-from uavtune.io.limits import check_image_header, check_pixels
+from uavtune.io.limits import check_image_header, check_pixels, read_text
 from uavtune.pipelines.base import Frame
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
@@ -319,7 +319,7 @@ def _sidecar_fps(folder: Path) -> float | None:
     js = folder / "source.json"
     if js.is_file():
         try:
-            data = json.loads(js.read_text(encoding="utf-8"))
+            data = json.loads(read_text(js, str(js)))
         except (OSError, UnicodeDecodeError) as e:
             raise UserError(f"{js}: cannot be read ({e})") from None
         except json.JSONDecodeError as e:
@@ -332,7 +332,7 @@ def _sidecar_fps(folder: Path) -> float | None:
         return _check_fps(value, str(js))
     if txt.is_file():
         try:
-            text = txt.read_text(encoding="utf-8").strip()
+            text = read_text(txt, str(txt)).strip()
         except (OSError, UnicodeDecodeError) as e:
             raise UserError(f"{txt}: cannot be read ({e})") from None
         try:

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import threading
 import time
+import urllib.parse
 
 import pytest
 
@@ -401,3 +402,14 @@ def test_a_network_host_needs_the_token_and_warns():
         assert status == 303 and "SameSite=Strict" in head
     finally:
         s.stop()
+
+
+def test_a_host_header_without_its_default_port_is_the_same_host():
+    from uavtune.access import default_origins
+    from uavtune.gui.gate import host_key
+
+    hosts = {urllib.parse.urlsplit(o).netloc for o in default_origins("127.0.0.1", 80)}
+    assert host_key("127.0.0.1") in hosts and host_key("LOCALHOST") in hosts  # port 80: browsers send no port
+    assert host_key("127.0.0.1:80") in hosts and host_key("127.0.0.1:8080") not in hosts
+    assert host_key("evil.example") not in hosts and host_key(None) == ""
+    assert host_key("[::1]") == "[::1]:80" and host_key("[::1]:8301") == "[::1]:8301"

@@ -768,3 +768,42 @@ def test_3d_view_of_a_forward_camera(sample, pipeline, tmp_path):
         assert np.allclose(clouds[0], expect, atol=1e-4)
     finally:
         wb.close()
+
+
+def test_a_dropdown_value_outside_its_options_is_put_back_before_any_callback():
+    """A client can send any value for a dropdown (a file path as the Sample, an unknown
+    pipeline): the check registered first puts it back to the last good value; a good value is
+    kept and becomes the last good one; with new options the first is the fallback."""
+    import asyncio
+
+    from uavtune.gui.controls import checked_dropdown
+
+    class Handle:
+        def __init__(self, options, value):
+            self.options, self.value, self.callbacks = tuple(options), value, []
+
+        def on_update(self, fn):
+            self.callbacks.append(fn)
+            return fn
+
+    class Gui:
+        def add_dropdown(self, label, options, initial_value=None, **kw):
+            return Handle(options, initial_value if initial_value is not None else options[0])
+
+    h = checked_dropdown(Gui(), "Sample", ("sample:nadir", "sample:approach", "other..."))
+    later = []
+    h.on_update(lambda e: later.append(h.value))  # a panel's own callback, registered after
+    guard = h.callbacks[0]
+    h.value = "/home/user/secret.png"
+    asyncio.run(guard(None))
+    assert h.value == "sample:nadir"
+    h.value = "sample:approach"
+    asyncio.run(guard(None))
+    assert h.value == "sample:approach"
+    h.value = "../../etc/passwd"
+    asyncio.run(guard(None))
+    assert h.value == "sample:approach"
+    h.options = ("a", "b")
+    h.value = "zzz"
+    asyncio.run(guard(None))
+    assert h.value == "a" and len(h.callbacks) == 2 and later == []

@@ -635,3 +635,30 @@ def test_list_presets(tmp_path):
 def test_shipped_presets_are_valid():
     for path in list_presets(bundled_presets_dir()):
         load_preset(path)
+
+
+def test_a_found_srt_must_be_a_regular_file_and_folder_sidecars_are_size_checked(tmp_path, monkeypatch):
+    import cv2
+    import numpy as np
+
+    from uavtune.errors import UserError
+    from uavtune.io.flightlog import srt_beside
+    from uavtune.io.sources import open_source
+
+    video = tmp_path / "DJI_0001.MP4"
+    video.write_bytes(b"")
+    outside = tmp_path / "elsewhere.txt"
+    outside.write_text("root:x:0:0:root:/root:/bin/bash\n")
+    (tmp_path / "DJI_0001.SRT").symlink_to(outside)
+    assert srt_beside(video) is None  # a link is not taken as the video's subtitles
+    (tmp_path / "DJI_0001.SRT").unlink()
+    (tmp_path / "DJI_0001.SRT").write_text("1\n")
+    assert srt_beside(video) == str(tmp_path / "DJI_0001.SRT")
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(2):
+        cv2.imwrite(str(folder / f"{i}.png"), np.full((32, 32, 3), 100 * i, np.uint8))
+    (folder / "fps.txt").write_text("10" + " " * 3_000_000)
+    monkeypatch.setenv("UAVTUNE_MAX_TEXT_MB", "1")
+    with pytest.raises(UserError, match="fps.txt: .* over the limit of 1 MB"):
+        open_source(str(folder))

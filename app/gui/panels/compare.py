@@ -9,6 +9,7 @@ a wipe; the readouts, the plot and the 3D scene show both."""
 
 from __future__ import annotations
 
+from uavtune.gui.controls import checked_dropdown
 from uavtune.gui.panels import bind, user
 from uavtune.gui.panels.parameters import ParametersPanel
 from uavtune.gui.state import B_MODES, LAYOUTS, Desired, TabContext, params_diff
@@ -27,15 +28,17 @@ class ComparePanel:
             self.g_compare = gui.add_checkbox(
                 "Compare A/B", d.compare, hint="run a second parameter set (B) on the same frame"
             )
-            self.g_layout = gui.add_dropdown("Layout", LAYOUTS, initial_value=d.layout)
+            self.g_layout = checked_dropdown(gui, "Layout", LAYOUTS, initial_value=d.layout)
             self.g_wipe = gui.add_slider("Wipe position", 0.0, 1.0, 0.01, d.wipe)
-            self.g_editing = gui.add_dropdown(
+            self.g_editing = checked_dropdown(
+                gui,
                 "Edit parameters of",
                 ("A", "B"),
                 initial_value=d.editing,
                 hint="the Parameters folder, Load and Save act on this set",
             )
-            self.g_b_mode = gui.add_dropdown(
+            self.g_b_mode = checked_dropdown(
+                gui,
                 "B",
                 B_MODES,
                 initial_value=d.b_mode,

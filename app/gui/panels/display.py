@@ -5,6 +5,7 @@ and which overlay layers are drawn (the style of ``uavtune.families.draw``)."""
 from __future__ import annotations
 
 import uavtune.pipelines as pipelines
+from uavtune.gui.controls import checked_dropdown
 from uavtune.gui.panels import bind, user
 from uavtune.gui.state import VIEWPORTS, Desired, TabContext
 
@@ -25,13 +26,15 @@ class DisplayPanel:
     def build(self, d: Desired) -> None:
         gui = self.ctx.gui
         with gui.add_folder("Display", order=60, expand_by_default=False):
-            self.g_view = gui.add_dropdown(
+            self.g_view = checked_dropdown(
+                gui,
                 "View",
                 view_options(d.pipeline),
                 initial_value=d.view,
                 hint="raw frame, frame with overlay, or an intermediate image of a stage (with the overlay)",
             )
-            self.g_viewport = gui.add_dropdown(
+            self.g_viewport = checked_dropdown(
+                gui,
                 "Viewport",
                 VIEWPORTS,
                 initial_value=d.viewport,

@@ -11,7 +11,7 @@ from typing import Any
 
 import uavtune.pipelines as pipelines
 from uavtune.errors import UserError
-from uavtune.gui.controls import control_specs, value_from_control
+from uavtune.gui.controls import checked_dropdown, control_specs, value_from_control
 from uavtune.gui.state import Desired, TabContext
 from uavtune.pipelines.params import ParamError
 from uavtune.session import app_defaults, file_switch_params
@@ -65,7 +65,7 @@ class ParametersPanel:
         if sp.control == "number":
             return gui.add_number(sp.label, sp.initial, min=sp.min, max=sp.max, step=sp.step, hint=sp.hint)
         if sp.control == "dropdown":
-            return gui.add_dropdown(sp.label, sp.options, initial_value=sp.initial, hint=sp.hint)
+            return checked_dropdown(gui, sp.label, sp.options, initial_value=sp.initial, hint=sp.hint)
         if sp.control == "checkbox":
             return gui.add_checkbox(sp.label, sp.initial, hint=sp.hint)
         return gui.add_text(sp.label, sp.initial, hint=sp.hint)

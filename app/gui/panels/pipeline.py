@@ -8,6 +8,7 @@ from typing import Any
 
 import uavtune.pipelines as pipelines
 from uavtune.errors import UserError
+from uavtune.gui.controls import checked_dropdown
 from uavtune.gui.panels import bind_positive, user
 from uavtune.gui.panels.display import DisplayPanel, view_options
 from uavtune.gui.panels.parameters import ParametersPanel
@@ -24,8 +25,8 @@ class PipelinePanel:
     def build(self, d: Desired) -> None:
         gui = self.ctx.gui
         with gui.add_folder("Pipeline", order=20):
-            self.g_pipe = gui.add_dropdown(
-                "Pipeline", sorted(pipelines.REGISTRY), initial_value=d.pipeline, hint="every registered pipeline"
+            self.g_pipe = checked_dropdown(
+                gui, "Pipeline", sorted(pipelines.REGISTRY), initial_value=d.pipeline, hint="every registered pipeline"
             )
             self.g_pipe_title = gui.add_markdown("")
             self.g_use_tel = gui.add_checkbox(

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from uavtune.gui.controls import checked_dropdown
 from uavtune.gui.panels import bind
 from uavtune.gui.state import SPEEDS, Desired, TabContext
 
@@ -26,8 +27,8 @@ class PlaybackPanel:
             self.g_frame = gui.add_slider(
                 "Frame", 0, 1, 1, 0, hint="scrub: the pipeline re-runs on the previous and this frame"
             )
-            self.g_speed = gui.add_dropdown(
-                "Speed", SPEEDS, initial_value=d.speed, hint="playback speed relative to the source's frame rate"
+            self.g_speed = checked_dropdown(
+                gui, "Speed", SPEEDS, initial_value=d.speed, hint="playback speed relative to the source's frame rate"
             )
             self.g_play_info = gui.add_markdown("")
         self._wire()

@@ -11,6 +11,7 @@ from typing import Any
 
 import uavtune.pipelines as pipelines
 from uavtune.errors import UserError
+from uavtune.gui.controls import checked_dropdown
 from uavtune.gui.panels.parameters import ParametersPanel
 from uavtune.gui.panels.pipeline import PipelinePanel
 from uavtune.gui.paths import preset_name, safe_name
@@ -29,8 +30,8 @@ class PresetsPanel:
 
         gui = self.ctx.gui
         with gui.add_folder("Presets", order=80, expand_by_default=False):
-            self.g_preset = gui.add_dropdown(
-                "Preset", _preset_options(), hint="your saved presets and the shipped ones"
+            self.g_preset = checked_dropdown(
+                gui, "Preset", _preset_options(), hint="your saved presets and the shipped ones"
             )
             self.g_load = gui.add_button(
                 "Load preset", icon=Icon.FOLDER_OPEN, hint="into the set being edited (A unless Compare says B)"

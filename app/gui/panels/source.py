@@ -12,6 +12,7 @@ import tempfile
 from pathlib import Path
 
 from uavtune.errors import UserError
+from uavtune.gui.controls import checked_dropdown
 from uavtune.gui.panels import STATUS_CSS, bind_positive, user
 from uavtune.gui.panels.pipeline import PipelinePanel
 from uavtune.gui.panels.playback import PlaybackPanel
@@ -36,7 +37,8 @@ class SourcePanel:
         samples = _sample_options()
         with gui.add_folder("Source", order=10):
             gui.add_html(f"<style>{STATUS_CSS}</style>")
-            self.g_sample = gui.add_dropdown(
+            self.g_sample = checked_dropdown(
+                gui,
                 "Sample",
                 samples + [OTHER_SOURCE],
                 initial_value=d.source if d.source in samples else OTHER_SOURCE,

@@ -18,6 +18,7 @@ import time
 from typing import Any
 
 from uavtune.errors import UserError
+from uavtune.gui.controls import checked_dropdown
 from uavtune.gui.state import Desired, TabContext, snapshot
 
 OBJECTIVE_LABELS = {"error and time (Pareto front)": "pareto", "error only (pruned)": "error"}
@@ -73,13 +74,17 @@ class TunePanel:
         self._uplot = uplot
         gui = self.ctx.gui
         with gui.add_folder("Tune", order=85, expand_by_default=False) as self.g_folder:
-            self.g_objective = gui.add_dropdown("Objective", tuple(OBJECTIVE_LABELS), hint="what the search minimises")
+            self.g_objective = checked_dropdown(
+                gui, "Objective", tuple(OBJECTIVE_LABELS), hint="what the search minimises"
+            )
             self.g_trials = gui.add_number("Trials", 30, min=2, max=2000, step=1, hint="how many parameter sets to try")
-            self.g_stage = gui.add_dropdown("Search", (ALL_STAGES,), hint="the parameters searched: all, or one stage")
+            self.g_stage = checked_dropdown(
+                gui, "Search", (ALL_STAGES,), hint="the parameters searched: all, or one stage"
+            )
             self.g_start = gui.add_button("Start tuning", icon=Icon.PLAYER_PLAY)
             self.g_stop = gui.add_button("Stop", icon=Icon.PLAYER_STOP, disabled=True)
             self.g_status = gui.add_markdown("From set A, against the source's ground truth.")
-            self.g_trial = gui.add_dropdown("Trial", ("(none yet)",), hint="the front: lowest error first")
+            self.g_trial = checked_dropdown(gui, "Trial", ("(none yet)",), hint="the front: lowest error first")
             self.g_apply = gui.add_button("Apply to B", icon=Icon.ARROW_RIGHT, disabled=True)
             self.g_plot = None
         self._wire()
