@@ -138,6 +138,7 @@ class Gate:
         origins: Iterable[str],
         on_refused: Callable[[str], None] | None = None,
         tries: int = 100,
+        max_upload: int | None = None,
     ):
         self.host = host
         self.port = port
@@ -149,6 +150,8 @@ class Gate:
         self.hosts: set[str] = set()
         self.on_refused = on_refused or (lambda msg: print(f"uavtune: {msg}", file=sys.stderr, flush=True))
         self.tries = tries
+        #: the largest upload (bytes) a browser may start; its parts are counted against what it declared
+        self.max_upload = max_upload
         self._cache: dict[tuple[str, bool], tuple[int, dict[str, str], bytes]] = {}
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Event | None = None
@@ -347,9 +350,13 @@ class Gate:
         connection.relayed = True
         up = connection.upstream
 
+        uploads: dict[str, list[int] | None] = {}  # this connection's uploads: declared, received bytes
+
         async def browser_to_viser():
             async for msg in connection:
-                if isinstance(msg, bytes) and self._refused(msg):
+                if not isinstance(msg, bytes):
+                    continue  # viser's client sends binary frames only
+                if self._refused(msg) or self._upload_refused(msg, uploads):
                     continue
                 await up.send(msg)
 
@@ -366,6 +373,40 @@ class Gate:
             await asyncio.gather(*tasks, return_exceptions=True)
             await up.close()
             await connection.close()
+
+    def _upload_refused(self, msg: bytes, uploads: dict) -> bool:
+        """An upload over ``max_upload`` is refused when it starts (viser would hold it all in
+        memory before the workbench could look at its size), and a part beyond what its upload
+        declared is dropped with the rest of that upload."""
+        if self.max_upload is None or b"FileTransfer" not in msg:
+            return False
+        import msgspec
+
+        try:
+            m = msgspec.msgpack.decode(msg)
+            kind, uuid = m.get("type"), str(m.get("transfer_uuid"))
+        except Exception:
+            return False  # not a message this check reads: viser decides
+        if kind == "FileTransferStartUpload":
+            size = m.get("size_bytes")
+            if not isinstance(size, int) or isinstance(size, bool) or not 0 <= size <= self.max_upload:
+                uploads[uuid] = None
+                mb = f"{size / 1e6:.1f} MB" if isinstance(size, int) else f"size {size!r}"
+                self.on_refused(f"refused an upload of {mb}: over the upload limit of {self.max_upload / 1e6:g} MB")
+                return True
+            uploads[uuid] = [size, 0]
+        elif kind == "FileTransferPart":
+            if uuid not in uploads:
+                return False  # not an upload this connection started through the gate: viser ignores it
+            st = uploads[uuid]
+            if st is None:
+                return True
+            st[1] += len(m.get("content") or b"")
+            if st[1] > st[0]:
+                uploads[uuid] = None
+                self.on_refused(f"refused an upload sending more than the {st[0]} bytes it declared")
+                return True
+        return False
 
     def _refused(self, msg: bytes) -> bool:
         if not any(name.encode() in msg for name in REFUSED_MESSAGES):

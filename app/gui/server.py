@@ -246,7 +246,15 @@ def serve(
     refuse_share_tunnel(server)
     if not no_token and token is None:
         token = secrets.token_urlsafe(24)
-    gate = Gate(host, port, server.get_port(), secret=secret, token=None if no_token else token, origins=allow_origin)
+    gate = Gate(
+        host,
+        port,
+        server.get_port(),
+        secret=secret,
+        token=None if no_token else token,
+        origins=allow_origin,
+        max_upload=int(max_upload_mb * 1e6),
+    )
     try:
         status = probe_inner(server.get_port())
         if status != 403:

@@ -413,3 +413,45 @@ def test_a_host_header_without_its_default_port_is_the_same_host():
     assert host_key("127.0.0.1:80") in hosts and host_key("127.0.0.1:8080") not in hosts
     assert host_key("evil.example") not in hosts and host_key(None) == ""
     assert host_key("[::1]") == "[::1]:80" and host_key("[::1]:8301") == "[::1]:8301"
+
+
+def test_an_upload_over_the_limit_is_refused_when_it_starts_and_parts_beyond_its_size_dropped():
+    import msgspec
+
+    from uavtune.gui.gate import Gate
+
+    said = []
+    g = Gate("127.0.0.1", 0, 0, secret="s", token="t", origins=(), on_refused=said.append, max_upload=1000)
+    enc = msgspec.msgpack.encode
+
+    def start(uuid, size):
+        return enc(
+            {
+                "type": "FileTransferStartUpload",
+                "source_component_uuid": "c",
+                "transfer_uuid": uuid,
+                "filename": "x.mp4",
+                "mime_type": "video/mp4",
+                "part_count": 3,
+                "size_bytes": size,
+            }
+        )
+
+    def part(uuid, n):
+        return enc(
+            {
+                "type": "FileTransferPart",
+                "source_component_uuid": "c",
+                "transfer_uuid": uuid,
+                "part_index": 0,
+                "content": b"\0" * n,
+            }
+        )
+
+    up: dict = {}
+    assert g._upload_refused(start("big", 2_000_000_000), up) and "over the upload limit of 0.001 MB" in said[-1]
+    assert g._upload_refused(part("big", 500), up)  # the rest of a refused upload goes nowhere
+    assert not g._upload_refused(start("ok", 900), up)
+    assert not g._upload_refused(part("ok", 600), up) and not g._upload_refused(part("ok", 300), up)
+    assert g._upload_refused(part("ok", 1), up) and "more than the 900 bytes it declared" in said[-1]
+    assert not g._upload_refused(enc({"type": "GuiUpdateMessage", "uuid": "u", "updates": {}}), up)

@@ -8,7 +8,9 @@ for the life of the server."""
 
 from __future__ import annotations
 
+import shutil
 import sys
+import tempfile
 import threading
 import time
 import traceback
@@ -73,10 +75,14 @@ class RecordingPanel:
         def run() -> None:
             from uavtune.record.child import record_in_child
 
+            own = None
             try:
                 inputs = d.inputs()
                 stem = Path(str(inputs.source or "source")).stem.replace(":", "_") or "recording"
-                out = Path(self.ctx.upload_dir) / f"{stem}-{pipe}.rrd"
+                # a folder of its own: two tabs recording the same source and pipeline at once must
+                # not write one file (the download keeps the plain name)
+                own = Path(tempfile.mkdtemp(prefix="recording-", dir=self.ctx.upload_dir))
+                out = own / f"{stem}-{pipe}.rrd"
                 last = [0.0]
 
                 def progress(done: int, total: int) -> None:
@@ -99,10 +105,6 @@ class RecordingPanel:
                     f"an estimate), {len(data) / 1e6:.1f} MB: `{out.name}` sent to the browser"
                 )
                 (client or self.ctx.client).send_file_download(out.name, data, save_immediately=True)
-                try:
-                    out.unlink()
-                except OSError:
-                    pass
             except UserError as err:
                 self.g_rec_info.content = f"**cannot record:** {err}"
                 self.ctx.notify("cannot record", str(err), error=True)
@@ -110,6 +112,8 @@ class RecordingPanel:
                 traceback.print_exception(type(err), err, err.__traceback__, file=sys.stderr)
                 self.g_rec_info.content = f"**recording failed:** {type(err).__name__}: {err}"
             finally:
+                if own is not None:
+                    shutil.rmtree(own, ignore_errors=True)
                 self._recording = False
                 self.g_rec_button.disabled = False
                 self.g_rec_progress.visible = False
