@@ -367,6 +367,9 @@ class FolderSource(Source):
                 f'{path}: image folder needs a frame rate: pass --fps or put {{"fps": N}} in {folder / "source.json"}'
             )
         self.files = files
+        #: the files that were links when the folder was opened: one that becomes a link later (put
+        #: there by someone else who can write in the folder) is not followed
+        self._links = {p for p in files if p.is_symlink()}
         first = None
         for p in files:
             first = _decode_image(p)
@@ -380,7 +383,10 @@ class FolderSource(Source):
         return len(self.files)
 
     def _load(self, index: int) -> tuple[np.ndarray | None, str]:
-        img = _decode_image(self.files[index])
+        f = self.files[index]
+        if f not in self._links and f.is_symlink():
+            return None, f"{f}: became a link after the folder was opened (not followed)"
+        img = _decode_image(f)
         if img is None:
             return None, f"{self.files[index]}: the image cannot be decoded"
         if (img.shape[1], img.shape[0]) != (self.width, self.height):

@@ -662,3 +662,25 @@ def test_a_found_srt_must_be_a_regular_file_and_folder_sidecars_are_size_checked
     monkeypatch.setenv("UAVTUNE_MAX_TEXT_MB", "1")
     with pytest.raises(UserError, match="fps.txt: .* over the limit of 1 MB"):
         open_source(str(folder))
+
+
+def test_an_image_that_becomes_a_link_after_the_folder_is_opened_is_not_followed(tmp_path):
+    import cv2
+    import numpy as np
+
+    from uavtune.io.sources import CorruptFrame, open_source
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(3):
+        cv2.imwrite(str(folder / f"{i}.png"), np.full((32, 32, 3), 60 * i, np.uint8))
+    (folder / "fps.txt").write_text("10")
+    secret = tmp_path / "secret.png"
+    cv2.imwrite(str(secret), np.full((32, 32, 3), 255, np.uint8))
+    src = open_source(str(folder))
+    assert src.read(2).image.mean() == 120
+    (folder / "2.png").unlink()
+    (folder / "2.png").symlink_to(secret)
+    with pytest.raises(CorruptFrame, match="became a link after the folder was opened"):
+        src.read(2)
+    assert [f.index for f in src] == [0, 1] and src.skipped == 1
