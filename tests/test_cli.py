@@ -143,6 +143,9 @@ def test_params_and_presets_commands(capsys, tmp_path):
     assert run_cli("presets", "list") == 0
     assert "photo-pairs.json" in capsys.readouterr().out
     assert run_cli("presets", "validate", "presets/photo-pairs.json") == 0
+    capsys.readouterr()
+    assert run_cli("presets", "show", "photo-pairs") == 0  # a preset's name without .json
+    assert '"pipeline": "groundspeed.corners"' in capsys.readouterr().out
 
 
 def bad(capsys, *args, expect):

@@ -210,8 +210,34 @@ def _from_ros(where: str, data: Any) -> CameraModel:
     return _from_K(where, data["image_width"], data["image_height"], K, D)
 
 
+#: the largest distortion coefficient taken as a lens's: real ones stay within a few tens even for
+#: fisheye-like lenses in the rational model; 1e10 is a typo that would fold the image
+MAX_DISTORTION = 1e4
+
+
+def _plausible(where: str, cam: CameraModel) -> CameraModel:
+    """UserError (one line) for intrinsics no lens has: a principal point more than an image size
+    outside the image, or a distortion coefficient beyond MAX_DISTORTION."""
+    w, h = cam.width, cam.height
+    if not (-w <= cam.cx <= 2 * w and -h <= cam.cy <= 2 * h):
+        raise UserError(
+            f"{where}: principal point ({cam.cx:g}, {cam.cy:g}) lies far outside the {w}x{h} image "
+            "(expected cx, cy in pixels, near the image centre)"
+        )
+    big = [d for d in cam.dist if abs(d) > MAX_DISTORTION]
+    if big:
+        raise UserError(
+            f"{where}: distortion coefficient {big[0]:g} is not a lens's (expected |k| <= {MAX_DISTORTION:g})"
+        )
+    return cam
+
+
 def load_camera(path: str | os.PathLike) -> CameraModel:
     """Read a camera file (see the module docstring for the formats). Bad files raise UserError."""
+    return _plausible(os.fspath(path), _load_camera(path))
+
+
+def _load_camera(path: str | os.PathLike) -> CameraModel:
     where = os.fspath(path)
     p = Path(where)
     if not p.is_file():

@@ -205,10 +205,13 @@ def _json_files(base: Path) -> list[Path]:
 
 
 def find_preset(name: str) -> Path | None:
-    """The preset called ``name`` (a file name, not a path) in :func:`preset_folders`, or None."""
+    """The preset called ``name`` (a file name, not a path; ``.json`` may be left out) in
+    :func:`preset_folders`, or None."""
     if not name or Path(name).name != name:
         return None
-    for base in preset_folders():
-        if (base / name).is_file():
-            return base / name
+    names = [name] if name.lower().endswith(".json") else [name, f"{name}.json"]
+    for n in names:
+        for base in preset_folders():
+            if (base / n).is_file():
+                return base / n
     return None

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from pathlib import Path
 
 import cv2
@@ -684,3 +685,21 @@ def test_an_image_that_becomes_a_link_after_the_folder_is_opened_is_not_followed
     with pytest.raises(CorruptFrame, match="became a link after the folder was opened"):
         src.read(2)
     assert [f.index for f in src] == [0, 1] and src.skipped == 1
+
+
+def test_camera_intrinsics_no_lens_has_are_refused(tmp_path):
+    from uavtune.errors import UserError
+    from uavtune.io.camera import load_camera
+
+    base = {"width": 640, "height": 480, "fx": 500.0, "fy": 500.0, "cx": 320.0, "cy": 240.0}
+    ok = tmp_path / "ok.json"
+    ok.write_text(json.dumps({**base, "dist": [-0.3, 0.1, 0.0, 0.0, -0.02]}))
+    assert load_camera(ok).cx == 320.0
+    for change, words in (
+        ({"cx": 99999.0}, "principal point (99999, 240) lies far outside the 640x480 image"),
+        ({"dist": [1e10, 0, 0, 0, 0]}, "distortion coefficient 1e+10 is not a lens's"),
+    ):
+        p = tmp_path / "bad.json"
+        p.write_text(json.dumps({**base, **change}))
+        with pytest.raises(UserError, match=re.escape(words)):
+            load_camera(p)
