@@ -316,8 +316,10 @@ def cmd_batch(a) -> int:
     for spec in a.inputs:
         given_source(spec, "INPUT", "a video, an image folder, a folder of flights or a manifest CSV")
     _check_fps(a.fps, "--fps")  # checked once here, not once per flight
-    if a.altitude is not None and not (0 < a.altitude < 1e5):
-        raise UserError(f"--altitude {a.altitude:g}: expected a height above ground in (0, 100000) m")
+    from uavtune.io.telemetry import MAX_ALTITUDE_M
+
+    if a.altitude is not None and not (0 < a.altitude < MAX_ALTITUDE_M):
+        raise UserError(f"--altitude {a.altitude:g}: expected a height above ground in (0, {MAX_ALTITUDE_M:.0f}) m")
     if a.preset and not Path(a.preset).is_file():
         raise UserError(f"--preset {a.preset}: file not found")
     check_parameters(a.pipeline, a.preset, a.overrides)  # once, before any flight

@@ -17,6 +17,7 @@ from typing import Any
 
 import uavtune.pipelines as pipelines
 from uavtune.errors import UserError, check_input_file
+from uavtune.io.telemetry import MAX_ALTITUDE_M
 from uavtune.io.truth import read_truth
 from uavtune.pipelines.base import Context, Frame, InputError, Pipeline
 from uavtune.pipelines.camera import CameraModel
@@ -339,6 +340,17 @@ def folder_needs_fps(spec: str) -> bool:
         return False  # a broken sidecar: opening the folder says what is wrong with it
 
 
+def _pipeline_class(name: str, preset, preset_path: str | None) -> type:
+    """The pipeline ``name``, and the preset (read from ``preset_path``) made for it; UserError else."""
+    try:
+        cls = pipelines.get_pipeline(name)
+    except pipelines.UnknownPipeline as e:
+        raise UserError(str(e)) from None
+    if preset and preset.pipeline != name:
+        raise UserError(f"{preset_path}: preset is for pipeline {preset.pipeline!r}, not {name!r}")
+    return cls
+
+
 def check_parameters(pipeline: str | None, preset_path: str | None, overrides: list[str]) -> str | None:
     """The pipeline, the preset and the ``--set`` overrides checked without a source, as
     :func:`build_session` resolves them (UserError, one line, on the first fault): for a command
@@ -355,13 +367,7 @@ def check_parameters(pipeline: str | None, preset_path: str | None, overrides: l
             if "=" not in text:
                 raise UserError(f"--set {text}: expected KEY=VALUE")
         return None
-    try:
-        cls = pipelines.get_pipeline(name)
-    except pipelines.UnknownPipeline as e:
-        raise UserError(str(e)) from None
-    if preset and preset.pipeline != name:
-        raise UserError(f"{preset_path}: preset is for pipeline {preset.pipeline!r}, not {name!r}")
-    ps = cls.param_set()
+    ps = _pipeline_class(name, preset, preset_path).param_set()
     try:
         ps.resolve({}, preset.params if preset else {}, where="sample.json")
         ps.parse_overrides(list(overrides))
@@ -389,12 +395,7 @@ def build_session(inp: Inputs) -> Session:
     name = inp.pipeline or (preset.pipeline if preset else None) or (sample[1].get("pipeline") if sample else None)
     if not name:
         raise UserError("no pipeline given: pass --pipeline NAME (see `uavtune params`)")
-    try:
-        cls = pipelines.get_pipeline(name)
-    except pipelines.UnknownPipeline as e:
-        raise UserError(str(e)) from None
-    if preset and preset.pipeline != name:
-        raise UserError(f"{inp.preset}: preset is for pipeline {preset.pipeline!r}, not {name!r}")
+    cls = _pipeline_class(name, preset, inp.preset)
     ps = cls.param_set()
     try:
         # a sample may bring parameters of its scene (e.g. the airframe width): under the preset
@@ -466,8 +467,8 @@ def build_session(inp: Inputs) -> Session:
     if bag and not tel_path:
         telemetry = source.telemetry(inp.telemetry_topic)
         origin = "the bag" if telemetry is not None else ""
-    if inp.altitude is not None and not (0 < inp.altitude < 1e5):
-        raise UserError(f"--altitude {inp.altitude:g}: expected a height above ground in (0, 100000) m")
+    if inp.altitude is not None and not (0 < inp.altitude < MAX_ALTITUDE_M):
+        raise UserError(f"--altitude {inp.altitude:g}: expected a height above ground in (0, {MAX_ALTITUDE_M:.0f}) m")
     offset, auto = parse_offset(inp.telemetry_offset)
     if tel_path:
         telemetry = load_any(tel_path)

@@ -379,14 +379,14 @@ def whole(quick: bool, seeds=None, frames: int | None = None, start: float | Non
 
     seeds = seeds or ((201,) if quick else (201, 202, 203, 204))
     n = frames or (90 if quick else 180)
-    W, H = size
+    width, height = size  # not H: that name holds each frame's estimate below
     configs = [(m, {"matcher": m}) for m in WHOLE_MATCHERS] + list(WHOLE_VARIANTS)
     rows = {m: {"e": [], "d": [], "t": [], "m": [], "a": [], "o": [], "c": []} for m, _ in configs}
     scales, scale_d = [], []
-    print(f"Whole approaches ({W} x {H}, {n} frames each, one reference at the start; default settings)")
+    print(f"Whole approaches ({width} x {height}, {n} frames each, one reference at the start; default settings)")
     print("  (each approach rendered once; every configuration runs on the same frames)")
     for sd in seeds:
-        spec = whole_approach(sd, n_frames=n, width=W, height=H)
+        spec = whole_approach(sd, n_frames=n, width=width, height=height)
         if start is not None:  # first sight (and the reference) farther out or nearer
             spec = dataclasses.replace(spec, start_m=start, ref_distance_m=start)
         r = ApproachRenderer(spec)
@@ -544,12 +544,12 @@ def main(argv=None) -> int:
             except ValueError:
                 print(f"error: --seeds {a.seeds!r}: expected comma-separated integers", file=sys.stderr)
                 return 2
+        from uavtune.synth.approach import parse_size
+
         try:
-            size = tuple(int(v) for v in a.size.lower().split("x"))
-            if len(size) != 2 or min(size) < 64:
-                raise ValueError
-        except ValueError:
-            print(f"error: --size {a.size!r}: expected WIDTHxHEIGHT in pixels (>= 64), e.g. 1280x720", file=sys.stderr)
+            size = parse_size(a.size)
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
             return 2
         if a.frames is not None and a.frames < 2:
             print(f"error: --frames {a.frames}: expected 2 or more", file=sys.stderr)

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from uavtune.batch.flights import Flight
-from uavtune.errors import UserError, check_input_file
+from uavtune.errors import UserError
 from uavtune.io.presets import atomic_write_text
 
 FLIGHT_FILE = "flight.json"
@@ -116,7 +116,7 @@ def run_flight(
     import numpy as np
 
     from uavtune.families import family_for
-    from uavtune.io.truth import error_summary, read_truth
+    from uavtune.io.truth import error_summary, read_given_truth
     from uavtune.logtruth import TRUTH_COLUMNS, TruthLog
     from uavtune.process import process, quiet_opencv
     from uavtune.session import load_truth
@@ -143,16 +143,8 @@ def run_flight(
             files=dict(job.files),
         )
         sess = build_session(inp)
-        given_truth = None
-        if flight.truth:  # a manifest's truth: read before the run, refused when it holds none
-            check_input_file(flight.truth, "truth")
-            if not Path(flight.truth).is_file():
-                raise UserError(f"truth {flight.truth}: file not found")
-            given_truth = read_truth(flight.truth)
-            if not given_truth:
-                raise UserError(
-                    f"truth {flight.truth}: no rows with a frame number (expected a CSV with a 'frame' column)"
-                )
+        # a manifest's truth: read before the run, refused when it holds none
+        given_truth = read_given_truth(flight.truth, "truth") if flight.truth else None
         row["pipeline"] = sess.pipeline_name
         row["frames"] = len(sess.source)
         recorder = None

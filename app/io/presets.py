@@ -140,6 +140,12 @@ def save_preset(path: str | os.PathLike, pipeline: str, params: dict[str, Any], 
 
 
 def atomic_write_text(target: Path, text: str, *, what: str = "file") -> None:
+    atomic_write_bytes(target, text.encode("utf-8"), what=what)
+
+
+def atomic_write_bytes(target: Path, data: bytes, *, what: str = "file") -> None:
+    """``data`` written beside ``target`` first, synced, then renamed onto it (its mode kept);
+    UserError (one line) when it cannot be written."""
     where = os.fspath(target)
     folder = os.path.dirname(os.path.abspath(where))
     tmp = None
@@ -151,8 +157,8 @@ def atomic_write_text(target: Path, text: str, *, what: str = "file") -> None:
             os.umask(mask)
             mode = 0o666 & ~mask
         fd, tmp = temp_beside(Path(folder) / os.path.basename(where))
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp, mode)

@@ -39,9 +39,11 @@ from uavtune.pipelines.base import Telemetry
 
 REQUIRED = ("t_s", "altitude_m")
 OPTIONAL = ("roll_deg", "pitch_deg", "yaw_deg")
+#: the largest height above the ground taken (metres): by ``--altitude``, the GUI and a telemetry CSV
+MAX_ALTITUDE_M = 1e5
 #: column -> (low, high, inclusive, what is expected): the range of each used value (module docstring)
 RANGES = {
-    "altitude_m": (0.0, 1e5, False, "a height above the ground in (0, 100000) m"),
+    "altitude_m": (0.0, MAX_ALTITUDE_M, False, f"a height above the ground in (0, {MAX_ALTITUDE_M:.0f}) m"),
     "roll_deg": (-90.0, 90.0, True, "a roll within -90..90 deg (beyond it the camera does not face the ground)"),
     "pitch_deg": (-90.0, 90.0, True, "a pitch within -90..90 deg (beyond it the camera does not face the ground)"),
     "yaw_deg": (-1e6, 1e6, True, "a yaw angle within +-1000000 deg"),

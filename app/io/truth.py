@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from uavtune.errors import UserError
+from uavtune.errors import UserError, check_input_file
 
 TRUTH_FILE = "truth.csv"
 
@@ -57,6 +57,19 @@ def read_truth(path: str | Path) -> dict[int, dict[str, float]]:
     except (OSError, UnicodeDecodeError, csv.Error):
         return {}
     return out
+
+
+def read_given_truth(path: str | Path, flag: str, reader=None, expected: str = "a CSV with a 'frame' column") -> dict:
+    """A truth file the user named (``--truth``, a manifest's ``truth``), read by ``reader``
+    (:func:`read_truth` by default); UserError (one line, starting with ``flag`` and the path)
+    when it is missing, not a regular file, or holds no frame rows (``expected`` says what)."""
+    check_input_file(path, flag)
+    if not Path(path).is_file():
+        raise UserError(f"{flag} {path}: file not found")
+    rows = (reader or read_truth)(path)
+    if not rows:
+        raise UserError(f"{flag} {path}: no rows with a frame number (expected {expected})")
+    return rows
 
 
 MIN_TRUTH_SPEED_MPS = 0.5  # slower than this the relative error is left out of the summary

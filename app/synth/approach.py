@@ -547,6 +547,17 @@ def regenerate_sample(samples_dir=None) -> Path:
     return write_sample(root / SAMPLE_NAME)
 
 
+def parse_size(text: str) -> tuple[int, int]:
+    """``"WIDTHxHEIGHT"`` in pixels (each >= 64) as (width, height); ValueError with what is expected."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        w = h = 0
+    if min(w, h) < 64:
+        raise ValueError(f"--size {text!r}: expected WIDTHxHEIGHT in pixels (>= 64), e.g. 1280x720")
+    return w, h
+
+
 def main(argv=None) -> int:
     """``python -m uavtune.synth.approach``: rebuild samples/approach; with ``--whole SEED --out
     DIR``, write the whole approach of :func:`whole_approach` instead (``--frames N``)."""
@@ -569,9 +580,9 @@ def main(argv=None) -> int:
     if a.frames < 2:
         ap.error(f"--frames {a.frames}: need at least 2")
     try:
-        w, h = (int(v) for v in a.size.lower().split("x"))
-    except ValueError:
-        ap.error(f"--size {a.size}: expected WIDTHxHEIGHT in pixels, e.g. 1280x720")
+        w, h = parse_size(a.size)
+    except ValueError as e:
+        ap.error(str(e))
     spec = whole_approach(a.whole, n_frames=a.frames, width=w, height=h)
     if a.start is not None:
         spec = dataclasses.replace(spec, start_m=a.start, ref_distance_m=a.start)

@@ -43,15 +43,14 @@ def _sqlite_file(url: str | None) -> str | None:
 
 
 def _save(fig, path: Path) -> None:
-    """A plot written atomically: beside its name first, then moved onto it (a symbolic link is
-    followed, as for the preset)."""
-    path = Path(os.path.realpath(path))
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
-    try:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    """A plot written atomically, as the preset is (a symbolic link is followed)."""
+    import io
+
+    from uavtune.io.presets import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    atomic_write_bytes(Path(os.path.realpath(path)), buf.getvalue(), what="plot")
 
 
 def _plots(study, out: Path, unit: str, name: str = "error p95") -> list[Path]:

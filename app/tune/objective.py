@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from uavtune.errors import UserError, check_input_file
+from uavtune.errors import UserError
 from uavtune.families import family_for
-from uavtune.io.truth import TRUTH_FILE, read_truth
+from uavtune.io.truth import TRUTH_FILE, read_given_truth, read_truth
 from uavtune.pipelines.base import Frame
 from uavtune.session import sample_info
 
@@ -75,18 +75,12 @@ def find_truth(source: str, truth: str | None, family=None) -> dict[int, Any]:
     generators' one row per frame by default); UserError saying what is needed when there is none."""
     reader = getattr(family, "truth_reader", None) or read_truth
     if truth:
-        check_input_file(truth, "--truth")
-        if not Path(truth).is_file():
-            raise UserError(f"--truth {truth}: file not found")
-        rows = reader(truth)
-        if not rows:
-            what = (
-                "a generated flight's truth.csv or a drone video's labels (frame,x,y,w,h)"
-                if reader is not read_truth
-                else "a CSV with a 'frame' column"
-            )
-            raise UserError(f"--truth {truth}: no rows with a frame number (expected {what})")
-        return rows
+        what = (
+            "a generated flight's truth.csv or a drone video's labels (frame,x,y,w,h)"
+            if reader is not read_truth
+            else "a CSV with a 'frame' column"
+        )
+        return read_given_truth(truth, "--truth", reader, what)
     rows = {}
     if source.startswith("sample:"):
         try:

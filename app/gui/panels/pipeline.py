@@ -13,6 +13,7 @@ from uavtune.gui.panels import bind_positive, user
 from uavtune.gui.panels.display import DisplayPanel, view_options
 from uavtune.gui.panels.parameters import ParametersPanel
 from uavtune.gui.state import Desired, TabContext, sample_has_telemetry
+from uavtune.io.telemetry import MAX_ALTITUDE_M
 from uavtune.session import Session, app_defaults
 
 
@@ -39,7 +40,7 @@ class PipelinePanel:
                 "Altitude (m)",
                 float(d.altitude),
                 min=0.1,
-                max=100000.0,
+                max=MAX_ALTITUDE_M,
                 step=0.1,
                 hint="height above ground when there is no telemetry, metres",
             )

@@ -368,3 +368,16 @@ def test_benchmark_refuses_a_bad_whole_approach_shape(capsys):
         assert bench([*base, *extra]) == 2
         err = capsys.readouterr().err.strip()
         assert expect in err and len(err.splitlines()) == 1, err
+
+
+def test_benchmark_whole_approaches_of_another_size_and_start_run_every_seed(capsys):
+    """Two seeds at a small size: every seed's approach is rendered at the size asked for and
+    from the start asked for (the second seed once got the first one's last estimate as its height)."""
+    from uavtune.benchmarks.runway_bench import whole
+
+    whole(False, seeds=(3, 4), frames=2, start=700.0, size=(192, 108))
+    out = capsys.readouterr().out
+    assert "Whole approaches (192 x 108, 2 frames each" in out
+    for sd in (3, 4):
+        line = next(x for x in out.splitlines() if x.strip().startswith(f"seed {sd}:"))
+        assert "700 -> " in line
