@@ -272,12 +272,28 @@ def main(argv=None) -> int:
         help="the verify threshold when the app's settings have none (another model with --verifier); "
         "default: the one the app runs its own detector and verifier at",
     )
+    ap.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a neighbours parameter over the app's settings for the detector (repeatable), as uavtune run's",
+    )
     ap.add_argument("--quick", action="store_true", help="the first 90 frames of every third clip")
     ap.add_argument("--grid", action="store_true", help="also sweep the temporal rule (min_hits, window, score)")
     ap.add_argument("--no-yolox", action="store_true", help="leave YOLOX-nano out")
     ap.add_argument("--only-yolox", action="store_true", help="YOLOX-nano alone (the reference, for another run)")
     ap.add_argument("--json")
     a = ap.parse_args(argv)
+    from uavtune import pipelines
+    from uavtune.pipelines.params import ParamError
+
+    try:
+        overrides = pipelines.get_pipeline("neighbours").param_set().parse_overrides(a.overrides)
+    except ParamError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     names = splits.videos(a.split)
     if not names:
         print(f"no labelled clips in {DRONES}: set UAVTUNE_DATA", file=sys.stderr)
@@ -287,6 +303,7 @@ def main(argv=None) -> int:
     verifier = Verifier(a.verifier) if a.verifier else app_verifier(Path(a.model))
     verifier = None if a.no_verifier else verifier
     params = app_params(Path(a.model))
+    params.update(overrides)
     if verifier is None:
         params["verify"] = 0.0
     elif not params.get("verify"):
@@ -311,7 +328,8 @@ def main(argv=None) -> int:
         if ver is not None:
             print(f"   verifier: {ver.describe()}")
         res = {"app": score(clips, params), "settings": params, "sweep": []}
-        _print(f"{m} at the app's settings {_short(params)}", res["app"])
+        where = "the app's settings and --set" if a.overrides and m == "uav_detector" else "the app's settings"
+        _print(f"{m} at {where} {_short(params)}", res["app"])
         base = float(params.get("confidence", 0.3))
         for conf in sorted({0.3, 0.35, 0.4, 0.45, 0.5, 0.6, base}):
             q = dict(params, confidence=conf)
@@ -340,7 +358,11 @@ def main(argv=None) -> int:
 
 
 def _short(p: dict) -> str:
-    keys = ("confidence", "min_hits", "confirm_window", "track_confidence", "verify", "classes")
+    keys = ["confidence", "min_hits", "confirm_window", "track_confidence", "verify", "classes"]
+    if p.get("verify") and p.get("verify_stat", "mean") != "mean":
+        keys.append("verify_stat")
+    if p.get("verify") and p.get("verify_hold_after"):
+        keys += ["verify_hold_after", "verify_hold"]
     return "(" + ", ".join(f"{k} {p[k]}" for k in keys if k in p and p[k] not in ("", None)) + ")"
 
 

@@ -398,3 +398,21 @@ def test_samples_out_must_be_a_folder_that_can_be_made(capsys, tmp_path):
     bad(capsys, "samples", "--regenerate", "--out", str(f), expect=[str(f), "is a file", "folder to write the samples"])
     bad(capsys, "samples", "--regenerate", "--out", "/proc/uavtune-x", expect="cannot create the output folder")
     assert f.read_text() == "mine"
+
+
+@pytest.mark.parametrize(
+    "item, expected",
+    [
+        ("bogus=1", "unknown parameter 'bogus'"),
+        ("verify_hold=2", "verify_hold = '2' is not valid"),
+        ("verify", "key=value"),
+    ],
+)
+def test_the_tracked_detector_benchmark_refuses_a_bad_set_before_it_reads_any_clip(capsys, item, expected):
+    """--set over the app's settings is checked as uavtune run's is: one line, exit 2, before the
+    data folder is looked at (so with or without the public clips)."""
+    from uavtune.benchmarks import detector_tracks
+
+    assert detector_tracks.main(["--set", item, "--split", "val"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert expected in err and "\n" not in err

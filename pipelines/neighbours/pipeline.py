@@ -302,6 +302,26 @@ PARAMS = [
             help="what of a track's P(UAV) is compared with verify: their mean, or their median (a few "
             "doubtful frames do not hold a drone back)",
         ),
+        Int(
+            "verify_hold_after",
+            0,
+            0,
+            300,
+            step=1,
+            unit="detections",
+            resets=False,
+            help="a track that reached verify over at least this many detections stays reported while its "
+            "P(UAV) stays at or above verify_hold (0 = no hold)",
+        ),
+        Float(
+            "verify_hold",
+            0.3,
+            0.0,
+            1.0,
+            step=0.01,
+            resets=False,
+            help="the P(UAV) a held track must keep to stay reported (used with verify_hold_after)",
+        ),
     ),
     *stage(
         "locate",
@@ -452,6 +472,8 @@ class Neighbours(Pipeline):
             track_confidence=float(p["track_confidence"]),
             verify=float(p["verify"]),
             verify_stat=p["verify_stat"],
+            verify_hold=float(p["verify_hold"]),
+            verify_hold_after=int(p["verify_hold_after"]),
             high=float(p["confidence"]),
             low=float(p["low_confidence"]),
         )
@@ -518,6 +540,7 @@ class Neighbours(Pipeline):
 
         self.tracker.verify = float(p["verify"])  # may have changed without a reset
         self.tracker.verify_stat = p["verify_stat"]
+        self.tracker.verify_hold, self.tracker.verify_hold_after = float(p["verify_hold"]), int(p["verify_hold_after"])
         tracks = self.tracker.update(det.boxes, det.scores, frame.t, verify=source)
         ids = np.zeros(len(det), np.int64)
         for tr in tracks:

@@ -55,6 +55,18 @@ cloud or a bush from a drone a few pixels across; what a track does over a few f
   the sky: sure on most frames, P near 0 on some), which the mean holds back for as long as
   those frames weigh on it. A track held back this way lives on as any other (``rejected``:
   drawn as "not a UAV") and gets its public id only when it is first reported.
+* **The verifier's hold** (``verify_hold_after``, ``verify_hold``; off by default): a track whose
+  statistic has reached ``verify`` over at least ``verify_hold_after`` detections stays reported
+  while it stays at or above ``verify_hold``, and is let go under it (reported again when it
+  reaches ``verify``). What a track is does not change from frame to frame, but the verifier's
+  view of it does: a far drone it was sure of turns doubtful for a stretch (smaller, against a
+  cloud edge, blurred by a pan), and the whole-track mean, dragged under ``verify``, drops a leader
+  the follower had for seconds. The hold keeps such a track and still lets go of one the verifier
+  has turned against. It only adds frames to tracks that were reported once, so a clip without a
+  false UAV gets none; but a false UAV that was reported once is kept as long as a drone is.
+  Measured with the shipped detector (docs/detector.md, "The verifier's hold"): on clips the
+  verifier never saw it gives back whole far-drone clips, and on the test split it kept a
+  helicopter for its whole clip; the app does not use it.
 
 On the validation split of the CC0 clips (uavtune.benchmarks.detector_tracks --split val --grid),
 with the detector the app ships, reporting by the score (not only confirming by it) is what
@@ -108,6 +120,7 @@ class Track:
     verify_avg: float = 0.0  # the mean of its detections' verifier probabilities P(UAV) (VERIFY_MEMORY)
     verify_n: int = 0  # detections that had one
     verify_sorted: list[float] = field(default_factory=list)  # those probabilities, sorted (the median)
+    held: bool = False  # verified once and still held by verify_hold (the verifier's hold)
     # Kalman state (KalmanTracker only)
     x: np.ndarray | None = None
     P: np.ndarray | None = None
@@ -151,6 +164,8 @@ class _Base:
         track_confidence: float = 0.0,
         verify: float = 0.0,
         verify_stat: str = "mean",
+        verify_hold: float = 0.0,
+        verify_hold_after: int = 0,
     ):
         self.max_uavs = int(max_uavs)
         self.gate_px = float(gate_px)
@@ -163,6 +178,11 @@ class _Base:
         if verify_stat not in VERIFY_STATS:
             raise ValueError(f"verify_stat {verify_stat!r}: expected one of {', '.join(VERIFY_STATS)}")
         self.verify_stat = verify_stat
+        #: the verifier's hold: a track whose statistic reached ``verify`` over at least
+        #: ``verify_hold_after`` detections is reported while it stays at or above ``verify_hold``
+        #: (0 detections = no hold; module docstring)
+        self.verify_hold = float(verify_hold)
+        self.verify_hold_after = int(verify_hold_after)
         self._p = None  # this frame's verifier probabilities: per box, or a callable of box indices
         self._pending: list[tuple[Track, int]] = []
         self._boxes_n = 0
@@ -186,9 +206,27 @@ class _Base:
     def _name(self, tr: Track) -> None:
         """A confirmed track gets its public id when it is first reported: at once, or, held back by
         the verifier, once its mean P(UAV) reaches ``verify`` (ids count reported UAVs only)."""
-        if tr.confirmed and not tr.track_id and tr.verify_level(self.verify_stat) >= self.verify - 1e-12:
+        if tr.confirmed and not tr.track_id and self._passes(tr):
             tr.track_id = self._next_id
             self._next_id += 1
+
+    def _passes(self, tr: Track) -> bool:
+        """The verifier's verdict on a track: its statistic reaches ``verify``, or it is held."""
+        return tr.verify_level(self.verify_stat) >= self.verify - 1e-12 or (tr.held and self.verify_hold_after > 0)
+
+    def _hold(self) -> None:
+        """The verifier's hold, after a frame's probabilities: a track is held once its statistic
+        reaches ``verify`` over at least ``verify_hold_after`` detections, and let go when it falls
+        under ``verify_hold`` (never above ``verify``); it may be held again later."""
+        if self.verify_hold_after <= 0:
+            return
+        low = min(self.verify_hold, self.verify) - 1e-12
+        for tr in self.tracks:
+            level = tr.verify_level(self.verify_stat)
+            if tr.held:
+                tr.held = level >= low
+            else:
+                tr.held = tr.verify_n >= self.verify_hold_after and level >= self.verify - 1e-12
 
     def _hopeless(self, tr: Track) -> bool:
         """A tentative track that can no longer be confirmed in its window (M of N, module docstring)."""
@@ -202,32 +240,24 @@ class _Base:
 
     def confirmed(self) -> list[Track]:
         """The UAVs to report: confirmed tracks (seen this frame or held until the timeout) whose
-        track score reaches ``track_confidence`` and whose mean verifier probability reaches ``verify``."""
-        lim, vlim = self.track_confidence - 1e-12, self.verify - 1e-12
+        track score reaches ``track_confidence`` and that the verifier passes (:meth:`_passes`)."""
+        lim = self.track_confidence - 1e-12
         for tr in self.tracks:
             self._name(tr)
         return sorted(
-            (
-                tr
-                for tr in self.tracks
-                if tr.confirmed and tr.track_score >= lim and tr.verify_level(self.verify_stat) >= vlim
-            ),
+            (tr for tr in self.tracks if tr.confirmed and tr.track_score >= lim and self._passes(tr)),
             key=lambda tr: tr.track_id,
         )
 
     def rejected(self) -> list[Track]:
         """Tracks seen in this frame that would be reported but for the verifier: confirmed, their
-        track score reaching ``track_confidence``, their mean P(UAV) under ``verify`` (the overlay
-        draws them as "not a UAV")."""
-        lim, vlim = self.track_confidence - 1e-12, self.verify - 1e-12
+        track score reaching ``track_confidence``, their P(UAV) under ``verify`` and not held (the
+        overlay draws them as "not a UAV")."""
+        lim = self.track_confidence - 1e-12
         return [
             tr
             for tr in self.tracks
-            if tr.seen
-            and tr.confirmed
-            and tr.track_score >= lim
-            and tr.verify_n
-            and tr.verify_level(self.verify_stat) < vlim
+            if tr.seen and tr.confirmed and tr.track_score >= lim and tr.verify_n and not self._passes(tr)
         ]
 
     def _frame(self, boxes, scores, verify) -> tuple[np.ndarray, np.ndarray]:
@@ -262,6 +292,7 @@ class _Base:
                     tr.verify_avg += w * (at[i] - tr.verify_avg)
                     bisect.insort(tr.verify_sorted, at[i])
             self._pending = []
+        self._hold()
         return self.confirmed()
 
     def _scored(self, tr: Track, score: float, i: int) -> None:

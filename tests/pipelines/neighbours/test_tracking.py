@@ -287,6 +287,57 @@ def test_with_verify_stat_median_a_few_doubtful_frames_do_not_hold_a_drone_back(
         make_tracker(kind, verify_stat="mode")
 
 
+@pytest.mark.parametrize("kind", ["kalman", "seed"])
+@pytest.mark.parametrize(
+    "after, last_shown",
+    [(0, 16), (16, 40), (17, 16)],
+    ids=["no hold", "held: verified over 16 detections", "not held: under verify by its 17th"],
+)
+def test_the_verifiers_hold_keeps_a_verified_track_while_it_stays_above_verify_hold(kind, after, last_shown):
+    """P 0.9 on the first 10 detections, then 0.1: the mean after n detections is
+    (9 + 0.1 (n - 10)) / n, which is 0.6 (verify) at n = 16 and 0.3 (verify_hold) at n = 40. Without
+    the hold the track is reported up to its 16th detection; held after 16 detections it stays
+    reported up to its 40th; a hold after 17 never starts (the mean is under verify by then). The
+    clutter track (P 0.2) is never reported, and a held track is never listed as rejected."""
+    tr = make_tracker(
+        kind,
+        max_uavs=5,
+        gate_px=50,
+        min_hits=2,
+        verify=0.6,
+        verify_hold=0.3,
+        verify_hold_after=after,
+        high=0.5,
+        low=0.1,
+    )
+    b = np.array([box(100, 100), box(400, 100)], float)
+    shown = []
+    for n in range(1, 61):
+        out = tr.update(b, np.array([0.9, 0.9]), n / 30, verify=[0.9 if n <= 10 else 0.1, 0.2])
+        xs = {round(x.centre[0]) for x in out}
+        assert 400 not in xs
+        shown.append(100 in xs)
+        rejected = {round(x.centre[0]) for x in tr.rejected()}
+        assert (100 in rejected) == (n >= 2 and 100 not in xs), n
+    want = [n >= 2 and n <= last_shown for n in range(1, 61)]  # confirmed on its 2nd detection
+    assert shown == want
+
+
+def test_a_held_track_is_let_go_under_verify_hold_and_held_again_over_verify():
+    """Held once (P 0.9 on 10 detections, verify 0.6, hold after 5), let go when the mean falls under
+    verify_hold 0.5 (then P 0 on 9: 9 / 19 = 0.47 on the 19th detection), reported again when the mean
+    reaches verify once more (then P 1: (9 + k) / (19 + k) = 0.6 at k = 6, the 25th)."""
+    tr = make_tracker("kalman", min_hits=2, verify=0.6, verify_hold=0.5, verify_hold_after=5, high=0.5, low=0.1)
+    b = np.array([box(100, 100)], float)
+    ps = [0.9] * 10 + [0.0] * 9 + [1.0] * 10
+    shown = []
+    for n, pv in enumerate(ps, 1):
+        shown.append(bool(tr.update(b, np.array([0.9]), n / 30, verify=[pv])))
+    mean = np.cumsum(ps) / np.arange(1, len(ps) + 1)
+    assert mean[17] >= 0.5 > mean[18] and mean[23] < 0.6 <= mean[24] + 1e-12
+    assert shown == [False] + [True] * 17 + [False] * 6 + [True] * 5
+
+
 def test_without_verifier_probabilities_verify_lets_every_track_through():
     """A frame without probabilities (no verifier ran) leaves the mean at 1: nothing is hidden."""
     tr = make_tracker("kalman", min_hits=2, verify=0.9, high=0.5, low=0.1)
