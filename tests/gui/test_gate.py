@@ -455,3 +455,111 @@ def test_an_upload_over_the_limit_is_refused_when_it_starts_and_parts_beyond_its
     assert not g._upload_refused(part("ok", 600), up) and not g._upload_refused(part("ok", 300), up)
     assert g._upload_refused(part("ok", 1), up) and "more than the 900 bytes it declared" in said[-1]
     assert not g._upload_refused(enc({"type": "GuiUpdateMessage", "uuid": "u", "updates": {}}), up)
+
+
+class _Client:
+    """A viser client over the gate, enough to read the GUI's elements and send a value: what a
+    hostile script in a page with the token could do (viser does not check a dropdown's value)."""
+
+    def __init__(self, ws):
+        self.ws, self.elements, self.raw = ws, {}, []
+
+    @staticmethod
+    def decode(data: bytes) -> list[dict]:
+        import msgspec
+        import zstandard
+
+        n, c = int.from_bytes(data[:8], "little"), int.from_bytes(data[8:16], "little")
+        inner = zstandard.ZstdDecompressor().decompress(data[16 : 16 + c], max_output_size=n)
+        return msgspec.msgpack.decode(inner)["messages"]
+
+    async def pump(self, seconds: float) -> list[dict]:
+        got, end = [], time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                data = await asyncio.wait_for(self.ws.recv(), max(0.05, end - time.monotonic()))
+            except TimeoutError:
+                break
+            if isinstance(data, str):
+                continue
+            self.raw.append(data)
+            for m in self.decode(data):
+                got.append(m)
+                if m.get("type", "").startswith("Gui") and "props" in m and "uuid" in m:
+                    self.elements[m["uuid"]] = m
+                elif m.get("type") == "GuiUpdateMessage" and m.get("uuid") in self.elements:
+                    e = self.elements[m["uuid"]]
+                    for k, v in m["updates"].items():
+                        (e.setdefault("props", {}).__setitem__(k, v)) if k != "value" else e.__setitem__("value", v)
+        return got
+
+    def find(self, label: str, kind: str) -> dict:
+        hits = [m for m in self.elements.values() if m["type"] == kind and m["props"].get("label") == label]
+        assert hits, f"no {kind} {label!r} among {len(self.elements)} elements"
+        return hits[-1]
+
+    async def hello(self) -> None:
+        """What a browser tab sends first: its camera (the workbench builds a tab's panels then)."""
+        import msgspec
+
+        cam = {
+            "type": "ViewerCameraMessage",
+            "wxyz": [1, 0, 0, 0],
+            "position": [0, 0, 5],
+            "fov": 1.0,
+            "near": 0.01,
+            "far": 1000.0,
+            "image_height": 720,
+            "image_width": 1280,
+            "look_at": [0, 0, 0],
+            "up_direction": [0, 0, 1],
+        }
+        await self.ws.send(msgspec.msgpack.encode(cam))
+
+    async def set(self, element: dict, value) -> None:
+        import msgspec
+
+        msg = {"type": "GuiUpdateMessage", "uuid": element["uuid"], "updates": {"value": value}}
+        await self.ws.send(msgspec.msgpack.encode(msg))
+
+
+def test_a_dropdown_value_outside_its_options_opens_nothing_and_is_put_back(served, tmp_path):
+    """Through the running server, as its own page's socket: a readable image outside every allowed
+    folder sent as the Sample, and an unknown pipeline sent as the Pipeline. Neither is opened or
+    built (the image's name never comes back in any message), both dropdowns are put back to the
+    values they had, and the server logs no traceback."""
+    import cv2
+    import numpy as np
+    import viser
+    from websockets.asyncio.client import connect
+
+    secret = tmp_path / "secret-frame-5f3a.png"
+    cv2.imwrite(str(secret), np.full((48, 64, 3), 200, np.uint8))
+
+    async def go():
+        async with connect(
+            f"ws://127.0.0.1:{served.port}/",
+            subprotocols=[f"viser-v{viser.__version__}"],
+            origin=f"http://127.0.0.1:{served.port}",
+            additional_headers={"Cookie": f"uavtune-token-{served.port}={TOKEN}"},
+            max_size=None,
+        ) as ws:
+            c = _Client(ws)
+            await c.hello()
+            await c.pump(10)
+            sample = c.find("Sample", "GuiDropdownMessage")
+            pipe = c.find("Pipeline", "GuiDropdownMessage")
+            n_before = len(c.raw)
+            before = (sample["value"], pipe["value"])
+            await c.set(sample, str(secret))
+            await c.set(pipe, "no-such-pipeline")
+            await c.pump(5)
+            text = b"".join(repr(m).encode() for data in c.raw[n_before:] for m in _Client.decode(data))
+            return sample, pipe, before, text
+
+    sample, pipe, before, text = asyncio.run(go())
+    assert b"secret-frame-5f3a" not in text
+    assert sample["value"] in sample["props"]["options"], sample["value"]
+    assert pipe["value"] in pipe["props"]["options"], pipe["value"]
+    assert (sample["value"], pipe["value"]) == before
+    assert "Traceback" not in served.output()
