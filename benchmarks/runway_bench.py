@@ -369,7 +369,14 @@ def _binned_table(rows: dict, key: str, title: str, note: str) -> None:
     print(note)
 
 
-def whole(quick: bool, seeds=None, frames: int | None = None, start: float | None = None, size=(960, 540)) -> int:
+def whole(
+    quick: bool,
+    seeds=None,
+    frames: int | None = None,
+    start: float | None = None,
+    size=(960, 540),
+    terrain: str = "farmland",
+) -> int:
     import cv2
 
     import uavtune.pipelines as pipelines
@@ -383,10 +390,13 @@ def whole(quick: bool, seeds=None, frames: int | None = None, start: float | Non
     configs = [(m, {"matcher": m}) for m in WHOLE_MATCHERS] + list(WHOLE_VARIANTS)
     rows = {m: {"e": [], "d": [], "t": [], "m": [], "a": [], "o": [], "c": []} for m, _ in configs}
     scales, scale_d = [], []
-    print(f"Whole approaches ({width} x {height}, {n} frames each, one reference at the start; default settings)")
+    print(
+        f"Whole approaches ({width} x {height}, {n} frames each, {terrain}, one reference at the start; "
+        "default settings)"
+    )
     print("  (each approach rendered once; every configuration runs on the same frames)")
     for sd in seeds:
-        spec = whole_approach(sd, n_frames=n, width=width, height=height)
+        spec = whole_approach(sd, n_frames=n, width=width, height=height, terrain=terrain)
         if start is not None:  # first sight (and the reference) farther out or nearer
             spec = dataclasses.replace(spec, start_m=start, ref_distance_m=start)
         r = ApproachRenderer(spec)
@@ -518,6 +528,7 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, help="whole approaches: frames per approach (default 180)")
     ap.add_argument("--start", type=float, metavar="M", help="whole approaches: first sight M metres out")
     ap.add_argument("--size", default="960x540", metavar="WxH", help="whole approaches: frame size (default 960x540)")
+    ap.add_argument("--terrain", default="farmland", help="whole approaches: the terrain (farmland, arid, snow)")
     ap.add_argument(
         "--threads",
         type=int,
@@ -525,6 +536,31 @@ def main(argv=None) -> int:
         help="OpenCV threads (default 1: the per-frame time is then the CPU cost of one core)",
     )
     a = ap.parse_args(argv)
+    # every whole-approach option is checked before anything runs (the Oxford table takes minutes)
+    from uavtune.synth.airfield import TERRAINS
+    from uavtune.synth.approach import parse_size
+
+    seeds = None
+    if a.seeds:
+        try:
+            seeds = tuple(int(x) for x in a.seeds.split(","))
+        except ValueError:
+            print(f"error: --seeds {a.seeds!r}: expected comma-separated integers", file=sys.stderr)
+            return 2
+    try:
+        size = parse_size(a.size)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if a.frames is not None and a.frames < 2:
+        print(f"error: --frames {a.frames}: expected 2 or more", file=sys.stderr)
+        return 2
+    if a.start is not None and not a.start > 100:
+        print(f"error: --start {a.start:g}: expected a first sight beyond 100 m", file=sys.stderr)
+        return 2
+    if a.terrain not in TERRAINS:
+        print(f"error: --terrain {a.terrain!r}: expected one of {', '.join(TERRAINS)}", file=sys.stderr)
+        return 2
     import cv2
 
     cv2.setNumThreads(a.threads)
@@ -537,27 +573,7 @@ def main(argv=None) -> int:
         sample()
         print()
     if not a.skip_whole:
-        seeds = None
-        if a.seeds:
-            try:
-                seeds = tuple(int(x) for x in a.seeds.split(","))
-            except ValueError:
-                print(f"error: --seeds {a.seeds!r}: expected comma-separated integers", file=sys.stderr)
-                return 2
-        from uavtune.synth.approach import parse_size
-
-        try:
-            size = parse_size(a.size)
-        except ValueError as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
-        if a.frames is not None and a.frames < 2:
-            print(f"error: --frames {a.frames}: expected 2 or more", file=sys.stderr)
-            return 2
-        if a.start is not None and not a.start > 100:
-            print(f"error: --start {a.start:g}: expected a first sight beyond 100 m", file=sys.stderr)
-            return 2
-        whole(a.quick, seeds, a.frames, a.start, size)
+        whole(a.quick, seeds, a.frames, a.start, size, a.terrain)
     return 0
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -117,16 +118,84 @@ _FIELDS_BGR = np.array(
 )
 
 
+@dataclass(frozen=True)
+class TerrainStyle:
+    """What the ground around the airfield looks like (colours BGR): the fields' palette and how
+    much of the rest (hedges, crop rows, trees, buildings) there is."""
+
+    fields: tuple  # field colours
+    base: tuple = (60, 110, 80)  # between the fields
+    hedge: tuple = (30, 62, 38)
+    hedge_p: float = 0.35  # share of fields with a hedge along one edge
+    rows_p: float = 0.5  # share of fields with crop rows
+    rows_amp: tuple = (0.06, 0.16)  # their contrast
+    tree: tuple = (34, 70, 42)
+    trees_per_m2: float = 1 / 900.0
+    buildings_per_m2: float = 1 / 20000.0
+    road: tuple = (92, 94, 96)
+    strip: tuple = (70, 132, 104)  # the mown strip around the runway
+    noise: float = 0.10  # multi-octave brightness variation
+
+
+#: the terrains the approach generator draws (``ApproachSpec.terrain``): farmland in summer (the
+#: default), arid scrub (sand and bare soil, sparse bushes, few fields with rows: little texture
+#: away from the airfield) and snow (white fields with furrows of low contrast, dark woods, cleared
+#: roads and a cleared runway)
+TERRAINS: dict[str, TerrainStyle] = {
+    "farmland": TerrainStyle(tuple(map(tuple, _FIELDS_BGR.tolist()))),
+    "arid": TerrainStyle(
+        ((118, 160, 190), (104, 146, 178), (92, 128, 160), (132, 172, 200), (84, 112, 140), (110, 150, 170)),
+        base=(110, 150, 180),
+        hedge=(60, 86, 96),
+        hedge_p=0.06,
+        rows_p=0.15,
+        rows_amp=(0.03, 0.08),
+        tree=(56, 84, 90),
+        trees_per_m2=1 / 6000.0,
+        buildings_per_m2=1 / 40000.0,
+        road=(80, 84, 88),
+        strip=(112, 150, 176),
+        noise=0.08,
+    ),
+    "snow": TerrainStyle(
+        ((232, 232, 236), (222, 226, 230), (214, 218, 224), (240, 240, 242), (206, 212, 220), (226, 228, 232)),
+        base=(228, 230, 234),
+        hedge=(40, 52, 46),
+        hedge_p=0.3,
+        rows_p=0.35,
+        rows_amp=(0.02, 0.05),
+        tree=(36, 48, 40),
+        trees_per_m2=1 / 1200.0,
+        buildings_per_m2=1 / 20000.0,
+        road=(88, 90, 94),
+        strip=(236, 236, 240),
+        noise=0.04,
+    ),
+}
+
+
 @functools.lru_cache(maxsize=2)
 def terrain_map(
-    x0: float, x1: float, y0: float, y1: float, mpp: float, seed: int, runway_length: float, runway_width: float
+    x0: float,
+    x1: float,
+    y0: float,
+    y1: float,
+    mpp: float,
+    seed: int,
+    runway_length: float,
+    runway_width: float,
+    style: str = "farmland",
 ) -> np.ndarray:
     """The terrain (BGR uint8): texture x = ground X from x0, texture y = -Y from y1 (so the
-    image is the ground seen from above with the runway heading to the right)."""
+    image is the ground seen from above with the runway heading to the right), in one of
+    :data:`TERRAINS`. The fields, roads and the airfield depend on the seed only; the style
+    changes their colours and how much clutter (hedges, rows, trees, buildings) lies among them."""
+    st = TERRAINS[style]
+    palette = np.array(st.fields, np.float32)
     rng = np.random.default_rng([seed, 0x7E1])
     W, H = int(math.ceil((x1 - x0) / mpp)) + 1, int(math.ceil((y1 - y0) / mpp)) + 1
     img = np.empty((H, W, 3), np.uint8)
-    img[:] = (60, 110, 80)
+    img[:] = st.base
     labels = np.zeros((H, W), np.int32)
 
     def px(pts):  # ground metres (X, Y) -> texture pixels, fixed point 4 bits
@@ -150,24 +219,24 @@ def terrain_map(
                     (gx[j + 1, i], gy[j + 1, i]),
                 ]
             )
-            col = _FIELDS_BGR[rng.integers(len(_FIELDS_BGR))] * rng.uniform(0.85, 1.15) + rng.normal(0, 6, 3)
+            col = palette[rng.integers(len(palette))] * rng.uniform(0.85, 1.15) + rng.normal(0, 6, 3)
             p = px(q)
             cv2.fillPoly(img, [p], tuple(float(c) for c in np.clip(col, 0, 255)), cv2.LINE_AA, 4)
             cv2.fillPoly(labels, [p], n_lab, cv2.LINE_8, 4)
-            if rng.random() < 0.5:
-                stripe.append((rng.uniform(0, math.pi), rng.uniform(4.0, 9.0), rng.uniform(0.06, 0.16)))
+            if rng.random() < st.rows_p:
+                stripe.append((rng.uniform(0, math.pi), rng.uniform(4.0, 9.0), rng.uniform(*st.rows_amp)))
             else:
                 stripe.append((0.0, 1.0, 0.0))
             n_lab += 1
             # hedge along one edge
-            if rng.random() < 0.35:
+            if rng.random() < st.hedge_p:
                 e = rng.integers(4)
                 a, b = px(q[[e]])[0], px(q[[(e + 1) % 4]])[0]
                 cv2.line(
                     img,
                     tuple(map(int, a)),
                     tuple(map(int, b)),
-                    (30, 62, 38),
+                    st.hedge,
                     max(1, int(round(3.0 / mpp))),
                     cv2.LINE_AA,
                     4,
@@ -187,10 +256,8 @@ def terrain_map(
         t = rng.uniform(0, math.pi)
         d = np.array([math.cos(t), math.sin(t)]) * 1e4
         a, b = px(np.array([c - d]))[0], px(np.array([c + d]))[0]
-        cv2.line(
-            img, tuple(map(int, a)), tuple(map(int, b)), (92, 94, 96), max(1, int(round(7.0 / mpp))), cv2.LINE_AA, 4
-        )
-    n_tree = int((x1 - x0) * (y1 - y0) / 900.0)
+        cv2.line(img, tuple(map(int, a)), tuple(map(int, b)), st.road, max(1, int(round(7.0 / mpp))), cv2.LINE_AA, 4)
+    n_tree = int((x1 - x0) * (y1 - y0) * st.trees_per_m2)
     for _ in range(n_tree):
         c = np.array([[rng.uniform(x0, x1), rng.uniform(y0, y1)]])
         r = rng.uniform(2.0, 6.0) / mpp
@@ -198,12 +265,12 @@ def terrain_map(
             img,
             tuple(map(int, px(c)[0])),
             max(16, int(r * 16)),
-            (34 + rng.normal(0, 5), 70 + rng.normal(0, 8), 42),
+            (st.tree[0] + rng.normal(0, 5), st.tree[1] + rng.normal(0, 8), st.tree[2]),
             -1,
             cv2.LINE_AA,
             4,
         )
-    n_bld = int((x1 - x0) * (y1 - y0) / 20000.0)
+    n_bld = int((x1 - x0) * (y1 - y0) * st.buildings_per_m2)
     for _ in range(n_bld):
         c = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
         a, b, t = rng.uniform(8, 30), rng.uniform(6, 20), rng.uniform(0, math.pi)
@@ -214,7 +281,7 @@ def terrain_map(
     # the airfield: mown grass around the runway, a taxiway and an apron
     L, w = runway_length, runway_width / 2.0
     strip = np.array([[-120, w + 140], [L + 120, w + 140], [L + 120, -w - 140], [-120, -w - 140]], float)
-    cv2.fillPoly(img, [px(strip)], (70, 132, 104), cv2.LINE_AA, 4)
+    cv2.fillPoly(img, [px(strip)], st.strip, cv2.LINE_AA, 4)
     cv2.fillPoly(labels, [px(strip)], 0, cv2.LINE_8, 4)
     taxi = np.array([[60, w + 100], [L - 60, w + 100], [L - 60, w + 82], [60, w + 82]], float)
     cv2.fillPoly(img, [px(taxi)], (96, 98, 100), cv2.LINE_AA, 4)
@@ -229,7 +296,7 @@ def terrain_map(
         cv2.fillPoly(img, [px(hb)], (150, 150, 156), cv2.LINE_AA, 4)
     gain[labels == 0] = 1.0
     noise = _noise(rng, W, H, coarse_px=60.0 / mpp, fine_px=2.0)
-    gain *= 1.0 + 0.10 * noise
+    gain *= 1.0 + st.noise * noise
     out = np.clip(img.astype(np.float32) * gain[..., None], 0, 255).astype(np.uint8)
     out.setflags(write=False)
     return out

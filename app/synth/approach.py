@@ -5,7 +5,8 @@ corners in the LARD runway database, Landing Approach Runway Detection, in the p
 (UAVTUNE_DATA); the numbers are stored in the spec so regenerating needs no outside data) with
 its markings (threshold bars, centreline dashes, touchdown-zone bars, aiming-point blocks, side
 stripes) lies on a procedural terrain (fields with crop rows, hedges, trees, roads, buildings,
-multi-octave noise; uavtune.synth.airfield) under a sky with atmospheric haze. A nose camera
+multi-octave noise; uavtune.synth.airfield) under a sky with atmospheric haze. ``terrain``
+chooses its looks: farmland in summer (the default), arid scrub or snow (``TERRAINS``). A nose camera
 flies a 3 deg glide path toward the aim point with *navigation error*: smooth random attitude
 (roll, pitch, yaw) and position perturbations around the nominal pose.
 
@@ -54,7 +55,7 @@ from uavtune.io.files import atomic_dir
 from uavtune.pipelines.base import Frame
 from uavtune.pipelines.camera import CameraModel
 from uavtune.resources import public_data_dir
-from uavtune.synth.airfield import MipTexture, detail_tile, runway_texture, terrain_map
+from uavtune.synth.airfield import TERRAINS, MipTexture, detail_tile, runway_texture, terrain_map
 from uavtune.synth.output import DEFAULT_BITRATE, FrameWriter, Table, camera_json, json_text, write_json
 
 LARD_DB = public_data_dir() / "runway" / "runways_database.json"
@@ -102,6 +103,7 @@ class ApproachSpec:
     blur_sigma: float = 0.6
     visibility_m: float = 5000.0
     seed: int = 1
+    terrain: str = "farmland"  # one of uavtune.synth.airfield.TERRAINS
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -135,6 +137,8 @@ class ApproachSpec:
                 raise bad(f"{k}={getattr(self, k)} must be > 50 m")
         if not (0 <= self.att_err_deg <= 10 and 0 <= self.pos_err_m <= 100):
             raise bad(f"att_err_deg={self.att_err_deg}, pos_err_m={self.pos_err_m} out of range")
+        if self.terrain not in TERRAINS:
+            raise bad(f"terrain={self.terrain!r}: expected one of {', '.join(TERRAINS)}")
 
 
 def lard_runway(airport: str, runway: str, path: str | os.PathLike | None = None) -> dict:
@@ -287,7 +291,7 @@ class ApproachRenderer:
         x1 = L + 1800.0
         half = 2200.0
         self.terrain = MipTexture(
-            terrain_map(round(x0, 1), round(x1, 1), -half, half, 1.5, spec.seed, L, spec.runway_width_m),
+            terrain_map(round(x0, 1), round(x1, 1), -half, half, 1.5, spec.seed, L, spec.runway_width_m, spec.terrain),
             1.5,
             (round(x0, 1), half),
         )
@@ -480,11 +484,14 @@ RUNWAYS = (
 )
 
 
-def whole_approach(seed: int, *, width: int = 960, height: int = 540, n_frames: int = 90) -> ApproachSpec:
+def whole_approach(
+    seed: int, *, width: int = 960, height: int = 540, n_frames: int = 90, terrain: str = "farmland"
+) -> ApproachSpec:
     """A whole approach drawn from ``seed``: from first sight 500-1000 m before the aim point to
     60-100 m (the flare), on one reference rendered from the nominal pose at the start, over the
-    seed's terrain and one of :data:`RUNWAYS`, with navigation error (1-2.5 deg attitude, 4-12 m
-    position), noise of 1-3 grey levels and a visibility of 3-8 km."""
+    seed's terrain (in the style ``terrain``, :data:`uavtune.synth.airfield.TERRAINS`) and one of
+    :data:`RUNWAYS`, with navigation error (1-2.5 deg attitude, 4-12 m position), noise of 1-3
+    grey levels and a visibility of 3-8 km. The style changes nothing else that is drawn."""
     rng = np.random.default_rng([seed, 0xAB0])
     ap, rwid, length, wid = RUNWAYS[int(rng.integers(len(RUNWAYS)))]
     start = float(round(rng.uniform(500.0, 1000.0)))
@@ -504,6 +511,7 @@ def whole_approach(seed: int, *, width: int = 960, height: int = 540, n_frames: 
         noise_sigma=float(round(rng.uniform(1.0, 3.0), 2)),
         visibility_m=float(round(rng.uniform(3000.0, 8000.0))),
         seed=seed,
+        terrain=terrain,
     )
 
 
@@ -571,6 +579,9 @@ def main(argv=None) -> int:
         "--start", type=float, metavar="M", help="with --whole: first sight (and the reference) M metres out"
     )
     ap.add_argument("--size", metavar="WxH", default="960x540", help="with --whole: the frame size (default 960x540)")
+    ap.add_argument(
+        "--terrain", default="farmland", choices=sorted(TERRAINS), help="with --whole: the terrain (default farmland)"
+    )
     a = ap.parse_args(argv)
     if a.whole is None:
         print(regenerate_sample())
@@ -583,7 +594,7 @@ def main(argv=None) -> int:
         w, h = parse_size(a.size)
     except ValueError as e:
         ap.error(str(e))
-    spec = whole_approach(a.whole, n_frames=a.frames, width=w, height=h)
+    spec = whole_approach(a.whole, n_frames=a.frames, width=w, height=h, terrain=a.terrain)
     if a.start is not None:
         spec = dataclasses.replace(spec, start_m=a.start, ref_distance_m=a.start)
     try:

@@ -364,6 +364,7 @@ def test_benchmark_refuses_a_bad_whole_approach_shape(capsys):
         (["--size", "big"], "--size 'big'"),
         (["--frames", "1"], "--frames 1"),
         (["--start", "20"], "--start 20"),
+        (["--terrain", "mars"], "--terrain 'mars'"),
     ):
         assert bench([*base, *extra]) == 2
         err = capsys.readouterr().err.strip()
@@ -381,3 +382,35 @@ def test_benchmark_whole_approaches_of_another_size_and_start_run_every_seed(cap
     for sd in (3, 4):
         line = next(x for x in out.splitlines() if x.strip().startswith(f"seed {sd}:"))
         assert "700 -> " in line
+
+
+@pytest.mark.parametrize("terrain", ["arid", "snow"])
+def test_each_terrain_keeps_the_truth_and_is_tracked_within_a_pixel(terrain):
+    """The same approach over another terrain: the truth is the same plane mapping (the terrain
+    changes only the ground's looks), the ground looks different from the farmland's, and the
+    pipeline with its defaults holds it as it holds the farmland (corner error median under 1 px,
+    every frame under 3 px, as the farmland test above)."""
+    import dataclasses
+
+    spec = dataclasses.replace(SPEC, terrain=terrain)
+    r, base = ApproachRenderer(spec), ApproachRenderer(SPEC)
+    for i in (0, 7):
+        assert np.allclose(r.truth_h(i), base.truth_h(i))
+    ref, ref0 = r.reference(), base.reference()
+    ground = slice(SPEC.height // 2 + 20, SPEC.height)  # below the horizon
+    assert np.abs(ref[ground].astype(float).mean((0, 1)) - ref0[ground].astype(float).mean((0, 1))).max() > 20
+    rw = runway_from_dict(r.runway_json())
+    pipe = pipelines.get_pipeline("runway")({}, Context(camera=r.camera, extra={"reference": ref, "runway": rw}))
+    errs = []
+    for i in range(spec.n_frames):
+        res = pipe.step(Frame(i, i / spec.fps, r.render(i)))
+        assert res.ok, (terrain, i, res.note)
+        errs.append(corner_error(res.H, r.truth_h(i), rw.corners))
+    assert np.median(errs) < 1.0 and max(errs) < 3.0, errs
+
+
+def test_an_unknown_terrain_is_refused_by_the_spec():
+    import dataclasses
+
+    with pytest.raises(ValueError, match="terrain='moon': expected one of farmland, arid, snow"):
+        dataclasses.replace(SPEC, terrain="moon").validate()
