@@ -9,10 +9,13 @@ Every request passes :class:`Gate` before it reaches viser:
 - **Origin**: a WebSocket upgrade whose ``Origin`` header is not one of the allowed origins is
   refused with HTTP 403 before any viser message (a browser always sends ``Origin`` on a
   WebSocket; a script without one still needs the token).
-- **Token**: ``/?token=T`` with the launch token sets a cookie (HttpOnly, SameSite=Strict) and
-  redirects to the page without the token; a request without the cookie (or ``?token=`` or an
-  ``Authorization: token T`` header) gets a short page saying how to get in, and a WebSocket
-  without it gets 403.
+- **Token**: ``/?token=T`` with the launch token redirects to the page at ``/t/T/``, the
+  *session path*: the page, and the WebSocket its client opens at ``/t/T`` (viser's client
+  connects to the page's own address), carry the token in their path. No cookie is set: a
+  browser sends a cookie to every port of a host, so a launch-token cookie would reach any other
+  server on 127.0.0.1 that the same browser opens; a path reaches only this one. A request
+  without the session path (or ``?token=`` on a WebSocket, or an ``Authorization: token T``
+  header) gets a short page saying how to get in, and a WebSocket without it gets 403.
 - **Paths**: only plain path segments reach viser (no ``..``, no encoded ``/``, ``\\`` or ``%``
   left after decoding, no empty segments), so no probe can address a file outside its client
   bundle. Only GET exists (anything else is refused by the HTTP layer); there is no HTTP route
@@ -61,6 +64,8 @@ _QUIET.propagate = False
 #: the header by which viser's port knows a request came through the gate
 GATE_HEADER = "X-Uavtune-Gate"
 
+#: the session path's first segment: the page is served at ``/t/TOKEN/`` (module docstring)
+SESSION_PREFIX = "/t/"
 #: the viser messages a browser may not send through the gate (a public share tunnel)
 REFUSED_MESSAGES = ("ShareUrlRequest", "ShareUrlDisconnect")
 #: the largest WebSocket message accepted from a browser (viser's own limit)
@@ -73,8 +78,9 @@ def token_page(port: int) -> bytes:
         "<body style='font-family:sans-serif;max-width:40em;margin:3em auto'>"
         "<h1>uavtune: this workbench needs its launch token</h1>"
         "<p>Open the address that <code>uavtune serve</code> printed when it started, "
-        f"<code>http://…:{int(port)}/?token=…</code>. It sets a cookie in this browser; the token "
-        "is in the terminal where the server runs.</p></body></html>"
+        f"<code>http://…:{int(port)}/?token=…</code>, or the address of a tab that is open on it "
+        f"(<code>http://…:{int(port)}/t/…/</code>); the token is in the terminal where the server runs.</p>"
+        "</body></html>"
     ).encode()
 
 
@@ -159,10 +165,6 @@ class Gate:
         self._error: BaseException | None = None
         self._reported: set[str] = set()
 
-    @property
-    def cookie_name(self) -> str:
-        return f"uavtune-token-{self.port}"
-
     # -- start / stop ----------------------------------------------------------------------
     def start(self) -> None:
         ready = threading.Event()
@@ -227,20 +229,31 @@ class Gate:
             pass  # fetched again on the first request
 
     # -- the checks --------------------------------------------------------------------------
+    def _good(self, given: str) -> bool:
+        return hmac.compare_digest(given.encode(), self.token.encode())
+
     def _has_token(self, request, query: dict[str, list[str]]) -> bool:
+        """The token in ``?token=`` (``query``) or an ``Authorization: token T`` header."""
         if self.token is None:
             return True
-        given = []
-        for part in request.headers.get_all("Cookie"):
-            for item in part.split(";"):
-                k, _, v = item.strip().partition("=")
-                if k == self.cookie_name:
-                    given.append(v)
-        given += query.get("token", [])
+        given = list(query.get("token", []))
         auth = request.headers.get("Authorization", "")
         if auth.lower().startswith("token "):
             given.append(auth[6:].strip())
-        return any(hmac.compare_digest(g.encode(), self.token.encode()) for g in given)
+        return any(self._good(g) for g in given)
+
+    def _session(self, raw_path: str) -> str | None:
+        """The rest of a path under the session path ``/t/TOKEN`` (``/`` for the page itself), or
+        None when the path is not under it (always the path itself without a token)."""
+        if self.token is None:
+            return raw_path
+        path = raw_path.partition("?")[0].partition("#")[0]
+        if not path.startswith(SESSION_PREFIX):
+            return None
+        key, sep, rest = path[len(SESSION_PREFIX) :].partition("/")
+        if not self._good(key):
+            return None
+        return "/" + rest if sep else "/"
 
     async def _check(self, connection, request):
         from websockets.datastructures import Headers
@@ -266,19 +279,21 @@ class Gate:
                     self._reported.add(origin)
                     self.on_refused(f"refused a WebSocket from origin {origin}")
                 return respond(403, "Forbidden", f"uavtune: origin {origin} is not allowed\n".encode())
-            if not self._has_token(request, query):
+            if self._session(request.path) is None and not self._has_token(request, query):
                 return respond(403, "Forbidden", b"uavtune: the launch token is missing or wrong\n")
             return await self._open_upstream(connection, request, respond)
-        path = clean_path(request.path)
+        if self.token is not None and "token" in query:
+            if clean_path(request.path) is None or not self._has_token(request, {"token": query["token"]}):
+                return respond(403, "Forbidden", token_page(self.port), "text/html; charset=utf-8")
+            return respond(303, "See Other", b"", extra=(("Location", f"{SESSION_PREFIX}{self.token}/"),))
+        rest = self._session(request.path)
+        if rest is None and self._has_token(request, {}):  # an Authorization header: the path as it is
+            rest = request.path
+        if rest is None:
+            return respond(403, "Forbidden", token_page(self.port), "text/html; charset=utf-8")
+        path = clean_path(rest)
         if path is None:
             return respond(404, "Not Found", b"not found\n")
-        if self.token is not None and "token" in query:
-            if not self._has_token(request, {"token": query["token"]}):
-                return respond(403, "Forbidden", token_page(self.port), "text/html; charset=utf-8")
-            cookie = f"{self.cookie_name}={self.token}; Path=/; HttpOnly; SameSite=Strict"
-            return respond(303, "See Other", b"", extra=(("Location", path), ("Set-Cookie", cookie)))
-        if not self._has_token(request, {}):
-            return respond(403, "Forbidden", token_page(self.port), "text/html; charset=utf-8")
         gz = "gzip" in (request.headers.get("Accept-Encoding") or "")
         try:
             status, headers, body = await self._fetch(path, gz)

@@ -1,7 +1,8 @@
 """The gate in a real browser (Debian's chromium, Playwright): the workbench URL with its token
-works, without it only the token page shows; a page served from another origin, in the same
-browser that holds the workbench's cookie, tries a WebSocket to the workbench and frames it: the
-socket is refused before any message and the frame does not render."""
+works (at the session path, with no cookie), without it only the token page shows; a page served
+from another origin (another port of 127.0.0.1), in the same browser that has the workbench open,
+tries a WebSocket to the workbench and frames it: the socket is refused before any message, the
+frame does not render, and none of the browser's requests to that server carries the token."""
 
 from __future__ import annotations
 
@@ -28,6 +29,10 @@ ws.onclose = (e) => events.push("close");
 </body></html>"""
 
 
+#: every request the browser sent to the attacker's server, with its headers
+ATTACKER_SEEN: list[str] = []
+
+
 @pytest.fixture(scope="module")
 def served():
     s = Served()
@@ -49,6 +54,7 @@ def attacker(served):
 
     class Page(BaseHTTPRequestHandler):
         def do_GET(self):  # noqa: N802 - http.server API
+            ATTACKER_SEEN.append(f"{self.requestline}\n{self.headers}")
             data = body.encode()
             self.send_response(200)
             self.send_header("Content-Type", "text/html; charset=utf-8")
@@ -61,6 +67,7 @@ def attacker(served):
 
     httpd = ThreadingHTTPServer(("127.0.0.1", free_port()), Page)
     threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    ATTACKER_SEEN[:] = []
     yield f"http://127.0.0.1:{httpd.server_address[1]}/"
     httpd.shutdown()
     httpd.server_close()
@@ -79,12 +86,14 @@ def test_only_the_workbench_own_page_gets_in(served, attacker, tmp_path):
             assert "needs its launch token" in page.inner_text("body")
             page.wait_for_timeout(1000)
             assert page.evaluate("window.__bg.length") == 0 and page.locator("canvas").count() == 0
-            # with the token: the workbench paints its first frame; the token leaves the address bar
+            # with the token: the workbench paints its first frame at its session path, no cookie set
+            token = served.url.split("token=")[1]
             page.goto(served.url)
             page.wait_for_function("window.__bg.length >= 1", timeout=20000)
-            assert page.url == base
+            assert page.url.split("?")[0] == f"{base}t/{token}/"  # viser's client adds ?websocket=
+            assert not any(token in c["value"] for c in ctx.cookies()), ctx.cookies()
             page.screenshot(path=str(tmp_path / "workbench.png"))
-            # the other origin, in the same browser (it holds the cookie)
+            # the other origin, in the same browser
             evil = ctx.new_page()
             evil.goto(attacker)
             evil.wait_for_function("window.events.includes('close')", timeout=10000)
@@ -105,5 +114,6 @@ def test_only_the_workbench_own_page_gets_in(served, attacker, tmp_path):
             assert n >= 1
         finally:
             browser.close()
+    assert ATTACKER_SEEN and not any(token in r for r in ATTACKER_SEEN), ATTACKER_SEEN
     assert "refused a WebSocket from origin " + attacker.rstrip("/") in served.output()
     assert Path(tmp_path / "attacker.png").is_file()

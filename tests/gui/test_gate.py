@@ -91,16 +91,20 @@ def raw(port: int, request: str) -> tuple[int, str, bytes]:
     return (int(text.split()[1]) if text else 0), text, body  # 0: closed without an answer
 
 
+def session(path: str = "/") -> str:
+    """``path`` under the session path the token opens (``/t/TOKEN/``)."""
+    return f"/t/{TOKEN}{path}"
+
+
 def get(
-    port: int, path: str, *, cookie: bool = True, host: str | None = None, extra: str = ""
+    port: int, path: str, *, in_session: bool = True, host: str | None = None, extra: str = ""
 ) -> tuple[int, str, bytes]:
     h = f"Host: {host or f'127.0.0.1:{port}'}\r\n"
-    if cookie:
-        h += f"Cookie: uavtune-token-{port}={TOKEN}\r\n"
-    return raw(port, f"GET {path} HTTP/1.1\r\n{h}{extra}Connection: close\r\n\r\n")
+    target = session(path) if in_session else path
+    return raw(port, f"GET {target} HTTP/1.1\r\n{h}{extra}Connection: close\r\n\r\n")
 
 
-def ws_handshake(port: int, *, origin: str | None, cookie: bool = True) -> tuple[int, str, bytes]:
+def ws_handshake(port: int, *, origin: str | None, in_session: bool = True) -> tuple[int, str, bytes]:
     import viser
 
     extra = (
@@ -111,10 +115,9 @@ def ws_handshake(port: int, *, origin: str | None, cookie: bool = True) -> tuple
     if origin is not None:
         extra += f"Origin: {origin}\r\n"
     h = f"Host: 127.0.0.1:{port}\r\n"
-    if cookie:
-        h += f"Cookie: uavtune-token-{port}={TOKEN}\r\n"
+    target = f"/t/{TOKEN}" if in_session else "/"  # the page at /t/T/ opens its socket at /t/T
     with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
-        s.sendall(f"GET / HTTP/1.1\r\n{h}{extra}\r\n".encode())
+        s.sendall(f"GET {target} HTTP/1.1\r\n{h}{extra}\r\n".encode())
         s.settimeout(3)
         data = b""
         try:
@@ -133,31 +136,34 @@ def ws_handshake(port: int, *, origin: str | None, cookie: bool = True) -> tuple
     return int(text.split()[1]), text, rest
 
 
-def test_banner_url_carries_the_token_and_sets_an_httponly_strict_cookie(served):
+def test_banner_url_carries_the_token_and_leads_to_the_session_path_without_a_cookie(served):
+    """The printed ?token= address redirects to the page at /t/TOKEN/ and sets no cookie: a
+    browser would send a cookie to every server on 127.0.0.1, whatever its port."""
     assert served.url == f"http://127.0.0.1:{served.port}/?token={TOKEN}"
-    status, head, _ = get(served.port, f"/?token={TOKEN}", cookie=False)
+    status, head, _ = get(served.port, f"/?token={TOKEN}", in_session=False)
     assert status == 303
-    cookie = re.search(r"^Set-Cookie: (.*)$", head, re.M | re.I).group(1)
-    assert cookie.startswith(f"uavtune-token-{served.port}={TOKEN};")
-    assert "HttpOnly" in cookie and "SameSite=Strict" in cookie
-    assert re.search(r"^Location: /\r?$", head, re.M)
+    assert re.search(rf"^Location: /t/{TOKEN}/\r?$", head, re.M), head
+    assert not re.search(r"^Set-Cookie:", head, re.M | re.I), head
     status, head, body = get(served.port, "/")
     assert status == 200 and b"<!doctype html>" in body.lower()[:200]
     assert "Content-Security-Policy: frame-ancestors 'self'" in head
     assert "X-Frame-Options: SAMEORIGIN" in head
     assert "X-Content-Type-Options: nosniff" in head
+    assert get(served.port, f"/t/{TOKEN}", in_session=False)[0] == 200  # without the last slash
 
 
-@pytest.mark.parametrize("how", ["none", "wrong cookie", "wrong query"])
+@pytest.mark.parametrize("how", ["none", "wrong session path", "wrong query", "a cookie of the token"])
 def test_without_the_token_only_a_page_saying_how_to_get_in(served, how):
     if how == "none":
-        status, head, body = get(served.port, "/", cookie=False)
-    elif how == "wrong cookie":
+        status, head, body = get(served.port, "/", in_session=False)
+    elif how == "wrong session path":
+        status, head, body = get(served.port, "/t/nope-nope-nope/", in_session=False)
+    elif how == "wrong query":
+        status, head, body = get(served.port, "/?token=nope-nope-nope", in_session=False)
+    else:  # a cookie is no way in (the gate sets none; one another program set is not trusted)
         status, head, body = get(
-            served.port, "/", cookie=False, extra=f"Cookie: uavtune-token-{served.port}=nope-nope-nope\r\n"
+            served.port, "/", in_session=False, extra=f"Cookie: uavtune-token-{served.port}={TOKEN}\r\n"
         )
-    else:
-        status, head, body = get(served.port, "/?token=nope-nope-nope", cookie=False)
     assert status == 403
     assert b"launch token" in body and b"<script" not in body
     assert len(body) < 2000
@@ -183,7 +189,7 @@ def test_websocket_from_another_origin_is_refused_before_any_message(served, ori
 
 
 def test_websocket_without_the_token_is_refused(served):
-    status, head, rest = ws_handshake(served.port, origin=f"http://127.0.0.1:{served.port}", cookie=False)
+    status, head, rest = ws_handshake(served.port, origin=f"http://127.0.0.1:{served.port}", in_session=False)
     assert status == 403 and b"token" in rest
 
 
@@ -233,7 +239,7 @@ def test_raw_paths_never_serve_a_file_outside_the_client_bundle(served, path):
 def test_only_get_exists(served):
     status, _, _ = raw(
         served.port,
-        f"POST / HTTP/1.1\r\nHost: 127.0.0.1:{served.port}\r\nCookie: uavtune-token-{served.port}={TOKEN}\r\n"
+        f"POST {session()} HTTP/1.1\r\nHost: 127.0.0.1:{served.port}\r\n"
         "Content-Length: 2\r\nConnection: close\r\n\r\n{}",
     )
     assert status == 0 or status >= 400
@@ -268,7 +274,7 @@ def test_viser_own_port_answers_only_the_gate(served):
     for port in inner:
         status, _, body = raw(port, f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nConnection: close\r\n\r\n")
         assert status == 403 and b"<script" not in body
-        status, _, _ = ws_handshake(port, origin=None, cookie=False)
+        status, _, _ = ws_handshake(port, origin=None, in_session=False)
         assert status == 403
 
 
@@ -280,10 +286,9 @@ def test_share_url_request_is_refused_and_the_tab_still_served(served):
 
     async def go() -> int:
         async with connect(
-            f"ws://127.0.0.1:{served.port}/",
+            f"ws://127.0.0.1:{served.port}/t/{TOKEN}",
             subprotocols=[f"viser-v{viser.__version__}"],
             origin=f"http://127.0.0.1:{served.port}",
-            additional_headers={"Cookie": f"uavtune-token-{served.port}={TOKEN}"},
             max_size=None,
         ) as ws:
             await ws.recv()
@@ -376,11 +381,11 @@ def test_no_token_on_loopback_is_said_in_the_banner_and_allowed_origins_work():
         while "no launch token" not in s.output() and time.monotonic() < deadline:
             time.sleep(0.05)
         assert "no launch token (--no-token)" in s.output()
-        status, _, body = get(s.port, "/", cookie=False)
+        status, _, body = get(s.port, "/", in_session=False)
         assert status == 200 and b"<!doctype html>" in body.lower()[:200]
-        status, head, _ = ws_handshake(s.port, origin="http://tool.example:7000", cookie=False)
+        status, head, _ = ws_handshake(s.port, origin="http://tool.example:7000", in_session=False)
         assert status == 101, head
-        status, _, _ = ws_handshake(s.port, origin="http://tool.example:7001", cookie=False)
+        status, _, _ = ws_handshake(s.port, origin="http://tool.example:7001", in_session=False)
         assert status == 403
     finally:
         s.stop()
@@ -395,11 +400,11 @@ def test_a_network_host_needs_the_token_and_warns():
             time.sleep(0.05)
         assert "warning: listening on 0.0.0.0, reachable from the network" in s.output()
         assert "--allow-origin http://ADDRESS:" in s.output()
-        status, _, body = get(s.port, "/", cookie=False)
+        status, _, body = get(s.port, "/", in_session=False)
         assert status == 403 and b"launch token" in body
         token = s.url.split("token=")[1]
-        status, head, _ = get(s.port, f"/?token={token}", cookie=False)
-        assert status == 303 and "SameSite=Strict" in head
+        status, head, _ = get(s.port, f"/?token={token}", in_session=False)
+        assert status == 303 and f"Location: /t/{token}/" in head
     finally:
         s.stop()
 
@@ -538,10 +543,9 @@ def test_a_dropdown_value_outside_its_options_opens_nothing_and_is_put_back(serv
 
     async def go():
         async with connect(
-            f"ws://127.0.0.1:{served.port}/",
+            f"ws://127.0.0.1:{served.port}/t/{TOKEN}",
             subprotocols=[f"viser-v{viser.__version__}"],
             origin=f"http://127.0.0.1:{served.port}",
-            additional_headers={"Cookie": f"uavtune-token-{served.port}={TOKEN}"},
             max_size=None,
         ) as ws:
             c = _Client(ws)
