@@ -54,7 +54,12 @@ def gather(img: np.ndarray, pts: np.ndarray, half: int) -> np.ndarray:
 
 
 def normalize(P: np.ndarray, min_std: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-mean unit-norm rows, and which rows are textured enough (std >= ``min_std`` grey levels)."""
+    """Zero-mean unit-norm rows, and which rows are textured enough (std >= ``min_std`` grey levels).
+
+    2 grey levels by measurement: on the eight whole approaches the tracking settings were chosen
+    on (docs/runway.md), a floor of 6 / 8 / 12 grey levels gave 88 / 89 / 81 % of the frames within
+    3 px against 92 % (2026-12-24); on the benchmark's four approaches and two of another terrain 8
+    looked better (88 against 83 %), within what single approaches move by, so it stays 2."""
     P = P - P.mean(-1, keepdims=True)
     n = np.sqrt((P * P).sum(-1, keepdims=True))
     ok = (n[..., 0] / np.sqrt(P.shape[-1])) >= min_std
