@@ -101,23 +101,6 @@ def _noise(
     return acc
 
 
-_FIELDS_BGR = np.array(
-    [
-        (62, 128, 96),
-        (48, 104, 70),
-        (74, 140, 122),
-        (112, 168, 186),
-        (84, 120, 150),
-        (60, 82, 104),
-        (112, 160, 166),
-        (70, 116, 84),
-        (96, 134, 140),
-        (56, 96, 64),
-    ],
-    np.float32,
-)
-
-
 @dataclass(frozen=True)
 class TerrainStyle:
     """What the ground around the airfield looks like (colours BGR): the fields' palette and how
@@ -142,7 +125,20 @@ class TerrainStyle:
 #: away from the airfield) and snow (white fields with furrows of low contrast, dark woods, cleared
 #: roads and a cleared runway)
 TERRAINS: dict[str, TerrainStyle] = {
-    "farmland": TerrainStyle(tuple(map(tuple, _FIELDS_BGR.tolist()))),
+    "farmland": TerrainStyle(
+        (
+            (62, 128, 96),
+            (48, 104, 70),
+            (74, 140, 122),
+            (112, 168, 186),
+            (84, 120, 150),
+            (60, 82, 104),
+            (112, 160, 166),
+            (70, 116, 84),
+            (96, 134, 140),
+            (56, 96, 64),
+        )
+    ),
     "arid": TerrainStyle(
         ((118, 160, 190), (104, 146, 178), (92, 128, 160), (132, 172, 200), (84, 112, 140), (110, 150, 170)),
         base=(110, 150, 180),

@@ -205,7 +205,7 @@ class _Base:
 
     def _name(self, tr: Track) -> None:
         """A confirmed track gets its public id when it is first reported: at once, or, held back by
-        the verifier, once its mean P(UAV) reaches ``verify`` (ids count reported UAVs only)."""
+        the verifier, once the verifier passes it (:meth:`_passes`; ids count reported UAVs only)."""
         if tr.confirmed and not tr.track_id and self._passes(tr):
             tr.track_id = self._next_id
             self._next_id += 1

@@ -10,6 +10,7 @@ import json
 import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -27,10 +28,6 @@ ws.onclose = (e) => events.push("close");
 </script>
 <iframe id="wb" src=%(page)s width="900" height="500"></iframe>
 </body></html>"""
-
-
-#: every request the browser sent to the attacker's server, with its headers
-ATTACKER_SEEN: list[str] = []
 
 
 @pytest.fixture(scope="module")
@@ -52,9 +49,11 @@ def attacker(served):
         "page": json.dumps(base),
     }
 
+    seen: list[str] = []  # every request the browser sent to this server, with its headers
+
     class Page(BaseHTTPRequestHandler):
         def do_GET(self):  # noqa: N802 - http.server API
-            ATTACKER_SEEN.append(f"{self.requestline}\n{self.headers}")
+            seen.append(f"{self.requestline}\n{self.headers}")
             data = body.encode()
             self.send_response(200)
             self.send_header("Content-Type", "text/html; charset=utf-8")
@@ -67,8 +66,7 @@ def attacker(served):
 
     httpd = ThreadingHTTPServer(("127.0.0.1", free_port()), Page)
     threading.Thread(target=httpd.serve_forever, daemon=True).start()
-    ATTACKER_SEEN[:] = []
-    yield f"http://127.0.0.1:{httpd.server_address[1]}/"
+    yield SimpleNamespace(url=f"http://127.0.0.1:{httpd.server_address[1]}/", seen=seen)
     httpd.shutdown()
     httpd.server_close()
 
@@ -95,7 +93,7 @@ def test_only_the_workbench_own_page_gets_in(served, attacker, tmp_path):
             page.screenshot(path=str(tmp_path / "workbench.png"))
             # the other origin, in the same browser
             evil = ctx.new_page()
-            evil.goto(attacker)
+            evil.goto(attacker.url)
             evil.wait_for_function("window.events.includes('close')", timeout=10000)
             evil.wait_for_timeout(1500)  # a message would have come by now
             events = evil.evaluate("window.events")
@@ -114,6 +112,6 @@ def test_only_the_workbench_own_page_gets_in(served, attacker, tmp_path):
             assert n >= 1
         finally:
             browser.close()
-    assert ATTACKER_SEEN and not any(token in r for r in ATTACKER_SEEN), ATTACKER_SEEN
-    assert "refused a WebSocket from origin " + attacker.rstrip("/") in served.output()
+    assert attacker.seen and not any(token in r for r in attacker.seen), attacker.seen
+    assert "refused a WebSocket from origin " + attacker.url.rstrip("/") in served.output()
     assert Path(tmp_path / "attacker.png").is_file()

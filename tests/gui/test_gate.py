@@ -278,19 +278,25 @@ def test_viser_own_port_answers_only_the_gate(served):
         assert status == 403
 
 
-def test_share_url_request_is_refused_and_the_tab_still_served(served):
-    import msgspec
+def session_socket(port: int):
+    """The WebSocket the workbench's own page opens: at the session path, from its own origin."""
     import viser
-    from viser import _messages
     from websockets.asyncio.client import connect
 
+    return connect(
+        f"ws://127.0.0.1:{port}/t/{TOKEN}",
+        subprotocols=[f"viser-v{viser.__version__}"],
+        origin=f"http://127.0.0.1:{port}",
+        max_size=None,
+    )
+
+
+def test_share_url_request_is_refused_and_the_tab_still_served(served):
+    import msgspec
+    from viser import _messages
+
     async def go() -> int:
-        async with connect(
-            f"ws://127.0.0.1:{served.port}/t/{TOKEN}",
-            subprotocols=[f"viser-v{viser.__version__}"],
-            origin=f"http://127.0.0.1:{served.port}",
-            max_size=None,
-        ) as ws:
+        async with session_socket(served.port) as ws:
             await ws.recv()
             await ws.send(msgspec.msgpack.encode(_messages.ShareUrlRequest().as_serializable_dict()))
             n = 0
@@ -495,7 +501,10 @@ class _Client:
                 elif m.get("type") == "GuiUpdateMessage" and m.get("uuid") in self.elements:
                     e = self.elements[m["uuid"]]
                     for k, v in m["updates"].items():
-                        (e.setdefault("props", {}).__setitem__(k, v)) if k != "value" else e.__setitem__("value", v)
+                        if k == "value":
+                            e["value"] = v
+                        else:
+                            e.setdefault("props", {})[k] = v
         return got
 
     def find(self, label: str, kind: str) -> dict:
@@ -535,19 +544,12 @@ def test_a_dropdown_value_outside_its_options_opens_nothing_and_is_put_back(serv
     values they had, and the server logs no traceback."""
     import cv2
     import numpy as np
-    import viser
-    from websockets.asyncio.client import connect
 
     secret = tmp_path / "secret-frame-5f3a.png"
     cv2.imwrite(str(secret), np.full((48, 64, 3), 200, np.uint8))
 
     async def go():
-        async with connect(
-            f"ws://127.0.0.1:{served.port}/t/{TOKEN}",
-            subprotocols=[f"viser-v{viser.__version__}"],
-            origin=f"http://127.0.0.1:{served.port}",
-            max_size=None,
-        ) as ws:
+        async with session_socket(served.port) as ws:
             c = _Client(ws)
             await c.hello()
             await c.pump(10)
