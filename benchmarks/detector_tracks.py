@@ -1,6 +1,6 @@
 """Tracked UAVs against the labelled CC0 clips: what a user of the ``neighbours`` pipeline sees.
 
-    python -m uavtune.benchmarks.detector_tracks [--split test|val] [--model F.onnx] [--quick] [--json OUT]
+    python -m uavtune.benchmarks.detector_tracks [--split test|val] [--model F.onnx] [--quick] [--mosaic K] [--json OUT]
 
 Each clip of the split (uavtune.train.splits: by blocks of consecutive clips, every class in every
 split) runs through the ``neighbours`` pipeline frame by frame at 30 fps, detector and tracker, at
@@ -22,6 +22,10 @@ With the bundled detector the bundled patch verifier (uavtune.pipelines.neighbou
 beside it, as in the app: every box of every frame gets its P(UAV) once, carried with the box
 through the replays (``--verifier F`` another one, ``--no-verifier`` none; the grid then adds the
 ``verify`` threshold).
+
+``--mosaic K`` shows the clips of a class K x K side by side in each frame (1920x1536 for K = 3):
+footage larger than the detector was trained on, with every UAV at its clip's pixel size, where
+the pipeline's ``tile_scale`` matters (``--set tile_scale=0`` for one pass).
 
 The detector runs once per frame at a low threshold and its boxes are kept, so the sweep (the
 pipeline again at other ``confidence`` values, and the temporal rule's ``min_hits`` /
@@ -66,6 +70,9 @@ class Clip:
     dets: list[Detections]  # per frame, scores >= FLOOR
     shape: tuple[int, int]
     objects: list[np.ndarray] | None = None  # a bird / aircraft clip: its labelled object per frame
+    #: clips shown side by side in each frame (a mosaic, ``--mosaic``): false UAVs per frame are
+    #: counted per clip frame, comparable with the clips' own
+    views: int = 1
 
 
 def match(boxes: np.ndarray, truth: np.ndarray, rule: str) -> tuple[int, int, int]:
@@ -93,33 +100,103 @@ def match(boxes: np.ndarray, truth: np.ndarray, rule: str) -> tuple[int, int, in
     return tp, n - tp, m - tp
 
 
-def load_clip(
-    name: str, det: Detector, classes: list[int] | None, max_frames: int = 0, verifier: Verifier | None = None
-) -> Clip:
+def _frames(name: str, max_frames: int = 0):
+    """(frame, its labelled box: (0 or 1, 4), pixel-centre convention) of one clip, in order."""
     lab = read_drone_labels(DRONES / "labels" / f"{name}.csv")
-    cls = splits.video_class(name)
     cap = cv2.VideoCapture(str(DRONES / "videos" / f"{name}.mp4"))
-    truth, objects, dets, shape = [], [], [], (0, 0)
     i = 0
-    while not max_frames or i < max_frames:
-        ok, img = cap.read()
-        if not ok:
-            break
+    try:
+        while not max_frames or i < max_frames:
+            ok, img = cap.read()
+            if not ok:
+                return
+            b = lab.get(i + 1)  # label i + 1 = decoded frame i
+            # labels are in pixel edges, reported boxes in pixel centres
+            yield img, (np.asarray([b], float).reshape(-1, 4) - 0.5 if b is not None else np.zeros((0, 4)))
+            i += 1
+    finally:
+        cap.release()
+
+
+def _detect(
+    det: Detector, img: np.ndarray, classes, verifier: Verifier | None, tile_scale: float, floor: float = FLOOR
+) -> Detections:
+    if classes is None and det.uav_classes is not None:  # as the pipeline: its other classes compete
+        d = det.detect_uavs(img, confidence=floor, nms_iou=0.45, tile_scale=tile_scale)[0]
+    else:
+        d = det.detect(img, confidence=floor, classes=classes, nms_iou=0.45, tile_scale=tile_scale)
+    if verifier is not None:  # P(UAV) of every box, carried through the replay's thresholds
+        d.verify = verifier.score(img, d.boxes)
+    return d
+
+
+def load_clip(
+    name: str,
+    det: Detector,
+    classes: list[int] | None,
+    max_frames: int = 0,
+    verifier: Verifier | None = None,
+    tile_scale: float = 0.0,
+) -> Clip:
+    cls = splits.video_class(name)
+    truth, objects, dets, shape = [], [], [], (0, 0)
+    for img, box in _frames(name, max_frames):
         shape = img.shape[:2]
-        b = lab.get(i + 1)  # label i + 1 = decoded frame i
-        # labels are in pixel edges, reported boxes in pixel centres
-        box = np.asarray([b], float).reshape(-1, 4) - 0.5 if b is not None else np.zeros((0, 4))
         truth.append(box if cls == "drone" else np.zeros((0, 4)))
         objects.append(box)
-        if classes is None and det.uav_classes is not None:  # as the pipeline: its other classes compete
-            dets.append(det.detect_uavs(img, confidence=FLOOR, nms_iou=0.45)[0])
-        else:
-            dets.append(det.detect(img, confidence=FLOOR, classes=classes, nms_iou=0.45))
-        if verifier is not None:  # P(UAV) of every box, carried through the replay's thresholds
-            dets[-1].verify = verifier.score(img, dets[-1].boxes)
-        i += 1
-    cap.release()
+        dets.append(_detect(det, img, classes, verifier, tile_scale))
     return Clip(name, cls, truth, dets, shape, None if cls == "drone" else objects)
+
+
+def mosaic_groups(names: list[str], k: int) -> list[list[str]]:
+    """The clips of each class in groups of ``k`` x ``k`` (name order; a class's last group is
+    filled up with its first clips, so some clips appear twice)."""
+    out = []
+    for cls in splits.CLASSES:
+        own = [n for n in names if splits.video_class(n) == cls]
+        for g in range(0, len(own), k * k):
+            grp = own[g : g + k * k]
+            out.append(grp + own[: k * k - len(grp)])
+    return [g for g in out if len(g) == k * k]
+
+
+def load_mosaic(
+    group: list[str],
+    det: Detector,
+    classes: list[int] | None,
+    max_frames: int = 0,
+    verifier: Verifier | None = None,
+    tile_scale: float = 0.0,
+    floor: float = FLOOR,
+) -> Clip:
+    """The clips of ``group`` (one class) side by side, k x k, frame by frame, as one clip of k
+    times their width and height (to the shortest clip): a wide high-resolution frame in which
+    each UAV keeps the pixels it has in its clip. Detected at ``floor``: tiles are merged at the
+    threshold they are detected at (uavtune.pipelines.neighbours.detector.merge_tiles), so the
+    replay at the pipeline's own detection threshold is the pipeline's, and a sweep above it an
+    approximation."""
+    k = int(round(len(group) ** 0.5))
+    cls = splits.video_class(group[0])
+    gens = [_frames(n, max_frames) for n in group]
+    truth, objects, dets, shape = [], [], [], (0, 0)
+    while True:
+        items = [next(g, None) for g in gens]
+        if any(x is None for x in items):
+            break
+        h, w = items[0][0].shape[:2]
+        mos = np.zeros((k * h, k * w, 3), np.uint8)
+        boxes = []
+        for j, (img, box) in enumerate(items):
+            r, c = divmod(j, k)
+            mos[r * h : (r + 1) * h, c * w : (c + 1) * w] = cv2.resize(img, (w, h)) if img.shape[:2] != (h, w) else img
+            boxes.append(box + np.asarray([c * w, r * h, c * w, r * h], float))
+        box = np.concatenate(boxes)
+        shape = mos.shape[:2]
+        truth.append(box if cls == "drone" else np.zeros((0, 4)))
+        objects.append(box)
+        dets.append(_detect(det, mos, classes, verifier, tile_scale, floor))
+    name = f"{group[0]}+{len(group) - 1} ({k}x{k})"
+    return Clip(name, cls, truth, dets, shape, None if cls == "drone" else objects, views=len(group))
 
 
 def replay(clip: Clip, params: dict) -> list[np.ndarray]:
@@ -157,7 +234,7 @@ def tally(clips: list[Clip], boxes_per_clip) -> dict:
                 int(centre_hits(b, o).any(axis=1).sum()) for b, o in zip(rep, c.objects or []) if len(b) and len(o)
             )
             false[c.cls][0] += n
-            false[c.cls][1] += len(rep)
+            false[c.cls][1] += len(rep) * c.views
             false[c.cls][2] += on
             per_clip[c.name] = [n, len(rep)]
     out = {}
@@ -281,6 +358,14 @@ def main(argv=None) -> int:
         help="a neighbours parameter over the app's settings for the detector (repeatable), as uavtune run's",
     )
     ap.add_argument("--quick", action="store_true", help="the first 90 frames of every third clip")
+    ap.add_argument(
+        "--mosaic",
+        type=int,
+        default=1,
+        metavar="K",
+        help="show K x K clips of a class side by side in each frame (large frames, UAVs of the clips' pixel "
+        "size; max_uavs grows K*K times); 1 = each clip alone",
+    )
     ap.add_argument("--grid", action="store_true", help="also sweep the temporal rule (min_hits, window, score)")
     ap.add_argument("--no-yolox", action="store_true", help="leave YOLOX-nano out")
     ap.add_argument("--only-yolox", action="store_true", help="YOLOX-nano alone (the reference, for another run)")
@@ -293,6 +378,9 @@ def main(argv=None) -> int:
         overrides = pipelines.get_pipeline("neighbours").param_set().parse_overrides(a.overrides)
     except ParamError as e:
         print(f"error: {e}", file=sys.stderr)
+        return 2
+    if not 1 <= a.mosaic <= 6:
+        print(f"error: --mosaic {a.mosaic}: expected 1 to 6 (clips per side)", file=sys.stderr)
         return 2
     names = splits.videos(a.split)
     if not names:
@@ -322,9 +410,20 @@ def main(argv=None) -> int:
     t0 = time.time()
     for m, (det, classes, params) in models.items():
         ver = verifier if m == "uav_detector" else None
-        clips = [load_clip(n, det, classes, 90 if a.quick else 0, ver) for n in names]
+        ts = float(params.get("tile_scale", 0.0))
+        if a.mosaic > 1:  # as many UAVs a frame as the clips it shows may hold
+            own = params.get("max_uavs", pipelines.get_pipeline("neighbours").param_set().defaults()["max_uavs"])
+            params = dict(params, max_uavs=int(own) * a.mosaic**2)
+            groups = mosaic_groups(names, a.mosaic)
+            q = pipelines.get_pipeline("neighbours").param_set().resolve(params)
+            floor = min(float(q["confidence"]), float(q["low_confidence"]))  # what the pipeline detects at
+            clips = [load_mosaic(g, det, classes, 90 if a.quick else 0, ver, ts, floor) for g in groups]
+        else:
+            clips = [load_clip(n, det, classes, 90 if a.quick else 0, ver, ts) for n in names]
         nfr = sum(len(c.dets) for c in clips)
-        print(f"\n{m}: {len(clips)} clips of the {a.split} split, {nfr} frames ({time.time() - t0:.0f} s)")
+        what = f"{len(clips)} mosaics of {a.mosaic}x{a.mosaic} clips" if a.mosaic > 1 else f"{len(clips)} clips"
+        size = "x".join(map(str, clips[0].shape[::-1])) if clips else "-"
+        print(f"\n{m}: {what} of the {a.split} split, {nfr} frames of {size} ({time.time() - t0:.0f} s)")
         if ver is not None:
             print(f"   verifier: {ver.describe()}")
         res = {"app": score(clips, params), "settings": params, "sweep": []}

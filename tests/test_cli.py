@@ -406,6 +406,7 @@ def test_samples_out_must_be_a_folder_that_can_be_made(capsys, tmp_path):
         ("bogus=1", "unknown parameter 'bogus'"),
         ("verify_hold=2", "verify_hold = '2' is not valid"),
         ("verify", "key=value"),
+        ("tile_scale=-1", "tile_scale = '-1' is not valid"),
     ],
 )
 def test_the_tracked_detector_benchmark_refuses_a_bad_set_before_it_reads_any_clip(capsys, item, expected):
@@ -416,3 +417,51 @@ def test_the_tracked_detector_benchmark_refuses_a_bad_set_before_it_reads_any_cl
     assert detector_tracks.main(["--set", item, "--split", "val"]) == 2
     err = capsys.readouterr().err.strip()
     assert expected in err and "\n" not in err
+
+
+def test_the_tracked_detector_benchmark_refuses_a_mosaic_out_of_range(capsys):
+    from uavtune.benchmarks import detector_tracks
+
+    assert detector_tracks.main(["--mosaic", "0", "--split", "val"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--mosaic 0" in err and "\n" not in err
+
+
+def test_mosaic_groups_hold_one_class_each_and_fill_the_last():
+    from uavtune.benchmarks.detector_tracks import mosaic_groups
+    from uavtune.train import splits
+
+    names = [f"V_DRONE_{i:03d}" for i in range(1, 11)] + ["V_BIRD_001", "V_BIRD_002"]
+    groups = mosaic_groups(names, 2)
+    assert groups[:3] == [names[0:4], names[4:8], names[8:10] + names[0:2]]
+    assert groups[3] == ["V_BIRD_001", "V_BIRD_002", "V_BIRD_001", "V_BIRD_002"]
+    assert all(len({splits.video_class(n) for n in g}) == 1 for g in groups)
+
+
+def test_a_mosaic_keeps_each_label_on_its_clip_and_the_tiles_find_the_drones(public_data):
+    """Four copies of a test-split drone clip side by side (1280x1024): each label moves with its
+    copy, and the shipped detector in 640x512 tiles finds the drone in every copy."""
+    import numpy as np
+
+    from uavtune.benchmarks.detector_tracks import load_mosaic
+    from uavtune.io.labels import read_drone_labels
+    from uavtune.pipelines.neighbours.detector import Detector
+    from uavtune.pipelines.neighbours.matching import centre_hits
+    from uavtune.resources import default_model
+
+    clip = "V_DRONE_012"
+    public_data(f"drones/svanstrom/videos/{clip}.mp4")  # skips, naming it, without the public data
+    lab = read_drone_labels(public_data(f"drones/svanstrom/labels/{clip}.csv"))
+    m = load_mosaic([clip] * 4, Detector(default_model(), threads=2), None, 40, None, 2.0, 0.3)
+    assert m.shape == (1024, 1280) and len(m.truth) == 40 and m.views == 4
+    found = labelled = 0
+    offsets = ([0, 0, 0, 0], [640, 0, 640, 0], [0, 512, 0, 512], [640, 512, 640, 512])
+    for i in range(40):
+        b = lab.get(i + 1)  # label i + 1 = decoded frame i
+        want = np.asarray([np.add(b, off) - 0.5 for off in offsets]) if b is not None else np.zeros((0, 4))
+        assert np.allclose(m.truth[i], want.reshape(-1, 4))
+        d = m.dets[i]
+        labelled += len(want)
+        found += int(centre_hits(d.boxes, m.truth[i]).any(0).sum()) if len(d) and len(want) else 0
+    assert labelled >= 80
+    assert found >= 0.9 * labelled, (found, labelled)

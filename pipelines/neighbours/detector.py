@@ -56,10 +56,15 @@ from .preprocess import (
     sidecar_path,
 )
 
-__all__ = ["Detections", "Detector", "iou_matrix"]
+__all__ = ["Detections", "Detector", "iou_matrix", "tile_windows"]
 
 DEFAULT_DYNAMIC_SIZE = 640
 MAX_CANDIDATES = 300  # best-scoring boxes handed to NMS
+#: neighbouring tiles overlap by at least this share of a tile's side, so an object up to this
+#: share of a tile (128 x 102 px of a 640 x 512 tile) lies whole inside at least one tile
+TILE_OVERLAP = 0.2
+#: a tile's box this close (px) to one of the tile's inner edges (not the frame's) may be cut off
+TILE_EDGE_PX = 2.0
 
 _EXPECTED = (
     "expected YOLOv5/v7 [1,N,5+nc], YOLOv8/11 [1,4+nc,N], end-to-end [1,K,6], "
@@ -100,6 +105,107 @@ class Detections:
             ok &= (cu >= -0.5 * width) & (cu <= 1.5 * width) & (cv >= -0.5 * height) & (cv <= 1.5 * height)
         n_bad = int(np.count_nonzero(~ok))
         return (self if n_bad == 0 else self.subset(ok)), n_bad
+
+
+def tile_windows(
+    width: int, height: int, tile_w: int, tile_h: int, overlap: float = TILE_OVERLAP
+) -> list[tuple[int, int, int, int]]:
+    """Windows (x0, y0, x1, y1; end exclusive) of at most ``tile_w`` x ``tile_h`` that cover a
+    ``width`` x ``height`` frame, spread evenly along each axis with neighbours overlapping by at
+    least ``overlap`` of a tile's side; one window along an axis the tile covers whole."""
+
+    def starts(n: int, t: int) -> list[tuple[int, int]]:
+        if n <= t:
+            return [(0, n)]
+        k = int(np.ceil((n - t) / (t * (1.0 - overlap)) - 1e-9)) + 1
+        return [(round(i * (n - t) / (k - 1)), round(i * (n - t) / (k - 1)) + t) for i in range(k)]
+
+    rows, cols = starts(int(height), int(tile_h)), starts(int(width), int(tile_w))
+    return [(x0, y0, x1, y1) for y0, y1 in rows for x0, x1 in cols]
+
+
+def merge_tiles(
+    parts: list[tuple[Detections, tuple[int, int, int, int] | None]],
+    width: int,
+    height: int,
+    tile: tuple[int, int],
+    nms_iou: float,
+    overlap: float = TILE_OVERLAP,
+) -> Detections:
+    """One set of boxes from the whole-frame pass (window None) and the tiles' (boxes already in
+    frame pixels). The whole frame contributes only what the tiles cannot hold whole (a box wider
+    or taller than the tiles' overlap): a small object is seen better in its tile, and the whole
+    frame's box of it, drawn at a few pixels, is loose. A tile's box at one of the tile's inner
+    edges may show only part of its object ("cut"): a fragment at least half inside a box that is
+    not cut (the object whole, in another tile or in the whole frame) goes, and that box takes
+    the fragment's score when it is higher. Then greedy NMS, best score first: a box goes when its
+    IoU with a kept box exceeds ``nms_iou``, or when one of the two is a fragment and at least half
+    of it lies inside the other. A score threshold applied afterwards may therefore keep a whole
+    view that the same threshold applied to the boxes before would not have had (its score came
+    from a fragment): compare tiled detections at the threshold they were made at."""
+    boxes, scores, classes, cut = [], [], [], []
+    for det, win in parts:
+        if not len(det):
+            continue
+        b = np.asarray(det.boxes, np.float64).reshape(-1, 4)
+        c = np.zeros(len(b), bool)
+        if win is None:
+            big = (b[:, 2] - b[:, 0] > overlap * tile[0]) | (b[:, 3] - b[:, 1] > overlap * tile[1])
+            det, b, c = det.subset(big), b[big], c[big]
+        else:
+            x0, y0, x1, y1 = win
+            e = TILE_EDGE_PX - 0.5  # box edges lie half a pixel outside the pixel centres
+            if x0 > 0:
+                c |= b[:, 0] < x0 + e
+            if y0 > 0:
+                c |= b[:, 1] < y0 + e
+            if x1 < width:
+                c |= b[:, 2] > x1 - 1 - e
+            if y1 < height:
+                c |= b[:, 3] > y1 - 1 - e
+        boxes.append(b)
+        scores.append(np.asarray(det.scores, np.float64))
+        classes.append(np.asarray(det.classes, np.int64))
+        cut.append(c)
+    if not boxes:
+        return Detections()
+    b, s, k, c = (np.concatenate(x) for x in (boxes, scores, classes, cut))
+    order = np.lexsort((np.arange(len(s)), -s))[:MAX_CANDIDATES]  # as one pass hands to NMS
+    b, s, k, c = b[order], s[order], k[order], c[order]
+    inside = _inside(b)  # [i, j]: at least half of box i lies inside box j
+    # a fragment seen whole elsewhere: its score goes to the best whole view of it, the fragment goes
+    whole = inside & c[:, None] & ~c[None, :]
+    drop = whole.any(axis=1)
+    for i in np.flatnonzero(drop):
+        j = int(np.flatnonzero(whole[i])[0])  # the best whole view (sorted by score)
+        s[j] = max(s[j], s[i])
+    b, s, k, c, inside = b[~drop], s[~drop], k[~drop], c[~drop], inside[~drop][:, ~drop]
+    order = np.lexsort((np.arange(len(s)), -s))
+    b, s, k, c, inside = b[order], s[order], k[order], c[order], inside[order][:, order]
+    # then NMS, where a remaining fragment is also the same object as a box it lies half inside
+    same = (iou_matrix(b, b) > nms_iou) | (inside & c[:, None]) | (inside.T & c[None, :])
+    gone = np.zeros(len(s), bool)
+    keep = []
+    for i in range(len(s)):
+        if gone[i]:
+            continue
+        keep.append(i)
+        gone |= same[i]
+    keep = np.asarray(keep, np.int64)
+    return Detections(b[keep], s[keep], k[keep])
+
+
+def _inside(b: np.ndarray) -> np.ndarray:
+    """[i, j]: whether at least half of box i's area lies inside box j (x1 y1 x2 y2 rows)."""
+    x1 = np.maximum(b[:, None, 0], b[None, :, 0])
+    y1 = np.maximum(b[:, None, 1], b[None, :, 1])
+    x2 = np.minimum(b[:, None, 2], b[None, :, 2])
+    y2 = np.minimum(b[:, None, 3], b[None, :, 3])
+    inter = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)
+    area = np.clip(b[:, 2] - b[:, 0], 1e-9, None) * np.clip(b[:, 3] - b[:, 1], 1e-9, None)
+    out = inter / area[:, None] >= 0.5
+    np.fill_diagonal(out, False)
+    return out
 
 
 def _probe_image(width: int, height: int) -> np.ndarray:
@@ -474,27 +580,58 @@ class Detector:
         confidence: float = 0.3,
         classes: Sequence[int] | None = None,
         nms_iou: float = 0.45,
+        tile_scale: float = 0.0,
         timer=None,
     ) -> Detections:
-        blob, lb = self.preprocess(image)
-        if timer is not None:
-            timer.lap("preprocess")
-        out = self.infer(blob)
-        if timer is not None:
-            timer.lap("inference")
-        det = self.decode(out, lb, confidence=confidence, classes=classes, nms_iou=nms_iou)
+        """The boxes of one frame. With ``tile_scale`` > 0 a frame larger than the network input
+        times ``tile_scale`` is also cut into overlapping tiles of that size (:func:`tile_windows`),
+        each detected at that scale, besides the whole frame in one pass (which finds what is
+        larger than a tile); :func:`merge_tiles` joins them. A frame within that size, or
+        ``tile_scale`` 0: the whole frame in one pass only."""
+        wins = self.tiles(image.shape[1], image.shape[0], tile_scale)
+        parts = []
+        for win in [None, *wins]:
+            part = image if win is None else image[win[1] : win[3], win[0] : win[2]]
+            blob, lb = self.preprocess(part)
+            if timer is not None:
+                timer.lap("preprocess")
+            out = self.infer(blob)
+            if timer is not None:
+                timer.lap("inference")
+            det = self.decode(out, lb, confidence=confidence, classes=classes, nms_iou=nms_iou)
+            if win is not None and len(det):
+                det.boxes = det.boxes + np.asarray([win[0], win[1], win[0], win[1]], np.float64)
+            parts.append((det, win))
+            if timer is not None:
+                timer.lap("decode")
+        if not wins:
+            return parts[0][0]
+        tile = tuple(max(1, round(n * float(tile_scale))) for n in self.input_size)
+        det = merge_tiles(parts, image.shape[1], image.shape[0], tile, nms_iou)
         if timer is not None:
             timer.lap("decode")
         return det
 
+    def tiles(self, width: int, height: int, tile_scale: float) -> list[tuple[int, int, int, int]]:
+        """The tiles :meth:`detect` cuts a ``width`` x ``height`` frame into at ``tile_scale``
+        (none when the frame fits in one tile or ``tile_scale`` is 0)."""
+        if tile_scale <= 0:
+            return []
+        tw, th = (max(1, round(n * float(tile_scale))) for n in self.input_size)
+        if width <= tw and height <= th:
+            return []
+        return tile_windows(width, height, tw, th)
+
     def detect_uavs(
-        self, image: np.ndarray, *, confidence: float = 0.3, nms_iou: float = 0.45, timer=None
+        self, image: np.ndarray, *, confidence: float = 0.3, nms_iou: float = 0.45, tile_scale: float = 0.0, timer=None
     ) -> tuple[Detections, Detections]:
         """(UAVs, the rest) for a model that declares ``uav_classes``: every class is decoded, each
         cell keeps its best class and the class-agnostic NMS runs over all of them, so a box the
         model finds more bird- than drone-like suppresses the drone box on the same object; then
         the boxes split by class. For a model without ``uav_classes``: (every box, none)."""
-        det = self.detect(image, confidence=confidence, classes=None, nms_iou=nms_iou, timer=timer)
+        det = self.detect(
+            image, confidence=confidence, classes=None, nms_iou=nms_iou, tile_scale=tile_scale, timer=timer
+        )
         if self.uav_classes is None or not len(det):
             return det, det.subset(np.zeros(len(det), bool))
         uav = np.isin(det.classes, self.uav_classes)

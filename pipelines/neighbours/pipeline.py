@@ -99,6 +99,7 @@ class NeighboursResult:
     not_uav: Detections = field(default_factory=Detections)
     class_names: list[str] | None = None  # the model's class names (labels of the not_uav boxes)
     dropped_boxes: int = 0  # detector boxes this frame that no frame can hold (non-finite, far off-image)
+    tiles: int = 0  # tiles the frame was detected in besides the whole frame (``tile_scale``), 0 = one pass
     det_track_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # per detection, 0 = none
     tracks: list[NeighbourTrack] = field(default_factory=list)
     #: tracks in view that the verifier holds back (mean P(UAV) under ``verify``): box, P(UAV)
@@ -210,6 +211,17 @@ PARAMS = [
             step=32,
             unit="px",
             help="network input side; 0 = the model's own (a fixed model takes only its own)",
+        ),
+        Float(
+            "tile_scale",
+            0.0,
+            0.0,
+            8.0,
+            step=0.5,
+            unit="x",
+            help="frame px per network input px: a frame larger than the input times this is also detected in "
+            "overlapping tiles of that size, so small UAVs keep their pixels (0 = the whole frame, scaled to fit)",
+            resets=False,
         ),
         Int("threads", 2, 1, 16, step=1, help="onnxruntime intra-op threads", resets=False),
     ),
@@ -504,13 +516,22 @@ class Neighbours(Pipeline):
             self.tracker.high, self.tracker.low = float(p["confidence"]), float(p["low_confidence"])
         thr = min(float(p["confidence"]), float(p["low_confidence"])) if kalman else float(p["confidence"])
         if self.detector is not None:
+            tile_scale = float(p["tile_scale"])
+            res.tiles = len(self.detector.tiles(W, H, tile_scale))
             res.model = self.detector.describe()
             res.class_names = self.detector.names
             if self._classes is None and self.detector.uav_classes is not None:
-                det, res.not_uav = self.detector.detect_uavs(img, confidence=thr, nms_iou=float(p["nms_iou"]), timer=tm)
+                det, res.not_uav = self.detector.detect_uavs(
+                    img, confidence=thr, nms_iou=float(p["nms_iou"]), tile_scale=tile_scale, timer=tm
+                )
             else:
                 det = self.detector.detect(
-                    img, confidence=thr, classes=self._classes, nms_iou=float(p["nms_iou"]), timer=tm
+                    img,
+                    confidence=thr,
+                    classes=self._classes,
+                    nms_iou=float(p["nms_iou"]),
+                    tile_scale=tile_scale,
+                    timer=tm,
                 )
         else:
             res.model = "injected detector (no model)"
@@ -590,6 +611,8 @@ class Neighbours(Pipeline):
 
         n_seen = len(res.seen_tracks)
         notes = [f"{len(det)} detections, {n_seen} UAV(s) in view"]
+        if res.tiles:
+            notes.append(f"detected in {res.tiles} tiles and the whole frame")
         if res.rejected:
             notes.append(f"{len(res.rejected)} track(s) the verifier holds back (not a UAV)")
         if self.tracker.ignored:

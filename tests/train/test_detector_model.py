@@ -94,6 +94,54 @@ def test_finds_generated_truth_boxes(det):
     assert n_false <= 3, n_false
 
 
+def test_small_uavs_of_a_large_frame_are_found_in_tiles(det):
+    """A 1920x1080 frame shrunk whole into the 320x256 input leaves a drone of 15-30 px 2.5-5 px;
+    in tiles of 640x512 (``tile_scale`` 2, the app's setting for this model: the scale it was
+    trained at) each keeps the pixels it has in a 640x512 clip. Generated frames with exact truth."""
+    from uavtune.pipelines.neighbours.matching import centre_hits
+    from uavtune.session import app_defaults
+    from uavtune.synth.formation import FormationRenderer, FormationSpec, truth_rows
+
+    assert app_defaults("neighbours")["tile_scale"] == 2.0
+    n_truth = n_hit = n_false = 0
+    for seed in (11, 12, 13):
+        spec = FormationSpec(
+            width=1920,
+            height=1080,
+            n_frames=40,
+            n_drones=4,
+            background="sky",
+            range_m=(30, 60),
+            above_m=(-3, 3),
+            seed=seed,
+        )
+        ren = FormationRenderer(spec)
+        for i in (0, 20, 39):
+            rows = [q for q in truth_rows(ren.scene, i) if q["x1"] is not None]
+            every = np.array([[q["x1"], q["y1"], q["x2"], q["y2"]] for q in rows]).reshape(-1, 4)
+            find = np.array(
+                [[q["x1"], q["y1"], q["x2"], q["y2"]] for q in rows if q["in_frame"] and q["occluded"] == 0]
+            ).reshape(-1, 4)
+            assert len(find) and (find[:, 2] - find[:, 0]).max() <= 32  # small drones only
+            d = det.detect(ren.render(i), confidence=0.3, tile_scale=2.0)
+            n_truth += len(find)
+            n_hit += int(centre_hits(d.boxes, find).any(0).sum()) if len(d) else 0
+            n_false += int((~centre_hits(d.boxes, every).any(1)).sum()) if len(d) else 0
+    assert n_truth == 36
+    assert n_hit == n_truth, (n_hit, n_truth)
+    assert n_false == 0, n_false
+
+
+def test_a_frame_of_the_trained_size_is_detected_in_one_pass(det):
+    # at 640x512 the app's tile_scale 2 makes one tile, the frame itself: the same boxes as without
+    import cv2
+
+    img = cv2.resize(next(_frames())[0], (640, 512), interpolation=cv2.INTER_AREA)
+    assert det.tiles(640, 512, 2.0) == []
+    a, b = det.detect(img, confidence=0.1, tile_scale=2.0), det.detect(img, confidence=0.1, tile_scale=0.0)
+    assert len(a) and np.array_equal(a.boxes, b.boxes) and np.array_equal(a.scores, b.scores)
+
+
 def test_training_augmentation_keeps_labels_on_their_pixels():
     """The training's scale/shift/flip moves each label with its pixels: the centroid of a bright
     rectangle in the augmented image equals the transformed box's centre (numpy/OpenCV only, no
