@@ -65,6 +65,9 @@ MAX_CANDIDATES = 300  # best-scoring boxes handed to NMS
 TILE_OVERLAP = 0.2
 #: a tile's box this close (px) to one of the tile's inner edges (not the frame's) may be cut off
 TILE_EDGE_PX = 2.0
+#: the most tiles one frame is cut into (3840x2160 takes 48 at tile_scale 2 with a 320x256 input);
+#: a larger frame gets larger tiles, so one frame never costs more than this many inferences
+MAX_TILES = 64
 
 _EXPECTED = (
     "expected YOLOv5/v7 [1,N,5+nc], YOLOv8/11 [1,4+nc,N], end-to-end [1,K,6], "
@@ -606,7 +609,7 @@ class Detector:
                 timer.lap("decode")
         if not wins:
             return parts[0][0]
-        tile = tuple(max(1, round(n * float(tile_scale))) for n in self.input_size)
+        tile = (max(w[2] - w[0] for w in wins), max(w[3] - w[1] for w in wins))
         det = merge_tiles(parts, image.shape[1], image.shape[0], tile, nms_iou)
         if timer is not None:
             timer.lap("decode")
@@ -614,13 +617,19 @@ class Detector:
 
     def tiles(self, width: int, height: int, tile_scale: float) -> list[tuple[int, int, int, int]]:
         """The tiles :meth:`detect` cuts a ``width`` x ``height`` frame into at ``tile_scale``
-        (none when the frame fits in one tile or ``tile_scale`` is 0)."""
+        (none when the frame fits in one tile or ``tile_scale`` is 0); at most MAX_TILES, the tiles
+        growing by a quarter at a time until they fit."""
         if tile_scale <= 0:
             return []
-        tw, th = (max(1, round(n * float(tile_scale))) for n in self.input_size)
-        if width <= tw and height <= th:
-            return []
-        return tile_windows(width, height, tw, th)
+        scale = float(tile_scale)
+        while True:
+            tw, th = (max(1, round(n * scale)) for n in self.input_size)
+            if width <= tw and height <= th:
+                return []
+            wins = tile_windows(width, height, tw, th)
+            if len(wins) <= MAX_TILES:
+                return wins
+            scale *= 1.25  # a frame too large for MAX_TILES tiles at this scale gets larger tiles
 
     def detect_uavs(
         self, image: np.ndarray, *, confidence: float = 0.3, nms_iou: float = 0.45, tile_scale: float = 0.0, timer=None

@@ -701,3 +701,18 @@ def test_merge_tiles_takes_from_the_whole_frame_only_what_tiles_cannot_hold():
     )
     assert len(out) == 1  # the best fragment stands for it, drawn as the whole frame's box
     assert np.allclose(out.boxes[0], big) and out.scores[0] == 0.8
+
+
+def test_a_huge_frame_is_cut_into_at_most_max_tiles():
+    from uavtune.pipelines.neighbours.detector import MAX_TILES, tile_windows
+    from uavtune.resources import default_model
+
+    det = Detector(default_model())  # the shipped detector: a fixed 320x256 input
+    assert det.input_size == (320, 256)
+    assert len(det.tiles(1920, 1080, 2.0)) == len(tile_windows(1920, 1080, 640, 512)) == 12
+    assert len(tile_windows(7680, 4320, 640, 512)) > MAX_TILES  # 8K at the asked scale: too many
+    wins = det.tiles(7680, 4320, 2.0)
+    assert 0 < len(wins) <= MAX_TILES
+    tw, th = wins[0][2] - wins[0][0], wins[0][3] - wins[0][1]
+    assert tw > 640 and abs(tw / th - 640 / 512) < 0.01  # larger tiles of the input's shape
+    assert det.tiles(640, 512, 2.0) == [] and det.tiles(1920, 1080, 0.0) == []
