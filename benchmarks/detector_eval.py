@@ -261,6 +261,37 @@ def timing(model: Path, n: int = 150) -> dict:
     }
 
 
+def timing_large(model: Path, n: int = 40, k: int = 3) -> dict:
+    """The whole pipeline step on a frame k x k times as large (a clip's frame repeated side by
+    side: 1920x1536 for k = 3) at the app's tile_scale, and in one pass, frame by frame in the same
+    loop (medians; the machine's load moves both alike)."""
+    cap = cv2.VideoCapture(str(DRONES / "videos" / "V_DRONE_002.mp4"))
+    frames = []
+    while len(frames) < n:
+        ok, img = cap.read()
+        if not ok:
+            break
+        frames.append(np.tile(img, (k, k, 1)))
+    cap.release()
+    from uavtune.session import app_defaults, with_default_files
+
+    params = with_default_files("neighbours", app_defaults("neighbours")) if is_bundled(model) else {}
+    params.update(model=str(model), threads=2)
+    scale = float(params.get("tile_scale", 0.0)) or 2.0
+    tiled, one = Neighbours(dict(params, tile_scale=scale)), Neighbours(dict(params, tile_scale=0.0))
+    t_tiled, t_one, n_tiles = [], [], 0
+    for i, f in enumerate(frames):
+        t = time.perf_counter()
+        n_tiles = tiled.step(Frame(i, i / 30.0, f)).tiles
+        t_tiled.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        one.step(Frame(i, i / 30.0, f))
+        t_one.append(time.perf_counter() - t)
+    mt, mo = float(np.median(t_tiled[3:])) * 1e3, float(np.median(t_one[3:])) * 1e3
+    h, w = frames[0].shape[:2] if frames else (0, 0)
+    return {"frame": f"{w}x{h}", "tile_scale": scale, "tiles": n_tiles, "tiled_ms": mt, "one_pass_ms": mo}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", default=str(bundled_samples_dir() / "uav_detector.onnx"))
@@ -314,6 +345,13 @@ def main(argv=None) -> int:
         f"({tm['pipeline_fps']:.0f} fps; verify {tm['verify']:g}, {tm['verified_boxes_per_frame']:.1f} boxes "
         f"verified per frame; without the verifier {tm['pipeline_without_verifier_ms']:.2f} ms, "
         f"x{tm['pipeline_ms'] / tm['pipeline_without_verifier_ms']:.2f})"
+    )
+    out["timing_large"] = tl = timing_large(Path(a.model))
+    print(
+        f"4. time per {tl['frame']} frame (a clip's frame 3 x 3), whole pipeline step: {tl['tiled_ms']:.1f} ms in "
+        f"{tl['tiles']} tiles and the whole frame (tile_scale {tl['tile_scale']:g}, "
+        f"{1e3 / tl['tiled_ms']:.0f} fps), {tl['one_pass_ms']:.1f} ms in one pass "
+        f"(x{tl['tiled_ms'] / tl['one_pass_ms']:.1f})"
     )
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2, default=float))
