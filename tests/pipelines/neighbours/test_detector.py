@@ -616,7 +616,7 @@ def test_uav_classes_outside_the_model_is_one_line(tmp_path):
 
 # -- tiles: large frames detected at the network's own scale ---------------------------------------------
 def test_tile_windows_cover_the_frame_with_the_stated_overlap():
-    from uavtune.pipelines.neighbours.detector import TILE_OVERLAP, tile_windows
+    from uavtune.pipelines.neighbours.tiles import TILE_OVERLAP, tile_windows
 
     for w, h, tw, th in ((1920, 1080, 640, 512), (1280, 720, 640, 512), (3840, 2160, 1280, 1024), (700, 300, 640, 512)):
         wins = tile_windows(w, h, tw, th)
@@ -634,28 +634,32 @@ def test_tile_windows_cover_the_frame_with_the_stated_overlap():
     assert tile_windows(600, 500, 640, 512) == [(0, 0, 600, 500)]
 
 
-def _dets(boxes, scores):
-    from uavtune.pipelines.neighbours.detector import Detections
-
+def _dets(boxes, scores, win):
+    """One pass's boxes for merge_tiles, from the tile ``win`` (None: the whole frame)."""
     b = np.asarray(boxes, float).reshape(-1, 4)
-    return Detections(b, np.asarray(scores, float), np.zeros(len(b), np.int64))
+    return b, np.asarray(scores, float), np.zeros(len(b), np.int64), win
+
+
+def _merge(*args):
+    from uavtune.pipelines.neighbours.detector import Detections
+    from uavtune.pipelines.neighbours.tiles import merge_tiles
+
+    return Detections(*merge_tiles(*args))
 
 
 def test_merge_tiles_keeps_one_box_per_object_across_tile_edges():
-    from uavtune.pipelines.neighbours.detector import merge_tiles
-
     W, H, tile = 1200, 500, (640, 500)
     a, b = (0, 0, 640, 500), (560, 0, 1200, 500)  # overlapping 80 px: 560..639
     # an object at x 630..660 is cut by tile a's right edge (a fragment 630..639.5) and whole in b
     frag, whole = [630, 100, 639.5, 120], [630, 100, 660, 120]
     for s_frag, s_whole in ((0.9, 0.6), (0.5, 0.8)):
-        out = merge_tiles([(_dets([frag], [s_frag]), a), (_dets([whole], [s_whole]), b)], W, H, tile, 0.45)
+        out = _merge([_dets([frag], [s_frag], a), _dets([whole], [s_whole], b)], W, H, tile, 0.45)
         assert len(out) == 1  # whichever scores higher stands for the object, drawn whole
         assert np.allclose(out.boxes[0], whole) and out.scores[0] == max(s_frag, s_whole)
     # two drones side by side in the overlap, seen whole by both tiles: two boxes
     d1, d2 = [570, 200, 590, 215], [600, 200, 620, 215]
-    out = merge_tiles(
-        [(_dets([d1, d2], [0.9, 0.8]), a), (_dets([np.add(d1, 0.5), np.add(d2, -0.5)], [0.85, 0.7]), b)],
+    out = _merge(
+        [_dets([d1, d2], [0.9, 0.8], a), _dets([np.add(d1, 0.5), np.add(d2, -0.5)], [0.85, 0.7], b)],
         W,
         H,
         tile,
@@ -663,23 +667,21 @@ def test_merge_tiles_keeps_one_box_per_object_across_tile_edges():
     )
     assert len(out) == 2
     # a fragment that nothing covers stays (the object is seen nowhere else)
-    out = merge_tiles([(_dets([frag], [0.7]), a), (_dets([], []), b)], W, H, tile, 0.45)
+    out = _merge([_dets([frag], [0.7], a), _dets([], [], b)], W, H, tile, 0.45)
     assert len(out) == 1
     # the frame's own edges cut nothing: a box at x 0 of tile a is not a fragment, so a larger box
     # around it (IoU 0.25) is another object, not its whole view
-    out = merge_tiles([(_dets([[-0.5, 100, 20, 130], [-0.5, 100, 60, 140]], [0.9, 0.5]), a)], W, H, tile, 0.45)
+    out = _merge([_dets([[-0.5, 100, 20, 130], [-0.5, 100, 60, 140]], [0.9, 0.5], a)], W, H, tile, 0.45)
     assert len(out) == 2
 
 
 def test_merge_tiles_takes_from_the_whole_frame_only_what_tiles_cannot_hold():
-    from uavtune.pipelines.neighbours.detector import merge_tiles
-
     W, H, tile = 1200, 500, (640, 500)
     a, b = (0, 0, 640, 500), (560, 0, 1200, 500)
     small_loose = [600, 90, 680, 130]  # a small drone drawn loosely at the whole frame's scale
     small_tight = [630, 100, 650, 115]
-    out = merge_tiles(
-        [(_dets([small_loose], [0.9]), None), (_dets([small_tight], [0.6]), a), (_dets([small_tight], [0.6]), b)],
+    out = _merge(
+        [_dets([small_loose], [0.9], None), _dets([small_tight], [0.6], a), _dets([small_tight], [0.6], b)],
         W,
         H,
         tile,
@@ -688,11 +690,11 @@ def test_merge_tiles_takes_from_the_whole_frame_only_what_tiles_cannot_hold():
     assert len(out) == 1 and np.allclose(out.boxes[0], small_tight)
     # an aircraft 300 px long crosses both tiles: each holds a fragment, the whole frame holds it whole
     big = [450, 100, 750, 200]
-    out = merge_tiles(
+    out = _merge(
         [
-            (_dets([big], [0.5]), None),
-            (_dets([[450, 100, 639.5, 200]], [0.8]), a),
-            (_dets([[559.5, 100, 750, 200]], [0.7]), b),
+            _dets([big], [0.5], None),
+            _dets([[450, 100, 639.5, 200]], [0.8], a),
+            _dets([[559.5, 100, 750, 200]], [0.7], b),
         ],
         W,
         H,
@@ -704,7 +706,7 @@ def test_merge_tiles_takes_from_the_whole_frame_only_what_tiles_cannot_hold():
 
 
 def test_a_huge_frame_is_cut_into_at_most_max_tiles():
-    from uavtune.pipelines.neighbours.detector import MAX_TILES, tile_windows
+    from uavtune.pipelines.neighbours.tiles import MAX_TILES, tile_windows
     from uavtune.resources import default_model
 
     det = Detector(default_model())  # the shipped detector: a fixed 320x256 input
