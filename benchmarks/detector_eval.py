@@ -211,7 +211,8 @@ def _drop_clips(r: dict) -> dict:
     return {k: v for k, v in r.items() if k != "per_clip"}
 
 
-def timing(model: Path, n: int = 150) -> dict:
+def _timing_frames(n: int) -> list[np.ndarray]:
+    """The first ``n`` frames of the clip the timings run on (640x512)."""
     cap = cv2.VideoCapture(str(DRONES / "videos" / "V_DRONE_002.mp4"))
     frames = []
     while len(frames) < n:
@@ -220,6 +221,21 @@ def timing(model: Path, n: int = 150) -> dict:
             break
         frames.append(img)
     cap.release()
+    return frames
+
+
+def _app_step_params(model: Path) -> dict:
+    """The pipeline's settings as the app runs ``model`` (with the bundled detector: its verifier
+    and tile_scale), on 2 threads."""
+    from uavtune.session import app_defaults, with_default_files
+
+    params = with_default_files("neighbours", app_defaults("neighbours")) if is_bundled(model) else {}
+    params.update(model=str(model), threads=2)
+    return params
+
+
+def timing(model: Path, n: int = 150) -> dict:
+    frames = _timing_frames(n)
     det = Detector(model, threads=2)
     for f in frames[:10]:
         det.detect(f, confidence=0.3)
@@ -230,10 +246,7 @@ def timing(model: Path, n: int = 150) -> dict:
         t_det.append(time.perf_counter() - t)
     # the whole step at the app's settings for this model (with the bundled detector: its verifier
     # on), and beside it, frame by frame in the same loop, the same without the verifier
-    from uavtune.session import app_defaults, with_default_files
-
-    params = with_default_files("neighbours", app_defaults("neighbours")) if is_bundled(model) else {}
-    params.update(model=str(model), threads=2)
+    params = _app_step_params(model)
     p = Neighbours(params)
     p_off = Neighbours(dict(params, verify=0.0))
     t_pipe, t_off, n_verified = [], [], 0
@@ -265,18 +278,8 @@ def timing_large(model: Path, n: int = 40, k: int = 3) -> dict:
     """The whole pipeline step on a frame k x k times as large (a clip's frame repeated side by
     side: 1920x1536 for k = 3) at the app's tile_scale, and in one pass, frame by frame in the same
     loop (medians; the machine's load moves both alike)."""
-    cap = cv2.VideoCapture(str(DRONES / "videos" / "V_DRONE_002.mp4"))
-    frames = []
-    while len(frames) < n:
-        ok, img = cap.read()
-        if not ok:
-            break
-        frames.append(np.tile(img, (k, k, 1)))
-    cap.release()
-    from uavtune.session import app_defaults, with_default_files
-
-    params = with_default_files("neighbours", app_defaults("neighbours")) if is_bundled(model) else {}
-    params.update(model=str(model), threads=2)
+    frames = [np.tile(img, (k, k, 1)) for img in _timing_frames(n)]
+    params = _app_step_params(model)
     scale = float(params.get("tile_scale", 0.0)) or 2.0
     tiled, one = Neighbours(dict(params, tile_scale=scale)), Neighbours(dict(params, tile_scale=0.0))
     t_tiled, t_one, n_tiles = [], [], 0

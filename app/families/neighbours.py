@@ -368,7 +368,7 @@ def readouts(res) -> dict[str, object]:
         "detections (weak)": None if n_all is None else f"{n_above} (+{n_all - n_above})",
         "tracks (seen / kept)": f"{len(seen)} / {len(res.tracks)}",
         # a frame larger than the network input times tile_scale is also detected in tiles
-        "detected in": f"{res.tiles} tiles + whole frame" if getattr(res, "tiles", 0) else "one pass",
+        "detected in": f"{res.tiles} tiles + whole frame" if res.tiles else "one pass",
         "nearest: track": near.track_id if near else None,
         "nearest: range (m)": near.range_m if near else None,
         "nearest: bearing (deg, + left)": near.bearing_deg if near else None,

@@ -55,7 +55,7 @@ from .preprocess import (
     read_sidecar,
     sidecar_path,
 )
-from .tiles import MAX_TILES, merge_tiles, tile_windows
+from .tiles import merge_tiles, plan_tiles, tile_windows
 
 __all__ = ["Detections", "Detector", "iou_matrix", "tile_windows"]
 
@@ -511,17 +511,7 @@ class Detector:
         """The tiles :meth:`detect` cuts a ``width`` x ``height`` frame into at ``tile_scale``
         (none when the frame fits in one tile or ``tile_scale`` is 0); at most MAX_TILES, the tiles
         growing by a quarter at a time until they fit."""
-        if tile_scale <= 0:
-            return []
-        scale = float(tile_scale)
-        while True:
-            tw, th = (max(1, round(n * scale)) for n in self.input_size)
-            if width <= tw and height <= th:
-                return []
-            wins = tile_windows(width, height, tw, th)
-            if len(wins) <= MAX_TILES:
-                return wins
-            scale *= 1.25  # a frame too large for MAX_TILES tiles at this scale gets larger tiles
+        return list(plan_tiles(int(width), int(height), tuple(self.input_size), float(tile_scale)))
 
     def detect_uavs(
         self, image: np.ndarray, *, confidence: float = 0.3, nms_iou: float = 0.45, tile_scale: float = 0.0, timer=None

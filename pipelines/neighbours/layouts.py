@@ -166,12 +166,17 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou: float) -> np.ndarray:
     if len(order) <= 1:
         return order.astype(np.int64)
     b = np.asarray(boxes, np.float64)[order]
-    m = iou_matrix(b, b) > iou
-    gone = np.zeros(len(order), bool)
+    return order[greedy_keep(iou_matrix(b, b) > iou)].astype(np.int64)
+
+
+def greedy_keep(same: np.ndarray) -> np.ndarray:
+    """The rows kept by greedy suppression over boxes sorted best first: each kept box removes the
+    later ones ``same[i]`` marks as the same object."""
+    gone = np.zeros(len(same), bool)
     keep = []
-    for i in range(len(order)):
+    for i in range(len(same)):
         if gone[i]:
             continue
         keep.append(i)
-        gone |= m[i]
-    return order[np.asarray(keep, np.int64)].astype(np.int64)
+        gone |= same[i]
+    return np.asarray(keep, np.int64)

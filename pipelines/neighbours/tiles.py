@@ -9,9 +9,11 @@ of the network input times ``tile_scale``; the detector runs on each and on the 
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
-from .layouts import iou_matrix
+from .layouts import greedy_keep, iou_matrix
 
 #: one pass's boxes: x1 y1 x2 y2 (N, 4) in frame pixels, scores (N,), class ids (N,), and the tile
 #: they come from (x0, y0, x1, y1; None for the whole frame)
@@ -42,6 +44,27 @@ def tile_windows(
 
     rows, cols = starts(int(height), int(tile_h)), starts(int(width), int(tile_w))
     return [(x0, y0, x1, y1) for y0, y1 in rows for x0, x1 in cols]
+
+
+@lru_cache(maxsize=32)
+def plan_tiles(
+    width: int, height: int, input_size: tuple[int, int], tile_scale: float
+) -> tuple[tuple[int, int, int, int], ...]:
+    """The tiles a ``width`` x ``height`` frame is cut into for a network input of ``input_size``
+    at ``tile_scale`` (none when the frame fits in one tile or ``tile_scale`` is 0); at most
+    MAX_TILES, the tiles growing by a quarter at a time until they fit. Kept per frame size: a
+    video asks the same each frame."""
+    if tile_scale <= 0:
+        return ()
+    scale = float(tile_scale)
+    while True:
+        tw, th = (max(1, round(n * scale)) for n in input_size)
+        if width <= tw and height <= th:
+            return ()
+        wins = tile_windows(width, height, tw, th)
+        if len(wins) <= MAX_TILES:
+            return tuple(wins)
+        scale *= 1.25  # a frame too large for MAX_TILES tiles at this scale gets larger tiles
 
 
 def merge_tiles(
@@ -105,14 +128,7 @@ def merge_tiles(
     b, s, k, c, inside = b[order], s[order], k[order], c[order], inside[order][:, order]
     # then NMS, where a remaining fragment is also the same object as a box it lies half inside
     same = (iou_matrix(b, b) > nms_iou) | (inside & c[:, None]) | (inside.T & c[None, :])
-    gone = np.zeros(len(s), bool)
-    keep = []
-    for i in range(len(s)):
-        if gone[i]:
-            continue
-        keep.append(i)
-        gone |= same[i]
-    keep = np.asarray(keep, np.int64)
+    keep = greedy_keep(same)
     return b[keep], s[keep], k[keep]
 
 

@@ -51,13 +51,13 @@ def test_app_uses_it_by_default():
         Neighbours({})
 
 
-def _frames():
+def _frames(spec=None, frames=(0, 25, 50), min_w: float = 12):
     """(image, truth boxes to find, every drone's box) on frames the training never draws. Boxes
-    to find: whole, unoccluded, >= 12 px wide; a detection on any other drone (partly outside the
-    frame, occluded, tiny) is neither a hit nor a false alarm (as in benchmarks/detector_eval.py)."""
+    to find: whole, unoccluded, >= ``min_w`` px wide; a detection on any other drone (partly outside
+    the frame, occluded, tiny) is neither a hit nor a false alarm (as in benchmarks/detector_eval.py)."""
     from uavtune.synth.formation import FormationRenderer, FormationSpec, truth_rows
 
-    spec = FormationSpec(
+    spec = spec or FormationSpec(
         width=640,
         height=480,
         n_frames=60,
@@ -69,10 +69,10 @@ def _frames():
         seed=4242,
     )
     ren = FormationRenderer(spec)
-    for i in (0, 25, 50):
+    for i in frames:
         rows = [q for q in truth_rows(ren.scene, i) if q["x1"] is not None]
         box = lambda qs: np.array([[q["x1"], q["y1"], q["x2"], q["y2"]] for q in qs]).reshape(-1, 4)
-        find = [q for q in rows if q["in_frame"] and q["occluded"] == 0 and q["w_px"] >= 12]
+        find = [q for q in rows if q["in_frame"] and q["occluded"] == 0 and q["w_px"] >= min_w]
         yield ren.render(i), box(find), box(rows)
 
 
@@ -100,7 +100,7 @@ def test_small_uavs_of_a_large_frame_are_found_in_tiles(det):
     trained at) each keeps the pixels it has in a 640x512 clip. Generated frames with exact truth."""
     from uavtune.pipelines.neighbours.matching import centre_hits
     from uavtune.session import app_defaults
-    from uavtune.synth.formation import FormationRenderer, FormationSpec, truth_rows
+    from uavtune.synth.formation import FormationSpec
 
     assert app_defaults("neighbours")["tile_scale"] == 2.0
     n_truth = n_hit = n_false = 0
@@ -115,15 +115,9 @@ def test_small_uavs_of_a_large_frame_are_found_in_tiles(det):
             above_m=(-3, 3),
             seed=seed,
         )
-        ren = FormationRenderer(spec)
-        for i in (0, 20, 39):
-            rows = [q for q in truth_rows(ren.scene, i) if q["x1"] is not None]
-            every = np.array([[q["x1"], q["y1"], q["x2"], q["y2"]] for q in rows]).reshape(-1, 4)
-            find = np.array(
-                [[q["x1"], q["y1"], q["x2"], q["y2"]] for q in rows if q["in_frame"] and q["occluded"] == 0]
-            ).reshape(-1, 4)
+        for img, find, every in _frames(spec, (0, 20, 39), min_w=0):
             assert len(find) and (find[:, 2] - find[:, 0]).max() <= 32  # small drones only
-            d = det.detect(ren.render(i), confidence=0.3, tile_scale=2.0)
+            d = det.detect(img, confidence=0.3, tile_scale=2.0)
             n_truth += len(find)
             n_hit += int(centre_hits(d.boxes, find).any(0).sum()) if len(d) else 0
             n_false += int((~centre_hits(d.boxes, every).any(1)).sum()) if len(d) else 0
