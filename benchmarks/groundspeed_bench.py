@@ -2,7 +2,8 @@
 
 Every figure is measured in the same run as its baseline (OpenCV's ``lk_track.py`` way, see
 pipelines/groundspeed/baseline.py), on generated flights with exact truth (uavtune.synth.nadir), and
-on the real Brighton strip when ``$UAVTUNE_DATA/aerial/brighton_beach`` is present. Times are
+over the public aerial images as terrain (generated motion, exact truth) and on the real Brighton
+strip when ``$UAVTUNE_DATA/aerial`` is present. Times are
 medians over frames with OpenCV on one thread; other load on the machine moves them, so compare
 methods within one run rather than across runs.
 
@@ -29,6 +30,15 @@ from uavtune.pipelines.groundspeed.baseline import NaiveLK
 from uavtune.resources import public_data_dir
 
 BRIGHTON = public_data_dir() / "aerial" / "brighton_beach"
+#: other terrain: (label, image under $UAVTUNE_DATA/aerial, metres per image pixel, flight altitude m)
+TERRAINS = (
+    # the NAIP tile (5 m per pixel) stretched to 0.25 m: a smooth field, 4 frame pixels per texel
+    ("NAIP field, smooth", "naip/m_4709963_se_14_1_20200831.tif", 0.25, 40.0),
+    ("NAIP, sharp", "naip/m_4709963_se_14_1_20200831.tif", 0.06, 20.0),
+    ("Brighton orthophoto", "brighton_beach/brighton_beach.jpg", 0.1, 40.0),
+    # a survey photo at its own scale (DJI FC300S at 40 m, halved): lawn, paths, sand
+    ("Brighton photo, lawn", "brighton_beach/images/DJI_0018.jpg", 0.034, 25.0),
+)
 
 
 def flight_set(quick: bool = False):
@@ -126,6 +136,51 @@ def accuracy(quick: bool = False) -> dict:
             row[mname] = statistics.median(errs) if errs else float("nan")
         per_flight.append(row)
     return {"stats": stats, "per_flight": per_flight}
+
+
+def terrains(quick: bool = False) -> list[dict] | None:
+    """Generated motion over the public aerial images (straight; yawing with blur): frames with an
+    estimate and the speed error of each method, and of the edges method with fixed Canny
+    thresholds (``canny_adaptive`` off) as its baseline. None when the images are not there."""
+    from uavtune.synth.nadir import FlightSpec, camera_for, render_flight
+
+    root = public_data_dir() / "aerial"
+    todo = [t for t in TERRAINS if (root / t[1]).exists()]
+    if not todo:
+        return None
+    methods = {
+        "corners": ("groundspeed.corners", {}),
+        "edges": ("groundspeed.edges", {}),
+        "edges, fixed Canny": ("groundspeed.edges", {"canny_adaptive": False}),
+    }
+    rows = []
+    for label, rel, mpp, alt in todo[:2] if quick else todo:
+        base = FlightSpec(
+            n_frames=20 if quick else 45,
+            altitude_m=alt,
+            speed_mps=6.0,
+            course_deg=35.0,
+            noise_sigma=1.5,
+            texture=str(root / rel),
+            texture_mpp=mpp,
+            seed=3,
+        )
+        for motion, spec in (
+            ("straight", base),
+            ("yaw+blur", replace(base, speed_mps=9.0, course_deg=250.0, yaw_rate_dps=12.0, blur_exposure=0.4, seed=4)),
+        ):
+            frames = list(render_flight(spec))
+            row = {"terrain": label, "motion": motion}
+            for mname, (pname, params) in methods.items():
+                pipe = pipelines.get_pipeline(pname)(params, Context(camera=camera_for(spec)))
+                errs = []
+                for fr, truth in frames:
+                    r = pipe.step(fr)
+                    if fr.index and r.ok:
+                        errs.append(abs(r.speed_mps - truth["speed_mps"]) / truth["speed_mps"] * 100.0)
+                row[mname] = (len(errs), len(frames) - 1, statistics.median(errs) if errs else float("nan"))
+            rows.append(row)
+    return rows
 
 
 def timing(quick: bool = False) -> dict:
@@ -258,6 +313,17 @@ def bench_groundspeed(quick: bool = False) -> int:
     print(f"load average during the run: {os.getloadavg()[0]:.1f} (2 cores)")
     base = tm[("naive (lk_track)", (960, 540))]
     print("ratio to naive at 960x540: " + ", ".join(f"{m} {tm[(m, (960, 540))] / base:.2f}x" for m in names))
+
+    print("\n## other terrain: generated motion over the public aerial images (960x540, noise 1.5)")
+    tr = terrains(quick)
+    if tr is None:
+        print(f"skipped: {public_data_dir() / 'aerial'} is not present (set UAVTUNE_DATA)")
+    else:
+        ms = [k for k in tr[0] if k not in ("terrain", "motion")]
+        print(f"{'terrain':22s} {'motion':9s} " + " ".join(f"{m + ': est, median %':>30s}" for m in ms))
+        for row in tr:
+            cells = [f"{row[m][0]:>2d}/{row[m][1]}, {row[m][2]:6.2f}" for m in ms]
+            print(f"{row['terrain']:22s} {row['motion']:9s} " + " ".join(f"{c:>30s}" for c in cells))
 
     print("\n## Brighton strip (real nadir photos 7 s apart)")
     b = brighton()

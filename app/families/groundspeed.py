@@ -298,7 +298,7 @@ def groundspeed_rows(res) -> list[list[str]]:
 
 
 def readouts(res) -> dict[str, Any]:
-    return {
+    out = {
         "speed (m/s)": _fixed(res.speed_mps, ".2f"),
         "heading (deg)": _fixed(res.heading_deg, ".1f"),
         "vx, vy (m/s)": f"{_fixed(res.vx_mps, '.2f')}, {_fixed(res.vy_mps, '.2f')}",
@@ -307,6 +307,10 @@ def readouts(res) -> dict[str, Any]:
         "yaw rate (deg/s)": _fixed(res.yaw_rate_dps, ".1f"),
         "altitude (m)": _fixed(res.altitude_m, ".1f"),
     }
+    ct = getattr(res, "canny_thresholds", None)
+    if ct is not None:  # edges: the thresholds this frame's contrast gave (canny_adaptive)
+        out["Canny low / high"] = f"{ct[0]:.0f} / {ct[1]:.0f}"
+    return out
 
 
 def truth_readouts(row: dict) -> dict[str, Any]:

@@ -37,6 +37,7 @@ class GroundSpeedResult:
     climb_mps: float | None = None
     altitude_m: float | None = None
     dt_s: float | None = None
+    canny_thresholds: tuple[float, float] | None = None  # edges: the low / high thresholds applied to this frame
     # pixel geometry for overlays, in input-image pixels (distorted, as seen)
     points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))  # current tracked points
     prev_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))  # their previous positions

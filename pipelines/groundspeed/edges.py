@@ -6,7 +6,19 @@ Per frame:
 
 1. **prefilter** grey, downscaled (INTER_AREA) to ``work_width`` when wider (the camera is
    scaled with it, so metres stay right), Gaussian blur.
-2. **canny** the edge map (``cv2.Canny``).
+2. **canny** the edge map (``cv2.Canny``). With ``canny_adaptive`` (the default) both thresholds
+   are multiplied by the frame's contrast gain (``contrast_gain``: the 90th percentile of the
+   L1 Sobel gradient magnitude over 90, its value on the generated terrain the defaults were set
+   on, clamped to 1/16..4), so ``canny_low`` / ``canny_high`` are the thresholds for a frame of
+   that contrast and the edge map keeps its density over smooth fields, haze or bright sand.
+   Fixed thresholds fail there: flights over aerial images with generated motion (960x540,
+   1.5 grey levels of noise, 45 frames each, straight and yawing with blur) were estimated on
+   20 / 17 of 44 frames over a smooth NAIP field (gradient p90 24) and 14 / 39 over a DJI survey
+   photo of lawn (p90 164), against 44 / 44 and 38 / 44 with the gain; on the generated
+   flights of the benchmark the median speed error stays 0.06 % (0.055 % fixed, 0.059 % with
+   the gain; p95 0.22 % and 0.18 %), 2026-12-24. Off, the thresholds are absolute, as in the
+   paper. Parallel crop rows and a nearly flat frame (contrast of a few grey levels) give no
+   estimate either way: their edges are long lines or noise, and no region is found again.
 3. **regions** external contours of the edge map (``cv2.findContours``, RETR_EXTERNAL) ->
    bounding boxes. A region is kept when its box area is within [min_area, max_area] and the box
    does not touch the image border (a region cut by the border moves with the border, not with
@@ -126,6 +138,23 @@ def hist_similarity(h0: np.ndarray, h1: np.ndarray, method: str) -> float:
     return float(_similarity(cv2.compareHist(h0, h1, _CV_METHOD[method]), method))
 
 
+CONTRAST_REF = 90.0  # contrast_gain's gradient percentile on the generated terrain the Canny defaults were set on
+CONTRAST_GAIN_RANGE = (1.0 / 16.0, 4.0)
+
+
+def contrast_gain(grey: np.ndarray) -> float:
+    """How much stronger than typical this frame's gradients are: the 90th percentile of the
+    L1 Sobel gradient magnitude (the one Canny thresholds at aperture 3), over CONTRAST_REF,
+    clamped to CONTRAST_GAIN_RANGE. Counted in steps of 2 (about 1 ms at 960x540)."""
+    dx = cv2.Sobel(grey, cv2.CV_16S, 1, 0)
+    dy = cv2.Sobel(grey, cv2.CV_16S, 0, 1)
+    m = cv2.add(cv2.convertScaleAbs(dx, alpha=0.5), cv2.convertScaleAbs(dy, alpha=0.5))  # (|dx| + |dy|) / 2
+    c = np.cumsum(cv2.calcHist([m], [0], None, [256], (0, 256)).ravel())
+    p90 = 2.0 * float(np.searchsorted(c, 0.9 * c[-1]))
+    lo, hi = CONTRAST_GAIN_RANGE
+    return float(min(hi, max(lo, p90 / CONTRAST_REF)))
+
+
 @dataclass
 class _FrameState:
     t: float
@@ -180,6 +209,11 @@ class EdgesGroundSpeed(Pipeline):
             ),
             Enum("canny_aperture", "3", choices=("3", "5", "7"), help="Sobel aperture of Canny"),
             Bool("canny_l2", False, help="L2 gradient norm instead of L1"),
+            Bool(
+                "canny_adaptive",
+                True,
+                help="scale both thresholds with the frame's contrast (they are for a frame of typical contrast)",
+            ),
         ),
         *stage(
             "regions",
@@ -326,8 +360,10 @@ class EdgesGroundSpeed(Pipeline):
         timer.lap("prefilter")
 
         # canny
+        gain = contrast_gain(blur) if p["canny_adaptive"] else 1.0
+        res.canny_thresholds = (p["canny_low"] * gain, p["canny_high"] * gain)
         edges = cv2.Canny(
-            blur, p["canny_low"], p["canny_high"], apertureSize=int(p["canny_aperture"]), L2gradient=bool(p["canny_l2"])
+            blur, *res.canny_thresholds, apertureSize=int(p["canny_aperture"]), L2gradient=bool(p["canny_l2"])
         )
         if "edges" in self.want:
             res.intermediates["edges"] = (

@@ -22,7 +22,7 @@ import pytest
 import uavtune.pipelines as pipelines
 from uavtune.pipelines.base import Context, Frame, Telemetry
 from uavtune.pipelines.camera import CameraModel, level_from_camera
-from uavtune.pipelines.groundspeed.edges import EdgesGroundSpeed, hist_similarity
+from uavtune.pipelines.groundspeed.edges import CONTRAST_GAIN_RANGE, EdgesGroundSpeed, contrast_gain, hist_similarity
 from uavtune.pipelines.params import ParamError
 
 W, H = 640, 480
@@ -222,6 +222,33 @@ def test_flat_image_gives_no_estimate():
         assert not r.ok and r.note and r.vx_mps is None and r.quality == 0 and r.n_points == 0
     assert "first frame" in res[0].note
     assert "region" in res[1].note
+
+
+def _faded(img: np.ndarray, k: float) -> np.ndarray:
+    """The frame with its contrast multiplied by k about mid-grey (haze, a smooth field)."""
+    return np.clip(128.0 + (img.astype(np.float32) - 128.0) * k, 0, 255).round().astype(np.uint8)
+
+
+def test_contrast_gain_is_proportional_to_contrast(tex_hi):
+    f0 = cv2.cvtColor(_view(tex_hi, np.eye(2), O), cv2.COLOR_BGR2GRAY)
+    g1 = contrast_gain(f0)
+    assert CONTRAST_GAIN_RANGE[0] < g1 < CONTRAST_GAIN_RANGE[1]
+    for k in (0.5, 0.25):
+        assert contrast_gain(_faded(f0, k)) == pytest.approx(k * g1, rel=0.1)
+    assert contrast_gain(np.full((H, W), 128, np.uint8)) == CONTRAST_GAIN_RANGE[0]  # flat: the floor
+
+
+def test_adaptive_thresholds_keep_low_contrast_ground(tex_hi):
+    # the same motion seen at a fifth of the contrast: fixed thresholds lose the edges, the gain keeps them
+    t = (3.4, 1.7)
+    f0, f1 = (_faded(f, 0.2) for f in _pair(tex_hi, np.eye(2), t))
+    _, (_, r_fixed) = _run([f0, f1], {"canny_adaptive": False})
+    assert not r_fixed.ok and r_fixed.canny_thresholds == (40.0, 100.0)
+    _, (r0, r) = _run([f0, f1])
+    assert r.ok, r.note
+    assert abs(r.flow_px[0] - t[0]) < 3 * TOL_PX and abs(r.flow_px[1] - t[1]) < 3 * TOL_PX
+    gain = contrast_gain(cv2.GaussianBlur(cv2.cvtColor(f1, cv2.COLOR_BGR2GRAY), (5, 5), 1.2))
+    assert r.canny_thresholds == pytest.approx((40.0 * gain, 100.0 * gain)) and gain < 0.5
 
 
 def test_no_altitude_and_no_time_step(tex_hi):
