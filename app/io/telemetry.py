@@ -56,6 +56,40 @@ MIN_LOG_HEIGHT_M = 0.5
 LOG_COLUMNS = ("lat_deg", "lon_deg", "north_m", "east_m", "vn_mps", "ve_mps")
 
 
+def in_time_order(t) -> np.ndarray:
+    """Indices of the longest run of samples whose times strictly increase, in their order in the
+    file (NaN times left out). A flight log is written in time order, so a sample out of that
+    order is damage: a time that jumps ahead (a flipped bit, a corrupt record) or back (a block
+    written twice) costs the samples it disagrees with, not everything after it, as keeping only
+    the times after the running maximum would."""
+    import bisect
+
+    t = np.asarray(t, dtype=np.float64)
+    idx = np.flatnonzero(np.isfinite(t))
+    v = t[idx]
+    if len(v) < 2 or bool(np.all(np.diff(v) > 0)):
+        return idx
+    tails: list[float] = []  # the smallest last time of an increasing run of each length
+    tail_at: list[int] = []  # ... and its position in v
+    prev = np.full(len(v), -1, dtype=np.int64)
+    for i, x in enumerate(v.tolist()):
+        k = bisect.bisect_left(tails, x)
+        if k < len(tails) and tails[k] == x:
+            continue  # a repeated time: the first sample with it is kept
+        if k:
+            prev[i] = tail_at[k - 1]
+        if k == len(tails):
+            tails.append(x)
+            tail_at.append(i)
+        else:
+            tails[k], tail_at[k] = x, i
+    out = np.empty(len(tails), dtype=np.int64)
+    i = tail_at[-1]
+    for k in range(len(tails) - 1, -1, -1):
+        out[k], i = i, prev[i]
+    return idx[out]
+
+
 class TelemetryTable:
     """Samples on the log's clock. ``offset_s`` is the log time of the video's first frame:
     :meth:`at` takes a video time and reads the log at ``t + offset_s``. A flight log sets

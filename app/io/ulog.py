@@ -17,13 +17,15 @@ Time: seconds since the log's first timestamp (``ULog.start_timestamp``), the cl
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import os
 
 import numpy as np
 
 from uavtune.errors import UserError
-from uavtune.io.telemetry import TelemetryTable
+from uavtune.io.telemetry import TelemetryTable, in_time_order
 
 TOPICS = ["vehicle_local_position", "vehicle_attitude", "vehicle_gps_position", "distance_sensor"]
 
@@ -50,7 +52,9 @@ def from_ulog(path: str | os.PathLike) -> TelemetryTable:
     except ImportError:  # pragma: no cover - a dependency of the package
         raise UserError(f"{where}: reading PX4 ULog needs the pyulog package (pip install pyulog)") from None
     try:
-        ulog = ULog(where, TOPICS, disable_str_exceptions=True)
+        # pyulog prints what it finds wrong to stdout: kept off the terminal (the notes say it)
+        with contextlib.redirect_stdout(io.StringIO()):
+            ulog = ULog(where, TOPICS, disable_str_exceptions=True)
     except FileNotFoundError:
         raise UserError(f"{where}: no such telemetry file") from None
     except Exception as e:  # pyulog raises plain exceptions on damaged files
@@ -61,17 +65,20 @@ def from_ulog(path: str | os.PathLike) -> TelemetryTable:
     base = lp if lp is not None else att
     if base is None:
         raise UserError(f"{where}: the ULog has neither vehicle_local_position nor vehicle_attitude records")
-    t = (base["timestamp"].astype(np.float64) - t0) / 1e6
-    keep = np.concatenate(([True], np.diff(t) > 0))
-    t = t[keep]
+    t_all = (base["timestamp"].astype(np.float64) - t0) / 1e6
+    keep = in_time_order(t_all)  # a record out of time order (a damaged or repeated block) is skipped
+    t = t_all[keep]
+    cols: dict[str, np.ndarray] = {}
+    notes: list[str] = []
+    if len(keep) < len(t_all):
+        name = "vehicle_local_position" if lp is not None else "vehicle_attitude"
+        notes.append(f"{len(t_all) - len(keep)} of {len(t_all)} {name} records out of time order skipped")
 
     def on_base(d, key):
         tt = (d["timestamp"].astype(np.float64) - t0) / 1e6
-        order = np.concatenate(([True], np.diff(tt) > 0))
+        order = in_time_order(tt)
         return np.interp(t, tt[order], d[key].astype(np.float64)[order])
 
-    cols: dict[str, np.ndarray] = {}
-    notes: list[str] = []
     height_ref = "none: the log has no vehicle_local_position and no distance_sensor"
     if rng is not None and "current_distance" in rng:
         cols["altitude_m"] = on_base(rng, "current_distance")
@@ -86,7 +93,7 @@ def from_ulog(path: str | os.PathLike) -> TelemetryTable:
             height_ref = "above home: -vehicle_local_position.z (the local origin)"
     if att is not None and all(f"q[{i}]" in att for i in range(4)):
         tt = (att["timestamp"].astype(np.float64) - t0) / 1e6
-        order = np.concatenate(([True], np.diff(tt) > 0))
+        order = in_time_order(tt)
         q = [att[f"q[{i}]"].astype(np.float64)[order] for i in range(4)]
         r, p, y = quat_to_euler_deg(*q)
         cols["roll_deg"] = np.interp(t, tt[order], r)
@@ -124,7 +131,9 @@ def from_ulog(path: str | os.PathLike) -> TelemetryTable:
             cols[k] = np.interp(t, t[ok], v[ok])
             notes.append(f"{k}: {int((~ok).sum())} non-finite samples interpolated")
     if getattr(ulog, "file_corruption", False):
-        notes.append(f"the file is damaged or cut short: read up to log time {t[-1]:.2f} s, the rest skipped")
+        notes.append(
+            f"the file is damaged or cut short: unreadable bytes skipped, records read up to log time {t[-1]:.2f} s"
+        )
     if ulog.dropouts:
         lost = sum(d.duration for d in ulog.dropouts) / 1000.0
         notes.append(f"{len(ulog.dropouts)} logging dropout(s), {lost:.2f} s lost")
