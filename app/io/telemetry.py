@@ -26,9 +26,12 @@ in [0, 360) when every sample is non-negative, else in (-180, 180].
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import math
 import os
+import sys
 from collections.abc import Iterable
 
 import numpy as np
@@ -54,6 +57,39 @@ RANGES = {
 MIN_LOG_HEIGHT_M = 0.5
 #: columns a flight log may add (interpolated like the others; see uavtune.io.flightlog)
 LOG_COLUMNS = ("lat_deg", "lon_deg", "north_m", "east_m", "vn_mps", "ve_mps")
+
+
+class _Discard(io.TextIOBase):
+    def write(self, s: str) -> int:
+        return len(s)
+
+
+@contextlib.contextmanager
+def quiet_prints(c_level: bool = False):
+    """A context in which what a log library prints on stdout / stderr (pyulog's and pymavlink's
+    complaints about a damaged file, up to a line per bad byte) is discarded: the reader's notes
+    say what was skipped. ``c_level``: also what compiled code writes to the process's stderr
+    (file descriptor 2; pymavlink's fast DataFlash indexer), for the duration of the context."""
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(contextlib.redirect_stdout(_Discard()))
+        stack.enter_context(contextlib.redirect_stderr(_Discard()))
+        if c_level:
+            try:
+                sys.__stderr__.flush()
+                saved = os.dup(2)
+                null = os.open(os.devnull, os.O_WRONLY)
+            except (AttributeError, OSError, ValueError):
+                saved = None
+            if saved is not None:
+                os.dup2(null, 2)
+                os.close(null)
+
+                def restore():
+                    os.dup2(saved, 2)
+                    os.close(saved)
+
+                stack.callback(restore)
+        yield
 
 
 def in_time_order(t) -> np.ndarray:

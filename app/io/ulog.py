@@ -17,15 +17,13 @@ Time: seconds since the log's first timestamp (``ULog.start_timestamp``), the cl
 
 from __future__ import annotations
 
-import contextlib
-import io
 import math
 import os
 
 import numpy as np
 
 from uavtune.errors import UserError
-from uavtune.io.telemetry import TelemetryTable, in_time_order
+from uavtune.io.telemetry import TelemetryTable, in_time_order, quiet_prints
 
 TOPICS = ["vehicle_local_position", "vehicle_attitude", "vehicle_gps_position", "distance_sensor"]
 
@@ -52,8 +50,8 @@ def from_ulog(path: str | os.PathLike) -> TelemetryTable:
     except ImportError:  # pragma: no cover - a dependency of the package
         raise UserError(f"{where}: reading PX4 ULog needs the pyulog package (pip install pyulog)") from None
     try:
-        # pyulog prints what it finds wrong to stdout: kept off the terminal (the notes say it)
-        with contextlib.redirect_stdout(io.StringIO()):
+        # pyulog prints what it finds wrong: kept off the terminal (the notes say it)
+        with quiet_prints():
             ulog = ULog(where, TOPICS, disable_str_exceptions=True)
     except FileNotFoundError:
         raise UserError(f"{where}: no such telemetry file") from None

@@ -5,6 +5,7 @@ says what it skipped."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from uavtune.io.flightlog import load_any
 from uavtune.io.telemetry import in_time_order
@@ -71,3 +72,99 @@ def test_ulog_records_with_a_time_far_ahead_cost_only_themselves(public_data, tm
     tab = load_any(bad)
     assert np.all(np.diff(tab.t) > 0) and tab.t[-1] < 10.0
     assert len(tab) >= n_ref - 2
+
+
+# -- ArduPilot DataFlash: no checksum, so a damaged record reads as numbers ---------------------------
+
+
+def _dataflash(tmp_path, name="a.bin", n=50):
+    pytest.importorskip("pymavlink", reason="the 'ardupilot' extra (pymavlink) is not installed")
+    from tests.io.test_ardupilot import write_dataflash
+
+    return write_dataflash(tmp_path / name, n=n)
+
+
+GPS_SIZE = 3 + 8 + 1 + 4 + 4 + 4 + 4  # header, TimeUS, Status, Lat, Lng, Spd, GCrs
+
+
+def _gps_record(data: bytes, i: int) -> int:
+    """Offset of the i-th GPS record (type 130) of a file written by write_dataflash."""
+    at = -1
+    for _ in range(i + 1):
+        at = data.find(b"\xa3\x95\x82", at + 1)
+    return at
+
+
+def test_dataflash_record_with_a_damaged_time_is_dropped_not_spread_over_the_table(tmp_path, capfd):
+    p = _dataflash(tmp_path)
+    data = bytearray(p.read_bytes())
+    at = _gps_record(bytes(data), 20)
+    data[at + 3 + 7] ^= 0x40  # TimeUS's top byte: 1.4e5 years ahead
+    p.write_bytes(bytes(data))
+    tab = load_any(p)
+    # the 49 good GPS records (5 s + 0.2 s each, record 20 gone), nothing past the log's 14.8 s
+    want = np.delete(5.0 + 0.2 * np.arange(50), 20)
+    assert len(tab) == 49 and np.allclose(tab.t, want)
+    assert any("1 damaged message(s) dropped" in note for note in tab.notes)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+
+
+def test_dataflash_value_out_of_range_is_dropped(tmp_path):
+    import struct
+
+    p = _dataflash(tmp_path)
+    data = bytearray(p.read_bytes())
+    at = _gps_record(bytes(data), 7)
+    struct.pack_into("<i", data, at + 3 + 9, 2_000_000_000)  # Lat 200 deg: not a latitude
+    p.write_bytes(bytes(data))
+    tab = load_any(p)
+    assert len(tab) == 49 and 5.0 + 7 * 0.2 not in np.round(tab.t, 6)
+    assert np.all(np.abs(tab.columns["lat_deg"] - 47.0) < 0.01)
+    assert any("damaged message(s) dropped" in note and "gps" in note for note in tab.notes)
+
+
+def test_dataflash_forward_range_finder_is_not_the_height(tmp_path):
+    """RFND.Orient 25 is a downward range finder; one facing forward (0) measures an obstacle, not
+    the height, and the height comes from CTUN (above home) instead."""
+    import struct
+
+    pytest.importorskip("pymavlink", reason="the 'ardupilot' extra (pymavlink) is not installed")
+    from tests.io.test_ardupilot import _fmt
+
+    out = bytearray(_fmt(128, "FMT", "BBnNZ", "Type,Length,Name,Format,Columns", 89))
+    out += _fmt(130, "GPS", "QBLLff", "TimeUS,Status,Lat,Lng,Spd,GCrs", 3 + 25)
+    out += _fmt(132, "CTUN", "Qf", "TimeUS,Alt", 3 + 12)
+    out += _fmt(133, "RFND", "QBfB", "TimeUS,Instance,Dist,Orient", 3 + 14)
+    for i in range(30):
+        us = 1_000_000 + i * 100_000
+        out += b"\xa3\x95\x82" + struct.pack("<QBiiff", us, 3, 470000000, 80000000, 5.0, 0.0)
+        out += b"\xa3\x95\x84" + struct.pack("<Qf", us, 25.0)
+        out += b"\xa3\x95\x85" + struct.pack("<QBfB", us, 0, 3.5, 0)  # facing forward
+    p = tmp_path / "fwd.bin"
+    p.write_bytes(bytes(out))
+    tab = load_any(p)
+    assert np.allclose(tab.columns["altitude_m"], 25.0)
+    assert "above home" in tab.height_ref
+
+
+@pytest.mark.parametrize(
+    ("letter", "lat_written", "lat_deg"), [("i", 470001234, 47.0001234), ("L", 470001234, 47.0001234)]
+)
+def test_dataflash_latitude_unit_follows_the_format_letter(tmp_path, letter, lat_written, lat_deg):
+    """An old log writes Lat / Lng as plain integers (format ``i``, 1e-7 deg), a newer one as ``L``
+    (scaled by pymavlink): both read in degrees."""
+    import struct
+
+    pytest.importorskip("pymavlink", reason="the 'ardupilot' extra (pymavlink) is not installed")
+    from tests.io.test_ardupilot import _fmt
+
+    out = bytearray(_fmt(128, "FMT", "BBnNZ", "Type,Length,Name,Format,Columns", 89))
+    out += _fmt(130, "GPS", f"QB{letter}{letter}ff", "TimeUS,Status,Lat,Lng,Spd,GCrs", 3 + 25)
+    for i in range(10):
+        out += b"\xa3\x95\x82" + struct.pack("<QBiiff", 1_000_000 + i * 100_000, 3, lat_written, 80000000, 5.0, 0.0)
+    p = tmp_path / f"gps_{letter}.bin"
+    p.write_bytes(bytes(out))
+    tab = load_any(p)
+    assert np.allclose(tab.columns["lat_deg"], lat_deg, atol=1e-9)
+    assert np.allclose(tab.columns["lon_deg"], 8.0, atol=1e-9)
