@@ -32,7 +32,7 @@ import os
 import numpy as np
 
 from uavtune.errors import UserError, check_input_file
-from uavtune.io.telemetry import TelemetryTable
+from uavtune.io.telemetry import TelemetryTable, in_time_order
 
 WGS84_A = 6378137.0
 WGS84_E2 = 6.69437999014e-3
@@ -156,17 +156,18 @@ def from_srt(path: str | os.PathLike, text: str | None = None) -> TelemetryTable
         t, clock = dates - np.nanmin(dates), "date"
     else:
         raise UserError(f"{where}: none of the {n} subtitle entries has a timecode or a date")
-    keep = np.isfinite(t)
-    # times must increase: an entry not after the one before is skipped
-    idx = np.flatnonzero(keep)
-    run = np.maximum.accumulate(t[idx])
-    later = np.concatenate(([True], t[idx][1:] > run[:-1]))
-    keep[idx[~later]] = False
+    # times must increase: the longest run of entries in time order is kept, so one damaged
+    # timecode (or a repeated / backward one) costs that entry, not every entry after it
+    keep = np.zeros(n, bool)
+    keep[in_time_order(t)] = True
     notes = []
     n_bad_time = n - int(keep.sum())
     if n_bad_time:
         first = int(np.flatnonzero(~keep)[0]) + 1
-        notes.append(f"{n_bad_time} of {n} entries without a usable {clock} skipped (the first: entry {first})")
+        notes.append(
+            f"{n_bad_time} of {n} entries without a {clock} in time order with the rest skipped "
+            f"(the first: entry {first})"
+        )
     t = t[keep]
     cols: dict[str, np.ndarray] = {}
     lat, lon = d.field("lat_deg")[keep], d.field("lon_deg")[keep]
@@ -251,9 +252,9 @@ def sniff(path: str | os.PathLike) -> str:
         us = int.from_bytes(head[:8], "big")
         if 946684800e6 <= us <= 4102444800e6:  # 2000..2100
             return "tlog"
-    from uavtune.io.srt import looks_like_srt
+    from uavtune.io.srt import decode_text, looks_like_srt
 
-    text = head.decode("utf-8-sig", errors="replace")
+    text = decode_text(head)
     if looks_like_srt(text):
         return "srt"
     if text.startswith("FMT,") or "\nFMT, " in text[:2000]:

@@ -20,7 +20,7 @@ frame is 0); a file without timecodes uses its dates (seconds after the first en
 The parser is driven by regular expressions over the whole text, each match assigned to its
 entry by position, so an hour of 30 Hz entries is read in well under a second. An entry whose
 text is cut short keeps what it has; entries without a time, and entries whose time does not
-come after the previous one, are skipped and counted.
+come in time order with the rest (the longest run in time order is kept), are skipped and counted.
 """
 
 from __future__ import annotations
@@ -148,13 +148,28 @@ def read_srt_text(path: str | os.PathLike) -> str:
         raise UserError(f"{where}: no such telemetry file") from None
     except OSError as e:
         raise UserError(f"{where}: cannot be read ({e.strerror or e})") from None
-    return raw.decode("utf-8-sig", errors="replace")
+    return decode_text(raw)
+
+
+def decode_text(raw: bytes) -> str:
+    """A subtitle file's text: UTF-16 when it starts with that byte-order mark (as some Windows
+    editors save it), else UTF-8 (a byte that is not, a Latin-1 letter, becomes U+FFFD), with
+    the line ends of any system (CR LF, LF or CR alone) read as one newline."""
+    if raw[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        text = raw.decode("utf-16", errors="replace")
+    else:
+        text = raw.decode("utf-8-sig", errors="replace")
+    if "\r" in text:
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
+    return text.lstrip("\ufeff")
 
 
 def parse_srt(path: str | os.PathLike, text: str | None = None) -> SrtData:
     """Parse a DJI subtitle file; UserError (one line, naming the file) when it holds no entry."""
     where = os.fspath(path)
     text = read_srt_text(where) if text is None else text
+    if "\r" in text:
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
     text = "\n" + text.lstrip("\ufeff")
     starts = _Starts(text)
     if len(starts) == 0:

@@ -168,3 +168,48 @@ def test_dataflash_latitude_unit_follows_the_format_letter(tmp_path, letter, lat
     tab = load_any(p)
     assert np.allclose(tab.columns["lat_deg"], lat_deg, atol=1e-9)
     assert np.allclose(tab.columns["lon_deg"], 8.0, atol=1e-9)
+
+
+# -- DJI subtitles -----------------------------------------------------------------------------------
+
+SRT = "telemetry/dji_srt/p4_rtk.SRT"
+
+
+def _same_table(a, b):
+    assert np.array_equal(a.t, b.t)
+    for k in ("altitude_m", "lat_deg", "lon_deg", "yaw_deg"):
+        assert np.allclose(a.columns[k], b.columns[k], atol=1e-9), k
+
+
+@pytest.mark.parametrize("variant", ["cr", "utf16", "utf16-be"])
+def test_srt_line_ends_and_encodings_read_as_the_original(public_data, tmp_path, variant):
+    src = public_data(SRT)
+    text = src.read_bytes().decode("utf-8").replace("\r\n", "\n")
+    data = {
+        "cr": text.replace("\n", "\r").encode(),
+        "utf16": text.encode("utf-16"),  # with its byte-order mark
+        "utf16-be": b"\xfe\xff" + text.replace("\n", "\r\n").encode("utf-16-be"),
+    }[variant]
+    p = tmp_path / f"{variant}.SRT"
+    p.write_bytes(data)
+    tab = load_any(p)
+    assert tab.kind == "srt" and len(tab) == 55
+    _same_table(tab, load_any(src))
+    assert tab.columns["altitude_m"][54] == pytest.approx(85.80)  # entry 55: "H 85.80m"
+
+
+@pytest.mark.parametrize("timecode", ["00:08:20,000", "00:00:02,000", "00:00:19,000"])
+def test_srt_one_damaged_timecode_costs_only_its_entry(public_data, tmp_path, timecode):
+    """Entry 21 (00:00:20,000) with its timecode jumping ahead, back, or repeating the one before:
+    that entry is skipped, the 34 after it are kept with their own values."""
+    src = public_data(SRT)
+    text = src.read_text(encoding="utf-8")
+    assert "\n21\n00:00:20,000 -->" in text
+    p = tmp_path / "one_bad.SRT"
+    p.write_text(text.replace("\n21\n00:00:20,000 -->", f"\n21\n{timecode} -->"), encoding="utf-8")
+    tab, ref = load_any(p), load_any(src)
+    assert len(tab) == 54
+    assert np.array_equal(tab.t, np.delete(ref.t, 20))
+    assert np.allclose(tab.columns["altitude_m"], np.delete(ref.columns["altitude_m"], 20))
+    assert np.allclose(tab.columns["lat_deg"], np.delete(ref.columns["lat_deg"], 20))
+    assert any(note.startswith("1 of 55 entries") and "entry 21" in note for note in tab.notes)
