@@ -137,6 +137,23 @@ def gps_outliers(north: np.ndarray, east: np.ndarray, rate_hz: float, step_m: fl
     return (dn <= tol) & (de <= tol)
 
 
+HEIGHT_SPIKE_M = 100.0  # a height this far from the median of the entries around it is damage
+
+
+def height_spikes(h: np.ndarray) -> np.ndarray:
+    """True for the finite heights farther than ``HEIGHT_SPIKE_M`` from the median of the 9 finite
+    heights around them (a small UAV does not climb 100 m between neighbouring entries and back;
+    a digit damaged in the text does)."""
+    from scipy.ndimage import median_filter
+
+    out = np.zeros(len(h), bool)
+    ok = np.flatnonzero(np.isfinite(h))
+    if len(ok) >= 3:
+        v = h[ok]
+        out[ok] = np.abs(v - median_filter(v, size=min(9, len(v) | 1), mode="nearest")) > HEIGHT_SPIKE_M
+    return out
+
+
 def _fill(t: np.ndarray, v: np.ndarray) -> np.ndarray:
     ok = np.isfinite(v)
     return v if ok.all() else np.interp(t, t[ok], v[ok])
@@ -176,7 +193,16 @@ def from_srt(path: str | os.PathLike, text: str | None = None) -> TelemetryTable
     for name, what in HEIGHTS:
         h = d.fields.get(name)
         if h is not None and np.isfinite(h[keep]).any():
-            cols["altitude_m"] = _fill(t, h[keep])
+            hk = h[keep].copy()
+            spikes = height_spikes(hk)
+            if spikes.any():
+                first = int(np.flatnonzero(keep)[np.flatnonzero(spikes)[0]]) + 1
+                notes.append(
+                    f"{int(spikes.sum())} {name} height(s) more than {HEIGHT_SPIKE_M:g} m off their neighbours "
+                    f"taken as damaged and interpolated (the first: entry {first})"
+                )
+                hk[spikes] = np.nan
+            cols["altitude_m"] = _fill(t, hk)
             height_ref = what
             miss = int((~np.isfinite(h[keep])).sum())
             if miss:

@@ -213,3 +213,23 @@ def test_srt_one_damaged_timecode_costs_only_its_entry(public_data, tmp_path, ti
     assert np.allclose(tab.columns["altitude_m"], np.delete(ref.columns["altitude_m"], 20))
     assert np.allclose(tab.columns["lat_deg"], np.delete(ref.columns["lat_deg"], 20))
     assert any(note.startswith("1 of 55 entries") and "entry 21" in note for note in tab.notes)
+
+
+@pytest.mark.parametrize("height", ["99999.00", "-5000.00", "985.60"])
+def test_srt_height_damaged_in_one_entry_is_interpolated_not_used(public_data, tmp_path, height):
+    """Entry 21 of p4_rtk.SRT reads "H 85.60m" between 85.56 and 85.65: a damaged digit there is
+    not a 100 m climb and back in two seconds; it is replaced by its neighbours' interpolation."""
+    src = public_data(SRT)
+    text = src.read_text(encoding="utf-8")
+    entries = text.split("\n\n")
+    assert entries[20].startswith("21\n") and "H 85.60m" in entries[20]
+    entries[20] = entries[20].replace("H 85.60m", f"H {height}m")
+    p = tmp_path / "spike.SRT"
+    p.write_text("\n\n".join(entries), encoding="utf-8")
+    tab = load_any(p)
+    assert len(tab) == 55
+    assert tab.columns["altitude_m"][20] == pytest.approx((85.56 + 85.65) / 2, abs=1e-6)
+    assert tab.columns["altitude_m"][19] == pytest.approx(85.56) and tab.columns["altitude_m"][21] == pytest.approx(
+        85.65
+    )
+    assert any("1 h height(s)" in note and "entry 21" in note for note in tab.notes)
