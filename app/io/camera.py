@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from uavtune.errors import UserError
+from uavtune.io.files import opencv_path
 from uavtune.io.limits import parse_json, parse_yaml, read_text
 from uavtune.pipelines.camera import CameraModel
 
@@ -136,7 +137,7 @@ def _from_filestorage(where: str, path: str) -> CameraModel:
     import cv2
 
     try:
-        fs = cv2.FileStorage(path, cv2.FILE_STORAGE_READ)
+        fs = cv2.FileStorage(opencv_path(path), cv2.FILE_STORAGE_READ)
     except (cv2.error, SystemError) as e:  # cv2 can wrap its parse error in a SystemError
         err = e if isinstance(e, cv2.error) else (e.__cause__ or e)
         msg = " ".join(str(err).split())

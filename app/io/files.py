@@ -1,4 +1,4 @@
-"""Small file helpers shared by the generators: a folder written atomically."""
+"""Small file helpers: a folder written atomically (the generators), a path as OpenCV takes it."""
 
 from __future__ import annotations
 
@@ -8,6 +8,22 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+
+
+def opencv_path(path: str | bytes | os.PathLike) -> str | bytes:
+    """``path`` as OpenCV's file functions (``VideoCapture``, ``FileStorage``) take it.
+
+    A file name that is not valid UTF-8 (Python holds its odd bytes as surrogates) makes OpenCV's
+    string conversion crash the process (a segmentation fault, not an exception); given as bytes
+    the name reaches the file system as it is. Every other name stays a ``str``."""
+    s = os.fspath(path)
+    if isinstance(s, bytes):
+        return s
+    try:
+        s.encode("utf-8")
+    except UnicodeEncodeError:
+        return os.fsencode(s)
+    return s
 
 
 @contextmanager

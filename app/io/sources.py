@@ -44,6 +44,7 @@ import cv2
 import numpy as np
 
 from uavtune.errors import UserError, check_input_file
+from uavtune.io.files import opencv_path
 from uavtune.io.limits import check_image_header, check_pixels, read_text
 from uavtune.pipelines.base import Frame
 
@@ -158,7 +159,7 @@ class Source:
 def _open_capture(path: str) -> cv2.VideoCapture | None:
     for api in (cv2.CAP_FFMPEG, cv2.CAP_ANY):
         try:
-            cap = cv2.VideoCapture(path, api)
+            cap = cv2.VideoCapture(opencv_path(path), api)
         except cv2.error:
             continue
         if cap.isOpened():

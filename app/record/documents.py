@@ -12,6 +12,12 @@ from uavtune.record.entities import (
 )
 
 
+def printable(text: str) -> str:
+    """``text`` as Rerun can store it: the odd bytes of a file name that is not valid UTF-8 (held
+    as surrogates) written as escapes (``\\udcff``), as the command line prints them."""
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
 def _json_block(obj: Any) -> str:
     return (
         "```json\n" + (obj if isinstance(obj, str) else json.dumps(obj, indent=2, default=str)).rstrip("\n") + "\n```\n"

@@ -23,6 +23,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from uavtune.io.files import opencv_path
 from uavtune.record.columns import (
     _rr,
 )
@@ -53,7 +54,7 @@ MP4_SUFFIXES = (".mp4", ".m4v", ".mov")
 
 
 def video_fourcc(path: str) -> str | None:
-    cap = cv2.VideoCapture(str(path))
+    cap = cv2.VideoCapture(opencv_path(path))
     try:
         if not cap.isOpened():
             return None

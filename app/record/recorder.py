@@ -60,7 +60,7 @@ from uavtune.record.columns import (
     blobs_array,
     deferred_mat3x3,
 )
-from uavtune.record.documents import _json_block
+from uavtune.record.documents import _json_block, printable
 from uavtune.record.entities import (
     ARROW_COLOR,
     BODY_FROM_FORWARD_CAM,
@@ -250,7 +250,7 @@ class Recorder:
 
         s = self.session
         rec = self.rec
-        name = f"{s.pipeline_name} on {s.inputs.source or getattr(s.source, 'spec', '')}"
+        name = printable(f"{s.pipeline_name} on {s.inputs.source or getattr(s.source, 'spec', '')}")
         rec.send_recording_name(name)
         preset_text = preset_to_json(s.pipeline_name, self.params, s.preset_note or f"recorded by uavtune: {name}")
         rec.log(

@@ -20,6 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from uavtune.io.files import opencv_path
 from uavtune.train.recipe import DRONES_DIR, IN_H, IN_W, PAD
 
 
@@ -184,7 +185,7 @@ def read_labels(path: Path) -> list[np.ndarray]:
 
 
 def read_video(path: Path) -> list[np.ndarray]:
-    cap = cv2.VideoCapture(str(path))
+    cap = cv2.VideoCapture(opencv_path(path))
     frames = []
     while True:
         ok, f = cap.read()

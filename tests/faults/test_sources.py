@@ -1,0 +1,73 @@
+"""Unusual and damaged frame sources: odd file names, images over the pixel limit inside a folder,
+links that lead nowhere, empty files. Each one either runs (with damaged frames skipped and
+counted) or ends in one line naming the file, exit 2, and never a crash."""
+
+from __future__ import annotations
+
+import os
+import struct
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+PY = sys.executable
+W, H, N = 96, 64, 12
+
+
+def frame(i: int) -> np.ndarray:
+    rng = np.random.default_rng(i)
+    img = cv2.GaussianBlur((rng.random((H, W, 3)) * 255).astype(np.uint8), (3, 3), 0)
+    cv2.putText(img, str(i), (5, 40), cv2.FONT_HERSHEY_SIMPLEX, 1.0, (255, 255, 255), 2)
+    return img
+
+
+def mjpg_video(path: Path, n: int = N) -> Path:
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (W, H))
+    if not vw.isOpened():
+        pytest.skip("this OpenCV build cannot write MJPG")
+    for i in range(n):
+        vw.write(frame(i))
+    vw.release()
+    return path
+
+
+def bomb_png(width: int = 100000, height: int = 100000) -> bytes:
+    """A PNG of a few dozen bytes whose header declares ``width`` x ``height`` pixels."""
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\0" * 64)) + chunk(b"IEND", b"")
+
+
+def csv_rows(path: Path) -> list[list[str]]:
+    return [ln.split(",") for ln in path.read_text().splitlines()[1:]]
+
+
+# -- file names that are not UTF-8 ------------------------------------------------------------------
+def test_a_video_and_a_camera_file_whose_names_are_not_utf8_are_read(tmp_path):
+    """OpenCV is handed such names as bytes: as text they crashed the process (a segmentation
+    fault, no message). Run in a child process so that a crash fails this test only."""
+    folder = os.fsencode(tmp_path)
+    video = folder + b"/vol\xff\xfe.avi"
+    os.rename(mjpg_video(tmp_path / "clip.avi"), video)
+    cam = folder + b"/cam\xe9.yaml"
+    fs = cv2.FileStorage(str(tmp_path / "cam.yaml"), cv2.FILE_STORAGE_WRITE)
+    fs.write("image_width", W)
+    fs.write("image_height", H)
+    fs.write("camera_matrix", np.array([[80.0, 0, W / 2], [0, 80.0, H / 2], [0, 0, 1]]))
+    fs.write("distortion_coefficients", np.zeros((1, 5)))
+    fs.release()
+    os.rename(tmp_path / "cam.yaml", cam)
+    argv = [PY, "-m", "uavtune.cli", "run", video, "--pipeline", "groundspeed.corners", "--altitude", "40"]
+    argv += ["--camera", cam, "--csv", "out.csv", "--rrd", folder + b"/rec\xff.rrd", "--quiet"]
+    proc = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert [int(r[0]) for r in csv_rows(tmp_path / "out.csv")] == list(range(N))
+    assert os.path.getsize(folder + b"/rec\xff.rrd") > 0
