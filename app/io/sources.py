@@ -27,7 +27,8 @@ Image folders: natural sort order ("img2" before "img10"), only image files (see
 :data:`IMAGE_EXTENSIONS`), other files ignored. The frame size is that of the first decodable
 image; an image of another size is treated like a corrupt one (skipped and counted while
 iterating, :class:`CorruptFrame` from ``read``), because a pipeline cannot compare frames of
-different sizes. The frame rate comes from ``fps``, else from a sidecar ``fps.txt`` (one
+different sizes; so is an image over the pixel limit (:mod:`uavtune.io.limits`), refused from its
+header. The frame rate comes from ``fps``, else from a sidecar ``fps.txt`` (one
 number) or ``source.json`` (``{"fps": N}``) in the folder; there is no default.
 """
 
@@ -372,12 +373,19 @@ class FolderSource(Source):
         #: there by someone else who can write in the folder) is not followed
         self._links = {p for p in files if p.is_symlink()}
         first = None
+        over = ""  # the first image over the pixel limit: the reason when none decodes
         for p in files:
-            first = _decode_image(p)
+            try:
+                first = _decode_image(p)
+            except UserError as e:
+                over = over or str(e)
+                continue
             if first is not None:
                 break
         if first is None:
-            raise UserError(f"{path}: none of the {len(files)} images in the folder can be decoded")
+            raise UserError(
+                f"{path}: none of the {len(files)} images in the folder can be decoded" + (f" ({over})" if over else "")
+            )
         super().__init__(path, fps, first.shape[1], first.shape[0])
 
     def __len__(self) -> int:
@@ -387,7 +395,10 @@ class FolderSource(Source):
         f = self.files[index]
         if f not in self._links and f.is_symlink():
             return None, f"{f}: became a link after the folder was opened (not followed)"
-        img = _decode_image(f)
+        try:
+            img = _decode_image(f)
+        except UserError as e:  # over the pixel limit: refused from its header, like a corrupt image
+            return None, str(e)
         if img is None:
             return None, f"{self.files[index]}: the image cannot be decoded"
         if (img.shape[1], img.shape[0]) != (self.width, self.height):

@@ -15,6 +15,8 @@ import cv2
 import numpy as np
 import pytest
 
+from tests.faults.test_faults import expect_one_line, run_cli
+
 PY = sys.executable
 W, H, N = 96, 64, 12
 
@@ -71,3 +73,42 @@ def test_a_video_and_a_camera_file_whose_names_are_not_utf8_are_read(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert [int(r[0]) for r in csv_rows(tmp_path / "out.csv")] == list(range(N))
     assert os.path.getsize(folder + b"/rec\xff.rrd") > 0
+
+
+# -- images over the pixel limit inside a folder ------------------------------------------------------
+def image_folder(folder: Path, n: int, bombs: set[int]) -> Path:
+    folder.mkdir()
+    for i in range(n):
+        if i in bombs:
+            (folder / f"img{i}.png").write_bytes(bomb_png())
+        else:
+            cv2.imwrite(str(folder / f"img{i}.png"), frame(i))
+    (folder / "fps.txt").write_text("10\n")
+    return folder
+
+
+@pytest.mark.parametrize("bombs", [{0}, {3}, {3, 7}])
+def test_an_image_over_the_pixel_limit_in_a_folder_is_skipped_and_counted(tmp_path, capsys, bombs):
+    folder = image_folder(tmp_path / "imgs", 10, bombs)
+    argv = ["run", folder, "--pipeline", "groundspeed.corners", "--altitude", "40", "--csv", tmp_path / "out.csv"]
+    rc, err = run_cli(argv, capsys)
+    assert rc == 0, err
+    assert f"{len(bombs)} corrupt frame(s) skipped" in err
+    assert [int(r[0]) for r in csv_rows(tmp_path / "out.csv")] == [i for i in range(10) if i not in bombs]
+
+
+def test_the_folder_and_the_gui_read_say_why_an_image_over_the_limit_is_skipped(tmp_path):
+    from uavtune.io.sources import CorruptFrame, open_source
+
+    src = open_source(image_folder(tmp_path / "imgs", 4, {2}))
+    assert src.frame_size == (W, H) and len(src) == 4
+    with pytest.raises(CorruptFrame, match=r"img2\.png: the image is 100000x100000 px"):
+        src.read(2)
+    assert np.array_equal(src.read(3).image, cv2.imread(str(tmp_path / "imgs" / "img3.png")))
+
+
+def test_a_folder_of_images_all_over_the_limit_says_so_in_one_line(tmp_path, capsys):
+    folder = image_folder(tmp_path / "imgs", 3, {0, 1, 2})
+    rc, err = run_cli(["run", folder, "--pipeline", "groundspeed.corners", "--altitude", "40"], capsys)
+    line = expect_one_line(rc, err, contains="none of the 3 images")
+    assert "img0.png: the image is 100000x100000 px" in line and "UAVTUNE_MAX_PIXELS" in line
