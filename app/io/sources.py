@@ -483,9 +483,17 @@ def open_source(spec: str | os.PathLike, *, fps: float | None = None, image_topi
         src.spec = spec_s
         return src
     path = Path(spec_s)
-    if not path.exists():
-        raise UserError(f"{spec_s}: no such file or folder")
+    try:
+        size = os.stat(spec_s).st_size
+    except FileNotFoundError:
+        if os.path.islink(spec_s):
+            raise UserError(f"{spec_s}: a link to {os.readlink(spec_s)}, which does not exist") from None
+        raise UserError(f"{spec_s}: no such file or folder") from None
+    except (OSError, ValueError) as e:  # a loop of links, a name too long, no permission
+        raise UserError(f"{spec_s}: cannot be opened ({getattr(e, 'strerror', None) or e})") from None
     check_input_file(spec_s, folder_ok=True)
+    if size == 0 and path.is_file():
+        raise UserError(f"{spec_s}: the file is empty (0 bytes), expected a video, an image or an image folder")
     from uavtune.io.rosbag import is_bag
 
     if is_bag(path):  # a ROS bag / MCAP: its image topic (uavtune.io.rosbag)

@@ -112,3 +112,20 @@ def test_a_folder_of_images_all_over_the_limit_says_so_in_one_line(tmp_path, cap
     rc, err = run_cli(["run", folder, "--pipeline", "groundspeed.corners", "--altitude", "40"], capsys)
     line = expect_one_line(rc, err, contains="none of the 3 images")
     assert "img0.png: the image is 100000x100000 px" in line and "UAVTUNE_MAX_PIXELS" in line
+
+
+# -- links that lead nowhere, empty files -----------------------------------------------------------
+def test_a_loop_of_links_a_dangling_link_and_an_empty_file_are_named_for_what_they_are(tmp_path, capsys):
+    os.symlink("b.mp4", tmp_path / "a.mp4")
+    os.symlink("a.mp4", tmp_path / "b.mp4")
+    os.symlink("gone.mp4", tmp_path / "dangling.mp4")
+    (tmp_path / "empty.mp4").write_bytes(b"")
+    cases = {
+        "a.mp4": "Too many levels of symbolic links",
+        "dangling.mp4": "a link to gone.mp4, which does not exist",
+        "empty.mp4": "the file is empty (0 bytes)",
+    }
+    for name, what in cases.items():
+        rc, err = run_cli(["run", tmp_path / name, "--pipeline", "groundspeed.corners", "--altitude", "40"], capsys)
+        line = expect_one_line(rc, err, contains=what)
+        assert str(tmp_path / name) in line
