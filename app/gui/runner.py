@@ -8,14 +8,28 @@ from collections import OrderedDict
 from collections.abc import Callable, Iterable
 from typing import Any
 
+#: the most decoded pixels the frame cache keeps, in bytes: 24 frames of 640x512, but not 24 of 8K
+#: (100 MB each); it keeps at least MIN_FRAMES whatever their size
+CACHE_BYTES = 256 * 1024 * 1024
+MIN_FRAMES = 2
+
+
+def _nbytes(frame: Any) -> int:
+    image = getattr(frame, "image", None)
+    return int(getattr(image, "nbytes", 0))
+
 
 class FrameCache:
-    """``read(i)`` with a small LRU of decoded frames (scrubbing back and forth, A and B)."""
+    """``read(i)`` with a small LRU of decoded frames (scrubbing back and forth, A and B): at most
+    ``size`` frames and ``max_bytes`` of pixels, and always the last :data:`MIN_FRAMES` read (a
+    pipeline re-run steps the previous frame and this one)."""
 
-    def __init__(self, read: Callable[[int], Any], size: int = 24):
+    def __init__(self, read: Callable[[int], Any], size: int = 24, max_bytes: int = CACHE_BYTES):
         self._read = read
         self._size = size
+        self._max_bytes = max_bytes
         self._lru: OrderedDict[int, Any] = OrderedDict()
+        self._bytes = 0
         self.reads = 0
 
     def __call__(self, index: int):
@@ -26,8 +40,9 @@ class FrameCache:
         fr = self._read(index)
         self.reads += 1
         self._lru[index] = fr
-        if len(self._lru) > self._size:
-            self._lru.popitem(last=False)
+        self._bytes += _nbytes(fr)
+        while len(self._lru) > self._size or (self._bytes > self._max_bytes and len(self._lru) > MIN_FRAMES):
+            self._bytes -= _nbytes(self._lru.popitem(last=False)[1])
         return fr
 
 

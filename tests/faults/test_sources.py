@@ -129,3 +129,27 @@ def test_a_loop_of_links_a_dangling_link_and_an_empty_file_are_named_for_what_th
         rc, err = run_cli(["run", tmp_path / name, "--pipeline", "groundspeed.corners", "--altitude", "40"], capsys)
         line = expect_one_line(rc, err, contains=what)
         assert str(tmp_path / name) in line
+
+
+# -- memory ---------------------------------------------------------------------------------------------
+def test_the_workbench_frame_cache_keeps_few_8k_frames_and_many_small_ones():
+    """24 cached 8K frames are 2.4 GB: the cache is bounded in bytes too (the last two frames stay,
+    a re-run steps the previous frame and this one)."""
+    from types import SimpleNamespace
+
+    from uavtune.gui.runner import FrameCache
+
+    for (h, w), kept in (((4320, 7680), 2), ((512, 640), 24)):
+        calls: list[int] = []
+
+        def read(i, h=h, w=w, calls=calls):
+            calls.append(i)
+            return SimpleNamespace(index=i, image=np.empty((h, w, 3), np.uint8))  # pages never touched
+
+        cache = FrameCache(read)
+        for i in range(40):
+            cache(i)
+        calls.clear()
+        for i in range(39, 39 - kept - 1, -1):  # newest first: hits do not evict
+            cache(i)
+        assert calls == [39 - kept], (h, w, calls)  # only the frame before the last `kept` is read again
