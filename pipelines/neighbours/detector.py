@@ -123,6 +123,17 @@ def _shape_text(shapes: Sequence[tuple]) -> str:
     return ", ".join("[" + ",".join(str(d) for d in s) + "]" for s in shapes)
 
 
+def onnx_source(path: str) -> str | bytes:
+    """What ``onnxruntime.InferenceSession`` is given for the model file at ``path``: the name, or the
+    file's bytes when the name is not valid UTF-8 (onnxruntime takes only UTF-8 names, and refused
+    such a file as "incompatible constructor arguments", as if it were no model)."""
+    try:
+        path.encode("utf-8")
+    except UnicodeEncodeError:
+        return Path(path).read_bytes()
+    return path
+
+
 def _first_line(e: BaseException) -> str:
     s = str(e).strip().splitlines()
     s = s[0] if s else type(e).__name__
@@ -153,7 +164,7 @@ class Detector:
         so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         so.log_severity_level = 3
         try:
-            self.session = ort.InferenceSession(self.path, so, providers=["CPUExecutionProvider"])
+            self.session = ort.InferenceSession(onnx_source(self.path), so, providers=["CPUExecutionProvider"])
         except Exception as e:  # onnxruntime raises its own exception types
             raise InputError(f"{self.path}: not a usable ONNX model ({_first_line(e)})") from None
 

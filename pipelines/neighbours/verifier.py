@@ -33,6 +33,7 @@ import cv2
 import numpy as np
 
 from ..base import InputError
+from .detector import onnx_source
 
 #: the patch settings of a model that states none
 DEFAULTS = {"patch": 32, "context": 2.5, "min_side_px": 16.0}
@@ -89,7 +90,7 @@ class Verifier:
             so.intra_op_num_threads = int(threads)
             so.inter_op_num_threads = 1
             so.add_session_config_entry("session.intra_op.allow_spinning", "0")
-            self.session = ort.InferenceSession(self.path, so, providers=["CPUExecutionProvider"])
+            self.session = ort.InferenceSession(onnx_source(self.path), so, providers=["CPUExecutionProvider"])
         except Exception as e:  # onnxruntime raises several types for unreadable files
             first = (str(e).strip().splitlines() or [type(e).__name__])[0]
             raise InputError(f"{self.path}: not a readable ONNX model ({first[:200]})") from None

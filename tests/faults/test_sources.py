@@ -75,6 +75,25 @@ def test_a_video_and_a_camera_file_whose_names_are_not_utf8_are_read(tmp_path):
     assert os.path.getsize(folder + b"/rec\xff.rrd") > 0
 
 
+def test_an_onnx_model_whose_name_is_not_utf8_is_loaded(tmp_path, capsys):
+    """onnxruntime takes only UTF-8 names: such a model was refused as "not a usable ONNX model"."""
+    from uavtune.resources import default_model
+
+    model = default_model()
+    if not model.is_file():
+        pytest.skip(f"no bundled detector at {model}")
+    odd = os.fsdecode(os.fsencode(tmp_path) + b"/det\xff.onnx")
+    Path(odd).write_bytes(model.read_bytes())
+    video = mjpg_video(tmp_path / "clip.avi")
+    outs = []
+    for name, path in (("plain", model), ("odd", odd)):
+        out = tmp_path / f"{name}.csv"
+        rc, err = run_cli(["run", video, "--pipeline", "neighbours", "--model", path, "--csv", out, "--quiet"], capsys)
+        assert rc == 0, err
+        outs.append(out.read_text())
+    assert outs[0] == outs[1]
+
+
 # -- images over the pixel limit inside a folder ------------------------------------------------------
 def image_folder(folder: Path, n: int, bombs: set[int]) -> Path:
     folder.mkdir()
