@@ -27,7 +27,8 @@ Image folders: natural sort order ("img2" before "img10"), only image files (see
 :data:`IMAGE_EXTENSIONS`), other files ignored. The frame size is that of the first decodable
 image; an image of another size is treated like a corrupt one (skipped and counted while
 iterating, :class:`CorruptFrame` from ``read``), because a pipeline cannot compare frames of
-different sizes. The frame rate comes from ``fps``, else from a sidecar ``fps.txt`` (one
+different sizes; so is an image over the pixel limit (:mod:`uavtune.io.limits`), refused from its
+header. The frame rate comes from ``fps``, else from a sidecar ``fps.txt`` (one
 number) or ``source.json`` (``{"fps": N}``) in the folder; there is no default.
 """
 
@@ -44,6 +45,7 @@ import cv2
 import numpy as np
 
 from uavtune.errors import UserError, check_input_file
+from uavtune.io.files import opencv_path
 from uavtune.io.limits import check_image_header, check_pixels, read_text
 from uavtune.pipelines.base import Frame
 
@@ -158,7 +160,7 @@ class Source:
 def _open_capture(path: str) -> cv2.VideoCapture | None:
     for api in (cv2.CAP_FFMPEG, cv2.CAP_ANY):
         try:
-            cap = cv2.VideoCapture(path, api)
+            cap = cv2.VideoCapture(opencv_path(path), api)
         except cv2.error:
             continue
         if cap.isOpened():
@@ -371,12 +373,19 @@ class FolderSource(Source):
         #: there by someone else who can write in the folder) is not followed
         self._links = {p for p in files if p.is_symlink()}
         first = None
+        over = ""  # the first image over the pixel limit: the reason when none decodes
         for p in files:
-            first = _decode_image(p)
+            try:
+                first = _decode_image(p)
+            except UserError as e:
+                over = over or str(e)
+                continue
             if first is not None:
                 break
         if first is None:
-            raise UserError(f"{path}: none of the {len(files)} images in the folder can be decoded")
+            raise UserError(
+                f"{path}: none of the {len(files)} images in the folder can be decoded" + (f" ({over})" if over else "")
+            )
         super().__init__(path, fps, first.shape[1], first.shape[0])
 
     def __len__(self) -> int:
@@ -386,7 +395,10 @@ class FolderSource(Source):
         f = self.files[index]
         if f not in self._links and f.is_symlink():
             return None, f"{f}: became a link after the folder was opened (not followed)"
-        img = _decode_image(f)
+        try:
+            img = _decode_image(f)
+        except UserError as e:  # over the pixel limit: refused from its header, like a corrupt image
+            return None, str(e)
         if img is None:
             return None, f"{self.files[index]}: the image cannot be decoded"
         if (img.shape[1], img.shape[0]) != (self.width, self.height):
@@ -471,9 +483,17 @@ def open_source(spec: str | os.PathLike, *, fps: float | None = None, image_topi
         src.spec = spec_s
         return src
     path = Path(spec_s)
-    if not path.exists():
-        raise UserError(f"{spec_s}: no such file or folder")
+    try:
+        size = os.stat(spec_s).st_size
+    except FileNotFoundError:
+        if os.path.islink(spec_s):
+            raise UserError(f"{spec_s}: a link to {os.readlink(spec_s)}, which does not exist") from None
+        raise UserError(f"{spec_s}: no such file or folder") from None
+    except (OSError, ValueError) as e:  # a loop of links, a name too long, no permission
+        raise UserError(f"{spec_s}: cannot be opened ({getattr(e, 'strerror', None) or e})") from None
     check_input_file(spec_s, folder_ok=True)
+    if size == 0 and path.is_file():
+        raise UserError(f"{spec_s}: the file is empty (0 bytes), expected a video, an image or an image folder")
     from uavtune.io.rosbag import is_bag
 
     if is_bag(path):  # a ROS bag / MCAP: its image topic (uavtune.io.rosbag)
