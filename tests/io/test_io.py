@@ -453,7 +453,10 @@ def test_telemetry_check_covers(tmp_path):
     tab.check_covers(-0.04, 3.0)
     with pytest.raises(UserError) as e:
         tab.check_covers(0.0, 5.97, "tel.csv")
-    assert one_line_error(e) == "tel.csv: telemetry covers t = 0.00..3.00 s but the video runs to 5.97 s"
+    assert one_line_error(e) == (
+        "tel.csv: telemetry covers t = 0.00..3.00 s but the video runs to 5.97 s"
+        "; set the telemetry offset (the log time of the video's first frame)"
+    )
     with pytest.raises(UserError) as e:
         tab.check_covers(0.0, 3.06)
     one_line_error(e, "tel.csv", "3.06")
