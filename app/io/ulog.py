@@ -2,7 +2,7 @@
 
 Read: ``vehicle_local_position`` (x, y = north, east from the local origin; vx, vy = velocity
 north, east; z down; ``dist_bottom`` the height above the ground from the range finder or terrain
-estimator), ``distance_sensor`` (``current_distance``, the downward range finder),
+estimator), ``distance_sensor`` (``current_distance`` of the first instance facing down, its valid readings),
 ``vehicle_attitude`` (quaternion -> roll, pitch, yaw), ``vehicle_gps_position`` (latitude,
 longitude; velocity north, east when the local position has none).
 
@@ -35,6 +35,32 @@ def _topic(ulog, name: str):
     return None
 
 
+ROTATION_DOWNWARD_FACING = 25  # distance_sensor.orientation of a range finder looking down (MAV_SENSOR_ORIENTATION)
+
+
+def downward_range(instances) -> dict | None:
+    """The records of the first ``distance_sensor`` instance (``(multi_id, data)`` pairs, in
+    multi-id order) that faces down, with only its valid readings: ``orientation`` 25 (an instance
+    without the field is taken as facing down), ``signal_quality`` not 0 (0 = invalid, -1 =
+    unknown) and ``current_distance`` within its ``min_distance`` .. ``max_distance``. A forward
+    or upward range finder measures no height. None when no instance has two valid readings."""
+    for _, d in sorted(instances, key=lambda x: x[0]):
+        if "current_distance" not in d or len(d.get("timestamp", ())) == 0:
+            continue
+        if "orientation" in d and np.mean(np.asarray(d["orientation"]) == ROTATION_DOWNWARD_FACING) < 0.5:
+            continue
+        dist = np.asarray(d["current_distance"], np.float64)
+        ok = np.isfinite(dist) & (dist >= 0.0)
+        if "signal_quality" in d:
+            ok &= np.asarray(d["signal_quality"]) != 0
+        if "min_distance" in d and "max_distance" in d:
+            lo, hi = np.asarray(d["min_distance"], np.float64), np.asarray(d["max_distance"], np.float64)
+            ok &= (dist >= lo) & ((dist <= hi) | ~(hi > 0))
+        if ok.sum() >= 2:
+            return {k: np.asarray(v)[ok] for k, v in d.items()}
+    return None
+
+
 def quat_to_euler_deg(w, x, y, z) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Hamilton quaternion (body to NED) -> roll, pitch, yaw in degrees (ZYX, aerospace)."""
     roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
@@ -59,7 +85,8 @@ def from_ulog(path: str | os.PathLike) -> TelemetryTable:
         raise UserError(f"{where}: not a readable PX4 ULog ({type(e).__name__}: {e})") from None
     t0 = ulog.start_timestamp
     lp, att = _topic(ulog, "vehicle_local_position"), _topic(ulog, "vehicle_attitude")
-    gps, rng = _topic(ulog, "vehicle_gps_position"), _topic(ulog, "distance_sensor")
+    gps = _topic(ulog, "vehicle_gps_position")
+    rng = downward_range([(d.multi_id, d.data) for d in ulog.data_list if d.name == "distance_sensor"])
     base = lp if lp is not None else att
     if base is None:
         raise UserError(f"{where}: the ULog has neither vehicle_local_position nor vehicle_attitude records")

@@ -233,3 +233,25 @@ def test_srt_height_damaged_in_one_entry_is_interpolated_not_used(public_data, t
         85.65
     )
     assert any("1 h height(s)" in note and "entry 21" in note for note in tab.notes)
+
+
+def test_ulog_range_finder_is_the_downward_instance_and_its_valid_readings():
+    from uavtune.io.ulog import downward_range
+
+    t = np.arange(6) * 100_000
+    forward = {"timestamp": t, "current_distance": np.full(6, 7.5), "orientation": np.zeros(6, int)}
+    down = {
+        "timestamp": t,
+        "current_distance": np.array([12.0, 12.5, 0.05, 13.0, 40.0, 13.5]),
+        "orientation": np.full(6, 25),
+        "min_distance": np.full(6, 0.1),
+        "max_distance": np.full(6, 35.0),
+        "signal_quality": np.array([100, 100, 100, 0, 100, -1]),
+    }
+    got = downward_range([(1, down), (0, forward)])
+    # the forward-facing one (multi-id 0) measures no height; below min, above max and quality 0 go
+    assert got["current_distance"].tolist() == [12.0, 12.5, 13.5]
+    assert got["timestamp"].tolist() == [0, 100_000, 500_000]
+    assert downward_range([(0, forward)]) is None
+    legacy = {"timestamp": t, "current_distance": np.linspace(5, 6, 6)}  # no orientation field: taken as down
+    assert downward_range([(0, legacy)])["current_distance"].tolist() == legacy["current_distance"].tolist()
