@@ -34,10 +34,13 @@ number) or ``source.json`` (``{"fps": N}``) in the folder; there is no default.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import re
+import sys
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -157,28 +160,104 @@ class Source:
 
 
 # -- video ---------------------------------------------------------------------------------------
-def _open_capture(path: str) -> cv2.VideoCapture | None:
-    for api in (cv2.CAP_FFMPEG, cv2.CAP_ANY):
+@contextlib.contextmanager
+def _captured_stderr(out: list[str]):
+    """What compiled code (FFmpeg's log) writes to the process's stderr meanwhile, as lines into
+    ``out`` instead of the terminal (with the ``[demuxer @ 0x...]`` prefix taken off)."""
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError, AttributeError):  # no stderr to redirect
+        yield
+        return
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
         try:
-            cap = cv2.VideoCapture(opencv_path(path), api)
-        except cv2.error:
-            continue
-        if cap.isOpened():
-            return cap
-        cap.release()
-    return None
+            yield
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            text = tmp.read().decode("utf-8", "replace")
+            out.extend(re.sub(r"^\[[^\]]* @ 0x[0-9a-f]+\] ", "", ln).strip() for ln in text.splitlines() if ln.strip())
+
+
+def _open_capture(path: str, messages: list[str] | None = None) -> cv2.VideoCapture | None:
+    """The file opened by OpenCV's FFmpeg backend, else any backend; None when neither can. With
+    ``messages``, what FFmpeg says while trying goes there (distinct lines, in order), not to the
+    terminal, when the file cannot be opened; when it can, FFmpeg's lines are written as usual."""
+    said: list[str] = []
+    with contextlib.ExitStack() as stack:
+        if messages is not None:
+            stack.enter_context(_captured_stderr(said))
+        cap = None
+        for api in (cv2.CAP_FFMPEG, cv2.CAP_ANY):
+            try:
+                c = cv2.VideoCapture(opencv_path(path), api)
+            except cv2.error:
+                continue
+            if c.isOpened():
+                cap = c
+                break
+            c.release()
+    if messages is not None:
+        if cap is not None and said:
+            print("\n".join(said), file=sys.stderr)
+        messages.extend(dict.fromkeys(said))
+    return cap
+
+
+def _not_a_video(path: str, said: list[str]) -> UserError:
+    """The one-line error for a file no backend opens, with what FFmpeg said about it."""
+    if mp4_without_index(path):
+        return UserError(
+            f"{path}: an MP4 / MOV without its index (no 'moov' box): the recording or the copy was cut "
+            "short, so its frames cannot be found"
+        )
+    ffmpeg = f"; FFmpeg: {'; '.join(said[:2])}" if said else ""
+    return UserError(
+        f"{path}: cannot be opened as a video or an image "
+        f"(expected a video file, an image, an image folder or sample:NAME){ffmpeg}"
+    )
+
+
+def mp4_without_index(path: str) -> bool:
+    """Whether ``path`` is an MP4 / MOV (an ``ftyp`` box first) whose top-level boxes hold no
+    ``moov``, the index a player needs: a recording cut short (power lost, a copy that did not
+    finish) keeps its frames in ``mdat`` but cannot be opened. Reads only the box headers."""
+    try:
+        with open(opencv_path(path), "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            pos, first = 0, True
+            while pos + 8 <= size:
+                f.seek(pos)
+                head = f.read(16)
+                n, kind = int.from_bytes(head[:4], "big"), head[4:8]
+                if first and kind != b"ftyp":
+                    return False
+                first = False
+                if kind == b"moov":
+                    return False
+                if n == 1 and len(head) == 16:
+                    n = int.from_bytes(head[8:16], "big")
+                elif n == 0:
+                    n = size - pos
+                if n < 8:
+                    break
+                pos += n
+    except OSError:
+        return False
+    return not first
 
 
 class VideoSource(Source):
     kind = "video"
 
     def __init__(self, path: str, fps: float | None = None, *, cap: cv2.VideoCapture | None = None):
-        cap = cap if cap is not None else _open_capture(path)
+        said: list[str] = []
+        cap = cap if cap is not None else _open_capture(path, said)
         if cap is None:
-            raise UserError(
-                f"{path}: cannot be opened as a video or an image "
-                f"(expected a video file, an image, an image folder or sample:NAME)"
-            )
+            raise _not_a_video(path, said)
         try:  # the container's declared size, before a frame is decoded
             check_pixels(
                 int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)) or 1, int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)) or 1, path
@@ -505,9 +584,11 @@ def open_source(spec: str | os.PathLike, *, fps: float | None = None, image_topi
     if path.suffix.lower() in IMAGE_EXTENSIONS:
         return ImageSource(spec_s, fps)
     # anything else: a video, or an image with an unusual extension
-    cap = _open_capture(spec_s)
+    said: list[str] = []
+    cap = _open_capture(spec_s, said)
     if cap is None:
         img = _decode_image(spec_s)
         if img is not None:
             return ImageSource(spec_s, fps, image=img)
+        raise _not_a_video(spec_s, said)
     return VideoSource(spec_s, fps, cap=cap)

@@ -172,3 +172,25 @@ def test_the_workbench_frame_cache_keeps_few_8k_frames_and_many_small_ones():
         for i in range(39, 39 - kept - 1, -1):  # newest first: hits do not evict
             cache(i)
         assert calls == [39 - kept], (h, w, calls)  # only the frame before the last `kept` is read again
+
+
+def test_mp4_cut_before_its_index_is_named_for_what_it_is(tmp_path, capsys):
+    from uavtune.io.sources import mp4_without_index
+
+    src = tmp_path / "whole.mp4"
+    vw = cv2.VideoWriter(str(src), cv2.VideoWriter_fourcc(*"mp4v"), 10.0, (W, H))
+    if not vw.isOpened():
+        pytest.skip("this OpenCV build cannot write mp4v")
+    for i in range(N):
+        vw.write(frame(i))
+    vw.release()
+    data = src.read_bytes()
+    assert data[4:8] == b"ftyp" and b"moov" in data  # OpenCV writes the index at the end
+    assert not mp4_without_index(str(src))
+    cut = tmp_path / "cut.mp4"
+    cut.write_bytes(data[: len(data) // 2])
+    assert mp4_without_index(str(cut))
+    assert not mp4_without_index(str(mjpg_video(tmp_path / "v.avi")))  # not an MP4 at all
+    rc, err = run_cli(["run", cut, "--pipeline", "groundspeed.corners", "--altitude", "40"], capsys)
+    line = expect_one_line(rc, err, contains="without its index")
+    assert "cut.mp4" in line
