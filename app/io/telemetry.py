@@ -261,6 +261,14 @@ def load_telemetry(path: str | os.PathLike) -> TelemetryTable:
             _, header = first
             names = [h.strip() for h in header]
             missing = [r for r in REQUIRED if r not in names]
+            if missing and len(names) == 1:
+                sep = next((c for c in (";", "\t", "|") if c in names[0]), None)
+                if sep is not None:
+                    shown = {"\t": "tabs"}.get(sep, repr(sep))
+                    raise UserError(
+                        f"{where}: the header's columns are separated by {shown}: expected commas "
+                        "(t_s,altitude_m[,roll_deg,pitch_deg,yaw_deg])"
+                    )
             if missing:
                 raise UserError(
                     f"{where}: missing column {missing[0]!r} in the header "

@@ -524,6 +524,15 @@ def test_telemetry_rows_match_the_header_and_other_columns_are_named(tmp_path):
     ]
 
 
+
+@pytest.mark.parametrize(("sep", "said"), [(";", "';'"), ("\t", "tabs")])
+def test_telemetry_with_another_separator_says_so(tmp_path, sep, said):
+    p = tmp_path / "tel.csv"
+    p.write_text(sep.join(["t_s", "altitude_m"]) + "\n" + sep.join(["0", "40"]) + "\n")
+    with pytest.raises(UserError) as e:
+        load_telemetry(p)
+    one_line_error(e, "tel.csv", f"separated by {said}", "expected commas")
+
 # -- presets ---------------------------------------------------------------------------------------
 @register
 class TinyPipeline(Pipeline):
