@@ -214,14 +214,7 @@ def cmd_run(a) -> int:
     csv_path = check_output_path(a.csv, "--csv") if a.csv is not None else None
     rrd_path = check_output_path(a.rrd, "--rrd") if a.rrd is not None else None
     sess = build_session(_session_inputs(a))
-    inputs = {
-        "source": str(getattr(sess.source, "path", a.source)),
-        "telemetry": a.telemetry or getattr(sess.telemetry, "path", None),
-        "camera": a.camera,
-        "preset": a.preset,
-    }
-    inputs.update({k: v for k, v in (("reference", a.reference), ("runway", a.runway), ("model", a.model))})
-    check_outputs_apart({"--csv": csv_path, "--rrd": rrd_path}, inputs)
+    check_outputs_apart({"--csv": csv_path, "--rrd": rrd_path}, sess.input_files())
     family = family_for(sess.pipeline_name)
     if csv_path is not None and family.csv_columns is None:
         raise UserError(f"--csv: pipeline {sess.pipeline_name} has no CSV columns (no result family covers it)")

@@ -199,9 +199,12 @@ def restore_signal_handlers(old: dict) -> None:
         signal.signal(sig, handler)
 
 
-def check_outputs_apart(outputs: dict[str, Path | None], inputs: dict[str, str | None]) -> None:
+def check_outputs_apart(
+    outputs: dict[str, Path | None], inputs: dict[str, str | None], made: dict[str, str | None] | None = None
+) -> None:
     """UserError when two outputs are one file, or an output is one of the run's inputs (the same
-    file, however it is spelled: compared by device and inode)."""
+    file, however it is spelled: compared by device and inode). ``made``: files the run reads and
+    writes that may not exist yet (the study of ``tune``), kept apart from both."""
 
     def key(path) -> tuple[int, int] | str:
         try:
@@ -214,6 +217,12 @@ def check_outputs_apart(outputs: dict[str, Path | None], inputs: dict[str, str |
     for what, path in inputs.items():
         if path and not str(path).startswith("sample:") and os.path.exists(path):
             seen.setdefault(key(path), f"the {what}")
+    for what, path in (made or {}).items():
+        if path:
+            k = key(path)
+            if k in seen:
+                raise UserError(f"the {what} {path}: is {seen[k]} of this run; choose another file name")
+            seen[k] = f"the {what}"
     for flag, path in outputs.items():
         if path is None:
             continue

@@ -175,6 +175,8 @@ class Session:
     offset_auto: bool = False
     #: no camera file: the default field of view (``camera_desc`` says which)
     camera_default: bool = False
+    #: the camera file read (given, or the sample's); None without one
+    camera_path: str | None = None
 
     def truth_at(self, t: float) -> dict[str, float]:
         """The flight log's truth at video time ``t`` (uavtune.io.truth), empty without one."""
@@ -188,6 +190,23 @@ class Session:
     @property
     def pipeline_name(self) -> str:
         return self.pipeline_cls.name
+
+    def input_files(self) -> dict[str, str]:
+        """Every file the run reads, by what it is: the source, the preset, the camera, the
+        telemetry and each file parameter (the runway reference and JSON, the detector and its
+        verifier), whether given by an option, ``--set``, the preset, the sample or the app's
+        defaults. An output must be none of them."""
+        files = {
+            **self.source.files_read(),
+            "preset": self.inputs.preset,
+            "camera": self.camera_path,
+            "telemetry": getattr(self.telemetry, "path", None),
+        }
+        params = with_default_files(self.pipeline_name, self.params)
+        for p in self.pipeline_cls.param_set().params:
+            if p.kind == "file" and params.get(p.name):
+                files.setdefault(p.name, str(params[p.name]))
+        return {k: str(v) for k, v in files.items() if v}
 
     def context(self, params: dict[str, Any] | None = None) -> Context:
         """The pipeline's context; file parameters (a runway reference image, ...) are loaded
@@ -506,6 +525,7 @@ def build_session(inp: Inputs) -> Session:
         telemetry_origin=origin,
         offset_auto=auto,
         camera_default=not (bag_camera is not None or cam_path),
+        camera_path=str(cam_path) if cam_path else None,
     )
 
 

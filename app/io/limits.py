@@ -179,6 +179,7 @@ def set_opencv_limit() -> None:
 # -- text ----------------------------------------------------------------------------------------
 _STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.S)
 _BRACKET = re.compile(r"[\[\]{}]")
+_SURROGATE = re.compile(r"\\u[dD][89a-fA-F][0-9a-fA-F]{2}")
 
 
 def check_text_size(n_bytes: int, where: str) -> None:
@@ -210,17 +211,28 @@ def _int(s: str) -> int:
 
 
 def parse_json(text: str, where: str, **kw):
-    """``json.loads`` within the limits above; UserError (one line) for anything it refuses."""
+    """``json.loads`` within the limits above; UserError (one line) for anything it refuses, and
+    for a string holding half of a UTF-16 surrogate pair (``"\\ud800"``): JSON allows the escape,
+    but it is not a character, and the text could never be written or printed again."""
     check_text_size(len(text.encode("utf-8", "surrogatepass")), where)
     check_depth(text, where)
     try:
-        return json.loads(text, parse_int=_int, **kw)
+        data = json.loads(text, parse_int=_int, **kw)
     except json.JSONDecodeError as e:
         raise UserError(f"{where}: not valid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
     except RecursionError:
         raise UserError(f"{where}: nested too deeply (expected a flat file)") from None
     except ValueError as e:
         raise UserError(f"{where}: {e} (expected at most {MAX_INT_DIGITS} digits)") from None
+    if _SURROGATE.search(text):
+        try:
+            json.dumps(data, ensure_ascii=False).encode("utf-8")
+        except UnicodeEncodeError as e:
+            raise UserError(
+                f"{where}: the escape \\u{ord(e.object[e.start]):04x} is half of a UTF-16 surrogate pair, "
+                "not a character (expected text)"
+            ) from None
+    return data
 
 
 def parse_yaml(text: str, where: str):

@@ -122,11 +122,25 @@ def preset_to_json(pipeline: str, params: dict[str, Any], note: str = "") -> str
     values = _validate(pipeline, params, where)
     if not isinstance(note, str):
         raise UserError(f"{where}: note = {note!r} is not valid: expected text")
+    for key, value in (("note", note), *values.items()):
+        if isinstance(value, str) and not _is_text(value):
+            raise UserError(
+                f"{where}: {key} holds half of a UTF-16 surrogate pair, which is not a character (expected text)"
+            )
     doc = {"schema": SCHEMA, "pipeline": pipeline, "params": values, "note": note}
     try:
         return json.dumps(doc, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
     except ValueError as e:
         raise UserError(f"{where}: {e}") from None
+
+
+def _is_text(value: str) -> bool:
+    """Whether ``value`` can be written as UTF-8 (a lone surrogate cannot)."""
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
 
 
 def save_preset(path: str | os.PathLike, pipeline: str, params: dict[str, Any], note: str = "") -> Path:

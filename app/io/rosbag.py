@@ -261,6 +261,14 @@ class BagSource:
         self.skipped = 0
         self.skipped_indices: list[int] = []
 
+    def files_read(self) -> dict[str, str]:
+        """The bag, and every file of it when it is a folder (a ROS 2 bag: metadata and storage)."""
+        out = {"source": self.path}
+        p = Path(self.path)
+        if p.is_dir():
+            out.update({f"file {f.name} of the source bag": str(f) for f in sorted(p.iterdir()) if f.is_file()})
+        return out
+
     @property
     def frame_size(self) -> tuple[int, int]:
         return self.width, self.height

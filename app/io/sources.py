@@ -112,6 +112,10 @@ class Source:
         self.skipped = 0
         self.skipped_indices: list[int] = []
 
+    def files_read(self) -> dict[str, str]:
+        """The files this source reads, by what they are (an output must be none of them)."""
+        return {"source": str(self.path)}
+
     @property
     def frame_size(self) -> tuple[int, int]:
         """(width, height) of every frame this source yields."""
@@ -381,6 +385,15 @@ class FolderSource(Source):
 
     def __len__(self) -> int:
         return len(self.files)
+
+    def files_read(self) -> dict[str, str]:
+        """The folder, its frame-rate sidecar and every image of it."""
+        out = super().files_read()
+        for name in ("source.json", "fps.txt"):
+            if (Path(self.path) / name).is_file():
+                out[f"{name} of the source"] = str(Path(self.path) / name)
+        out.update({f"frame {p.name} of the source": str(p) for p in self.files})
+        return out
 
     def _load(self, index: int) -> tuple[np.ndarray | None, str]:
         f = self.files[index]

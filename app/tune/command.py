@@ -35,6 +35,10 @@ def _fmt(v: float) -> str:
 PLOT_SUFFIXES = (".pareto.png", ".history.png")
 
 
+#: the largest seed the samplers take (numpy's legacy seeding: 32 bits)
+MAX_SEED = 2**32 - 1
+
+
 def _sqlite_file(url: str | None) -> str | None:
     """The file of an Optuna ``sqlite:///`` storage URL (an input of the run), else None."""
     if url and url.startswith("sqlite:///"):
@@ -109,6 +113,8 @@ def tune_command(a) -> int:
         raise UserError(f"--objective {a.objective}: expected one of {', '.join(OBJECTIVES)}")
     if a.timeout is not None and not a.timeout > 0:
         raise UserError(f"--timeout {a.timeout}: expected seconds > 0")
+    if a.seed is not None and not 0 <= a.seed <= MAX_SEED - a.jobs:  # worker k seeds its sampler with seed + 1 + k
+        raise UserError(f"--seed {a.seed}: expected an integer in [0, {MAX_SEED - a.jobs}]")
     if a.max_frames < 1:
         raise UserError(f"--max-frames {a.max_frames}: expected 1 or more frames per trial")
     if a.params is not None and not a.params.strip(" ,"):
@@ -128,15 +134,8 @@ def tune_command(a) -> int:
         raise UserError(f"pipeline {sess.pipeline_name}: no tuning objective for its family ({fam.name})")
     check_outputs_apart(
         {"--out": out, **plots},
-        {
-            "source": str(getattr(sess.source, "path", a.source)),
-            "preset": a.preset,
-            "truth": a.truth,
-            "camera": a.camera,
-            "telemetry": a.telemetry or getattr(sess.telemetry, "path", None),
-            "validation source": a.validate,
-            "study": _sqlite_file(a.study),
-        },
+        {**sess.input_files(), "truth": a.truth, "validation source": a.validate},
+        made={"study": _sqlite_file(a.study)},  # read and written, made by the first run
     )
     find_truth(a.source, a.truth, fam)  # fails early, with what truth is needed
     vinputs = None

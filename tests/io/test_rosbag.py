@@ -243,3 +243,13 @@ def test_ros1_bag(tmp_path, capsys):
     # the body's forward twist rotated into ENU: north 3 m/s, east 0
     assert float(rows[4]["truth_vn_mps"]) == pytest.approx(3.0, abs=1e-6)
     assert abs(float(rows[4]["truth_ve_mps"])) < 1e-6
+
+
+def test_an_output_is_never_a_file_of_a_ros2_bag_folder(tmp_path, capsys):
+    bag, _, _ = write_bag(tmp_path / "flight_bag", StoragePlugin.SQLITE3)
+    kept = {p: p.read_bytes() for p in bag.iterdir()}
+    storage = next(p for p in kept if p.suffix == ".db3")
+    assert main(["run", str(bag), "--pipeline", "groundspeed.corners", "--csv", str(storage), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"is the file {storage.name} of the source bag of this run" in err and len(err.splitlines()) == 1, err
+    assert {p: p.read_bytes() for p in bag.iterdir()} == kept
