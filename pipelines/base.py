@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .camera import CameraModel
-from .params import Param, ParamSet
+from .params import Param, ParamSet, brief
 
 
 class InputError(ValueError):
@@ -128,7 +128,7 @@ def register(cls: type[Pipeline]) -> type[Pipeline]:
 
 class UnknownPipeline(KeyError):
     def __str__(self) -> str:  # one line, names what exists
-        return f"unknown pipeline {self.args[0]!r} (known: {', '.join(sorted(REGISTRY))})"
+        return f"unknown pipeline {brief(self.args[0])} (known: {', '.join(sorted(REGISTRY))})"
 
 
 def get_pipeline(name: str) -> type[Pipeline]:

@@ -23,11 +23,30 @@ Only ``name`` and ``default`` are positional (plus ``min`` and ``max`` for :func
 from __future__ import annotations
 
 import math
+import reprlib
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import KW_ONLY, dataclass, field, replace
 from typing import Any
 
 KINDS = ("float", "int", "bool", "enum", "file", "str")
+
+
+def _brief_repr():
+    r = reprlib.Repr()
+    r.maxstring = r.maxother = 60
+    r.maxlong = 40
+    r.maxlist = r.maxtuple = r.maxdict = r.maxset = 6
+    r.maxlevel = 3
+    return r
+
+
+_BRIEF = _brief_repr()
+
+
+def brief(value: Any) -> str:
+    """``repr(value)`` cut short (long text, numbers of many digits, long or deep lists), so a
+    message that names a value stays one readable line whatever a file holds."""
+    return _BRIEF.repr(value)
 
 
 class ParamError(ValueError):
@@ -88,7 +107,7 @@ class Param:
 
         Strings are accepted for every kind (they come from ``--set`` and from text fields)."""
         prefix = f"{where}: " if where else ""
-        bad = ParamError(f"{prefix}{self.name} = {value!r} is not valid: expected {self.range_text()}")
+        bad = ParamError(f"{prefix}{self.name} = {brief(value)} is not valid: expected {self.range_text()}")
         k = self.kind
         if k == "bool":
             if isinstance(value, bool):
@@ -258,7 +277,7 @@ class ParamSet:
             p = self.by_name.get(key)
             if p is None:
                 known = ", ".join(sorted(self.by_name))
-                raise ParamError(f"{prefix}unknown parameter {key!r} (known: {known})")
+                raise ParamError(f"{prefix}unknown parameter {brief(key)} (known: {known})")
             out[key] = p.coerce(value, where=where)
         if not partial:
             missing = [p.name for p in self.params if p.name not in out]
@@ -278,7 +297,7 @@ class ParamSet:
         out: dict[str, Any] = {}
         for item in items:
             if "=" not in item:
-                raise ParamError(f"--set {item!r}: expected key=value")
+                raise ParamError(f"--set {brief(item)}: expected key=value")
             k, v = item.split("=", 1)
             out.update(self.validate({k.strip(): v}, where="--set"))
         return out

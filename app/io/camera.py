@@ -33,6 +33,7 @@ import numpy as np
 from uavtune.errors import UserError
 from uavtune.io.limits import parse_json, parse_yaml, read_text
 from uavtune.pipelines.camera import CameraModel
+from uavtune.pipelines.params import brief
 
 _EXPECTED = "expected width, height, fx, fy, cx, cy[, dist] or width, height, hfov_deg"
 _JSON_KEYS = {"width", "height", "fx", "fy", "cx", "cy", "dist", "hfov_deg", "note"}
@@ -40,16 +41,16 @@ _JSON_KEYS = {"width", "height", "fx", "fy", "cx", "cy", "dist", "hfov_deg", "no
 
 def _num(where: str, key: str, value: Any, *, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise UserError(f"{where}: {key} = {value!r} is not valid: expected a number")
+        raise UserError(f"{where}: {key} = {brief(value)} is not valid: expected a number")
     if positive and value <= 0:
-        raise UserError(f"{where}: {key} = {value!r} is not valid: expected a positive number")
+        raise UserError(f"{where}: {key} = {brief(value)} is not valid: expected a positive number")
     return float(value)
 
 
 def _size(where: str, key: str, value: Any) -> int:
     v = _num(where, key, value, positive=True)
     if v != int(v):
-        raise UserError(f"{where}: {key} = {value!r} is not valid: expected a positive integer (pixels)")
+        raise UserError(f"{where}: {key} = {brief(value)} is not valid: expected a positive integer (pixels)")
     return int(v)
 
 
@@ -60,7 +61,7 @@ def _dist(where: str, key: str, values: Any) -> tuple[float, ...]:
         values = values.reshape(-1).tolist()
     if not isinstance(values, (list, tuple)):
         raise UserError(
-            f"{where}: {key} = {values!r} is not valid: expected a list of up to 5 numbers (k1, k2, p1, p2, k3)"
+            f"{where}: {key} = {brief(values)} is not valid: expected a list of up to 5 numbers (k1, k2, p1, p2, k3)"
         )
     d = [_num(where, f"{key}[{i}]", v) for i, v in enumerate(values)]
     if len(d) > 5:
@@ -109,7 +110,7 @@ def _from_json(where: str, data: Any) -> CameraModel:
         raise UserError(f"{where}: expected a JSON object ({_EXPECTED})")
     unknown = sorted(set(data) - _JSON_KEYS)
     if unknown:
-        raise UserError(f"{where}: unknown key {unknown[0]!r} ({_EXPECTED})")
+        raise UserError(f"{where}: unknown key {brief(unknown[0])} ({_EXPECTED})")
     for key in ("width", "height"):
         if key not in data:
             raise UserError(f"{where}: missing key {key!r} ({_EXPECTED})")
@@ -119,8 +120,11 @@ def _from_json(where: str, data: Any) -> CameraModel:
         if intrinsic or "dist" in data:
             raise UserError(f"{where}: give either hfov_deg or fx, fy, cx, cy[, dist], not both")
         hfov = _num(where, "hfov_deg", data["hfov_deg"])
-        if not 0.0 < hfov < 180.0:
-            raise UserError(f"{where}: hfov_deg = {data['hfov_deg']!r} is not valid: expected a number in (0, 180)")
+        lo, hi = FOV_RANGE_DEG
+        if not lo <= hfov <= hi:
+            raise UserError(
+                f"{where}: hfov_deg = {brief(data['hfov_deg'])} is not valid: expected a number in [{lo:g}, {hi:g}]"
+            )
         return CameraModel.from_hfov(w, h, hfov)
     for key in ("fx", "fy", "cx", "cy"):
         if key not in data:
@@ -189,7 +193,7 @@ def _from_ros(where: str, data: Any) -> CameraModel:
             )
     model = data.get("distortion_model", "plumb_bob")
     if model not in ("plumb_bob", "rational_polynomial"):
-        raise UserError(f"{where}: distortion_model = {model!r} is not supported: expected plumb_bob")
+        raise UserError(f"{where}: distortion_model = {brief(model)} is not supported: expected plumb_bob")
 
     def matrix(key: str, shape: tuple[int, int] | None) -> np.ndarray | None:
         m = data.get(key)
@@ -214,11 +218,45 @@ def _from_ros(where: str, data: Any) -> CameraModel:
 #: fisheye-like lenses in the rational model; 1e10 is a typo that would fold the image
 MAX_DISTORTION = 1e4
 
+#: the largest image side a camera file may describe: no sensor has more pixels a side, and a
+#: larger number is a typo (or a file meant to overflow the scaling to the frames)
+MAX_SIDE_PX = 100_000
+
+#: the horizontal field of view a pinhole camera file may give (and the most along the vertical
+#: axis), in degrees: a 0.1 deg lens is a telescope (a 2000 mm lens on a small sensor still sees
+#: more), and past 175 deg the pinhole model puts the image edge at infinity (a fisheye is
+#: calibrated with a smaller focal length plus its distortion, well inside this); beyond either,
+#: metres per pixel are nonsense
+FOV_RANGE_DEG = (0.1, 175.0)
+
+#: the largest ratio of fy to fx (or fx to fy): anamorphic lenses squeeze by 2 at most
+MAX_PIXEL_ASPECT = 4.0
+
 
 def _plausible(where: str, cam: CameraModel) -> CameraModel:
-    """UserError (one line) for intrinsics no lens has: a principal point more than an image size
-    outside the image, or a distortion coefficient beyond MAX_DISTORTION."""
+    """UserError (one line) for intrinsics no lens has: an image side over MAX_SIDE_PX, a
+    horizontal field of view outside FOV_RANGE_DEG (a vertical one over its upper bound), pixels
+    stretched by more than MAX_PIXEL_ASPECT, a principal point more than an image size outside the
+    image, or a distortion coefficient beyond MAX_DISTORTION."""
     w, h = cam.width, cam.height
+    if max(w, h) > MAX_SIDE_PX:
+        raise UserError(
+            f"{where}: the image size {_short(w)}x{_short(h)} px is not a camera's "
+            f"(expected at most {MAX_SIDE_PX} px a side)"
+        )
+    lo, hi = FOV_RANGE_DEG
+    for axis, side, f in (("horizontal", w, cam.fx), ("vertical", h, cam.fy)):
+        fov = math.degrees(2.0 * math.atan2(side / 2.0, f))
+        if fov > hi or (axis == "horizontal" and fov < lo):  # the vertical one follows fx by the pixel aspect
+            raise UserError(
+                f"{where}: f{'x' if axis == 'horizontal' else 'y'} = {f:g} px gives a {axis} field of view of "
+                f"{fov:.3g} deg over {side} px (expected {lo:g} to {hi:g} deg: a focal length in pixels)"
+            )
+    if not 1.0 / MAX_PIXEL_ASPECT <= cam.fy / cam.fx <= MAX_PIXEL_ASPECT:
+        raise UserError(
+            f"{where}: fx = {cam.fx:g} and fy = {cam.fy:g} px differ by more than {MAX_PIXEL_ASPECT:g} times "
+            "(expected nearly square pixels)"
+        )
     if not (-w <= cam.cx <= 2 * w and -h <= cam.cy <= 2 * h):
         raise UserError(
             f"{where}: principal point ({cam.cx:g}, {cam.cy:g}) lies far outside the {w}x{h} image "
@@ -230,6 +268,10 @@ def _plausible(where: str, cam: CameraModel) -> CameraModel:
             f"{where}: distortion coefficient {big[0]:g} is not a lens's (expected |k| <= {MAX_DISTORTION:g})"
         )
     return cam
+
+
+def _short(n: int) -> str:
+    return f"{n:.3g}" if n > 10**9 else str(n)
 
 
 def load_camera(path: str | os.PathLike) -> CameraModel:

@@ -24,6 +24,7 @@ import re
 import struct
 
 from uavtune.errors import UserError, check_input_file
+from uavtune.pipelines.params import brief
 
 DEFAULT_MAX_PIXELS = 8192 * 8192
 DEFAULT_MAX_TEXT_MB = 16.0
@@ -210,12 +211,28 @@ def _int(s: str) -> int:
     return int(s)
 
 
+def _unique_keys(where: str):
+    def hook(pairs):
+        out = dict(pairs)
+        if len(out) != len(pairs):
+            seen: set = set()
+            for k, _ in pairs:
+                if k in seen:
+                    raise UserError(f"{where}: key {brief(k)} appears twice")
+                seen.add(k)
+        return out
+
+    return hook
+
+
 def parse_json(text: str, where: str, **kw):
-    """``json.loads`` within the limits above; UserError (one line) for anything it refuses, and
-    for a string holding half of a UTF-16 surrogate pair (``"\\ud800"``): JSON allows the escape,
+    """``json.loads`` within the limits above; UserError (one line) for anything it refuses: a key
+    that appears twice in an object (JSON would keep the last silently: a hand-edited file's typo),
+    and a string holding half of a UTF-16 surrogate pair (``"\\ud800"``): JSON allows the escape,
     but it is not a character, and the text could never be written or printed again."""
     check_text_size(len(text.encode("utf-8", "surrogatepass")), where)
     check_depth(text, where)
+    kw.setdefault("object_pairs_hook", _unique_keys(where))
     try:
         data = json.loads(text, parse_int=_int, **kw)
     except json.JSONDecodeError as e:
@@ -236,15 +253,54 @@ def parse_json(text: str, where: str, **kw):
 
 
 def parse_yaml(text: str, where: str):
-    """``yaml.safe_load`` within the limits above (YAMLError is the caller's to word)."""
+    """``yaml.safe_load`` within the limits above, without aliases and with each key of a mapping
+    once (YAMLError is the caller's to word). An alias (``*name``) repeats a node without copying
+    it, so a file of a few hundred bytes can stand for billions of values (a "billion laughs"):
+    a camera file never needs one, and refusing them keeps a hostile file in constant memory."""
     import yaml
 
     check_text_size(len(text.encode("utf-8", "surrogatepass")), where)
     check_depth(text, where)
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_loader())
     except RecursionError:
         raise UserError(f"{where}: nested too deeply (expected a flat file)") from None
+
+
+_LOADER = None
+
+
+def _loader():
+    """yaml.SafeLoader refusing aliases and keys that appear twice in a mapping (made once)."""
+    global _LOADER
+    if _LOADER is not None:
+        return _LOADER
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        def compose_node(self, parent, index):
+            if self.check_event(yaml.AliasEvent):
+                event = self.peek_event()
+                raise yaml.composer.ComposerError(
+                    None, None, f"alias *{event.anchor} (anchors and aliases are not accepted)", event.start_mark
+                )
+            return super().compose_node(parent, index)
+
+        def construct_mapping(self, node, deep=False):
+            seen = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=deep)
+                if not isinstance(key, (str, int, float, bool)):
+                    continue  # an unhashable key: SafeLoader's own error
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"key {brief(key)} appears twice", key_node.start_mark
+                    )
+                seen.add(key)
+            return super().construct_mapping(node, deep)
+
+    _LOADER = Loader
+    return Loader
 
 
 def read_text(path, where: str, encoding: str = "utf-8") -> str:

@@ -27,7 +27,7 @@ import uavtune.pipelines as pipelines
 from uavtune.errors import UserError, forget_temp, temp_beside
 from uavtune.io.limits import parse_json, read_text
 from uavtune.pipelines.base import UnknownPipeline
-from uavtune.pipelines.params import ParamError
+from uavtune.pipelines.params import ParamError, brief
 from uavtune.resources import bundled_presets_dir, user_presets_dir
 
 SCHEMA = 1
@@ -44,7 +44,7 @@ class Preset:
 
 def _param_set(name: Any, where: str):
     if not isinstance(name, str):
-        raise UserError(f"{where}: pipeline = {name!r} is not valid: expected a pipeline name")
+        raise UserError(f"{where}: pipeline = {brief(name)} is not valid: expected a pipeline name")
     try:
         return pipelines.get_pipeline(name).param_set()
     except UnknownPipeline as e:
@@ -54,7 +54,7 @@ def _param_set(name: Any, where: str):
 def _validate(pipeline: Any, params: Any, where: str) -> dict[str, Any]:
     pset = _param_set(pipeline, where)
     if not isinstance(params, dict):
-        raise UserError(f"{where}: params = {params!r} is not valid: expected an object of parameter values")
+        raise UserError(f"{where}: params = {brief(params)} is not valid: expected an object of parameter values")
     try:
         values = pset.validate(params, where=where)
     except ParamError as e:
@@ -63,38 +63,26 @@ def _validate(pipeline: Any, params: Any, where: str) -> dict[str, Any]:
     return dict(sorted(values.items(), key=lambda kv: order[kv[0]]))
 
 
-def _no_duplicates(where: str):
-    def hook(pairs):
-        seen = set()
-        for k, _ in pairs:
-            if k in seen:
-                raise UserError(f"{where}: key {k!r} appears twice")
-            seen.add(k)
-        return dict(pairs)
-
-    return hook
-
-
 def parse_preset(text: str, where: str = "preset") -> Preset:
     """A preset from JSON text (what the browser uploads); ``where`` names it in errors."""
-    data = parse_json(text, where, object_pairs_hook=_no_duplicates(where))
+    data = parse_json(text, where)  # a key twice is refused there
     if not isinstance(data, dict):
         raise UserError(f"{where}: expected a JSON object with schema, pipeline, params, note")
     unknown = [k for k in data if k not in _TOP_KEYS]
     if unknown:
-        raise UserError(f"{where}: unknown key {unknown[0]!r} (expected {', '.join(_TOP_KEYS)})")
+        raise UserError(f"{where}: unknown key {brief(unknown[0])} (expected {', '.join(_TOP_KEYS)})")
     if "schema" not in data:
         raise UserError(f"{where}: missing key 'schema' (expected \"schema\": {SCHEMA})")
     schema = data["schema"]
     if isinstance(schema, bool) or schema != SCHEMA:
-        raise UserError(f"{where}: schema = {schema!r} is not supported (expected {SCHEMA})")
+        raise UserError(f"{where}: schema = {brief(schema)} is not supported (expected {SCHEMA})")
     if "pipeline" not in data:
         raise UserError(f"{where}: missing key 'pipeline' (expected the pipeline name, e.g. \"groundspeed.corners\")")
     note = data.get("note", "")
     if note is None:
         note = ""
     if not isinstance(note, str):
-        raise UserError(f"{where}: note = {note!r} is not valid: expected text")
+        raise UserError(f"{where}: note = {brief(note)} is not valid: expected text")
     params = _validate(data["pipeline"], data.get("params", {}), where)
     return Preset(pipeline=data["pipeline"], params=params, note=note)
 
@@ -121,7 +109,7 @@ def preset_to_json(pipeline: str, params: dict[str, Any], note: str = "") -> str
     where = f"preset for {pipeline}"
     values = _validate(pipeline, params, where)
     if not isinstance(note, str):
-        raise UserError(f"{where}: note = {note!r} is not valid: expected text")
+        raise UserError(f"{where}: note = {brief(note)} is not valid: expected text")
     for key, value in (("note", note), *values.items()):
         if isinstance(value, str) and not _is_text(value):
             raise UserError(

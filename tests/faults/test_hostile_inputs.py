@@ -8,7 +8,7 @@ import shutil
 
 import pytest
 
-from tests.faults.test_faults import fault
+from tests.faults.test_faults import RUN, fault
 from uavtune.errors import UserError
 
 
@@ -86,3 +86,74 @@ def test_saving_a_preset_with_half_a_surrogate_pair_is_a_user_error(tmp_path, pa
     with pytest.raises(UserError, match=f"{key} holds half of a UTF-16 surrogate pair"):
         save_preset(tmp_path / "p.json", pipeline, params, note)
     assert list(tmp_path.iterdir()) == []
+
+
+# -- cameras no lens has ------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "cam,contains",
+    [
+        ({"fx": 1e-300, "fy": 1e-300, "cx": 80, "cy": 60}, "fx = 1e-300 px gives a horizontal field of view"),
+        ({"fx": 1e308, "fy": 1e308, "cx": 80, "cy": 60}, "fx = 1e+308 px gives a horizontal field of view"),
+        ({"fx": 100, "fy": 1e-3, "cx": 80, "cy": 60}, "fy = 0.001 px gives a vertical field of view"),
+        ({"fx": 100, "fy": 900, "cx": 80, "cy": 60}, "fx = 100 and fy = 900 px differ by more than 4 times"),
+        ({"fx": 100, "fy": 1e308, "cx": 80, "cy": 60}, "fx = 100 and fy = 1e+308 px differ"),
+        ({"hfov_deg": 1e-7}, "hfov_deg = 1e-07 is not valid: expected a number in [0.1, 175]"),
+        ({"hfov_deg": 179.9999}, "hfov_deg = 179.9999 is not valid"),
+        ({"width": 1e300, "height": 7.5e299, "hfov_deg": 60}, "the image size 1e+300x7.5e+299 px is not a camera's"),
+        ({"width": 1_600_000, "height": 1_200_000, "hfov_deg": 60}, "the image size 1600000x1200000 px is not"),
+    ],
+)
+def test_a_focal_length_or_size_no_camera_has_is_refused(at, capsys, cam, contains):
+    """Before, these ran to exit 0 with speeds of 1e300 m/s, of 0, or none at all."""
+    (at / "cam.json").write_text(json.dumps({"width": 160, "height": 120, **cam}))
+    fault(RUN + ["--camera", "cam.json"], at, capsys, contains=f"cam.json: {contains}")
+
+
+@pytest.mark.parametrize("hfov", [0.1, 60, 175])
+def test_the_bounds_of_the_field_of_view_are_cameras(tmp_path, hfov):
+    from uavtune.io.camera import load_camera
+
+    (tmp_path / "cam.json").write_text(json.dumps({"width": 4000, "height": 3000, "hfov_deg": hfov}))
+    assert load_camera(tmp_path / "cam.json").hfov_deg == pytest.approx(hfov)
+
+
+# -- a key twice, aliases --------------------------------------------------------------------------------
+def test_a_key_twice_in_a_camera_or_runway_json_is_refused(at, capsys):
+    (at / "cam.json").write_text('{"width": 160, "height": 120, "hfov_deg": 60, "hfov_deg": 90}')
+    fault(RUN + ["--camera", "cam.json"], at, capsys, contains="cam.json: key 'hfov_deg' appears twice")
+    (at / "rw.json").write_text('{"reference_size": [160, 120], "corners": [], "corners": [], "touchdown": [1, 1]}')
+    shutil.copyfile(at / "img.png", at / "ref.png")
+    argv = ["run", "img.png", "--pipeline", "runway", "--reference", "ref.png", "--runway", "rw.json"]
+    fault(argv, at, capsys, contains="rw.json: key 'corners' appears twice")
+
+
+def test_a_key_twice_in_a_camera_yaml_is_refused(at, capsys):
+    (at / "cam.yaml").write_text("width: 160\nheight: 120\nhfov_deg: 60\nwidth: 320\n")
+    line = fault(RUN + ["--camera", "cam.yaml"], at, capsys, contains="cam.yaml: not valid YAML at line 4 column 1")
+    assert "key 'width' appears twice" in line
+
+
+def test_a_yaml_alias_bomb_is_refused_in_constant_memory(at, capsys):
+    """Nine levels of nine aliases: 9**8 values from 700 bytes. Before, the camera error's message
+    spelt them all out (23 s, 3.6 GB); one level more exhausts the memory of most machines."""
+    rows = ['&a ["x","x","x","x","x","x","x","x","x"]']
+    rows += [f"&{b} [{','.join([f'*{a}'] * 9)}]" for a, b in zip("abcdefg", "bcdefgh")]
+    (at / "cam.yaml").write_text(f"note: [{', '.join(rows)}]\nwidth: 160\nheight: 120\nhfov_deg: *h\n")
+    line = fault(RUN + ["--camera", "cam.yaml"], at, capsys, contains="cam.yaml: not valid YAML at line 1")
+    assert "alias *a (anchors and aliases are not accepted)" in line and len(line) < 200
+
+
+# -- a value is named, not spelt out -------------------------------------------------------------------
+@pytest.mark.parametrize("where", ["key", "value", "pipeline"])
+def test_a_long_key_or_value_is_named_in_a_short_line(at, capsys, where):
+    long = "a" * 100_000
+    doc = {"schema": 1, "pipeline": "groundspeed.corners", "params": {"fit_model": "rigid"}}
+    if where == "key":
+        doc["params"] = {long: 1}
+    elif where == "value":
+        doc["params"] = {"fit_model": long}
+    else:
+        doc["pipeline"] = long
+    (at / "p.json").write_text(json.dumps(doc))
+    line = fault(["presets", "validate", "p.json"], at, capsys, contains="p.json: ")
+    assert "'aaaaaaaaaaaaaaaaaaaa" in line and "...aaaaa" in line and len(line) < 400, line[:400]
