@@ -113,7 +113,9 @@ def _parser() -> argparse.ArgumentParser:
 
     pr = sub.add_parser("presets", help="list, show or validate presets")
     pr.add_argument("action", choices=["list", "show", "validate"])
-    pr.add_argument("file", nargs="?")
+    pr.add_argument(
+        "file", nargs="?", help="show, validate: a preset file or name; list: a folder (default: yours and the shipped)"
+    )
 
     pa = sub.add_parser("params", help="the parameter table of a pipeline")
     pa.add_argument("name", nargs="?")
@@ -362,8 +364,10 @@ def cmd_params(a) -> int:
 def cmd_presets(a) -> int:
     from uavtune.io.presets import find_preset, list_presets, load_preset, preset_to_json
 
-    if a.action == "list":
-        for p in list_presets():
+    if a.file is not None and not a.file.strip():
+        raise UserError(f"presets {a.action} '': empty, expected a {'folder' if a.action == 'list' else 'preset file'}")
+    if a.action == "list":  # a folder given: its presets (list_presets says when it is none)
+        for p in list_presets(a.file) if a.file is not None else list_presets():
             try:
                 pr = load_preset(p)
                 print(f"{p.name:36s} {pr.pipeline:22s} {pr.note}")

@@ -36,7 +36,7 @@ def run_batch(
     quiet: bool = False,
 ) -> int:
     """Run the batch; 0 when every flight is ok, 2 when some failed (their reasons are in the
-    summary)."""
+    summary, and one line each on stderr, with ``quiet`` too)."""
     out = check_output_folder(out_dir, "--out", "the batch's outputs")
     if jobs < 1:
         raise UserError(f"--jobs {jobs}: expected 1 or more worker processes")
@@ -81,9 +81,10 @@ def run_batch(
             f"summary: {out / 'summary.csv'}, report: {out / 'report.html'}",
             file=sys.stderr,
         )
-    for d in ordered:
-        if d["row"]["status"] != "ok" and not quiet:
-            print(f"  {d['row']['flight']}: {d['row']['reason']}", file=sys.stderr)
+    for d in ordered:  # a failed flight is said even under --quiet: the exit code alone names nothing
+        if d["row"]["status"] != "ok":
+            line = f"{d['row']['flight']}: {d['row']['reason']}"
+            print(f"  {line}" if not quiet else f"batch: flight {line}", file=sys.stderr)
     return 0 if n_failed == 0 else 2
 
 

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from uavtune.errors import UserError
+from uavtune.io.telemetry import MAX_ALTITUDE_M
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".m4v", ".avi", ".mkv", ".webm", ".mpg", ".mpeg")
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp")
@@ -74,9 +75,14 @@ def _image_folder(folder: Path) -> bool:
     return (folder / "source.json").is_file() and any(p.suffix.lower() in IMAGE_SUFFIXES for p in folder.iterdir())
 
 
-def _search(folder: Path, root: Path, skip: Path | None) -> list[Flight]:
-    if skip is not None and folder.resolve() == skip:
+def _search(folder: Path, root: Path, skip: Path | None, seen: set | None = None) -> list[Flight]:
+    """The flights under ``folder``; each folder is searched once (``seen``: the folders already
+    searched, resolved), so a link back to a folder above (a loop) or beside adds no flight twice."""
+    seen = set() if seen is None else seen
+    real = folder.resolve()
+    if (skip is not None and real == skip) or real in seen:
         return []
+    seen.add(real)
     if _image_folder(folder):
         rel = folder.relative_to(root).as_posix() if folder != root else folder.name
         cam = next((folder / n for n in ("camera.json", "camera.yaml") if (folder / n).is_file()), None)
@@ -86,7 +92,7 @@ def _search(folder: Path, root: Path, skip: Path | None) -> list[Flight]:
     videos = [p for p in entries if p.is_file() and p.suffix.lower() in VIDEO_SUFFIXES]
     for p in entries:
         if p.is_dir():
-            out += _search(p, root, skip)
+            out += _search(p, root, skip, seen)
         elif p in videos:
             out.append(_video_flight(p, root, len(videos)))
     return out
@@ -138,6 +144,11 @@ def read_manifest(path: Path) -> list[Flight]:
             altitude = float(alt) if alt else None
         except ValueError:
             raise UserError(f"{path}, line {k}: altitude {alt!r} is not a number (metres)") from None
+        if altitude is not None and not 0 < altitude < MAX_ALTITUDE_M:  # NaN fails too
+            raise UserError(
+                f"{path}, line {k}: altitude {alt!r} is not valid: expected a height above ground in "
+                f"(0, {MAX_ALTITUDE_M:.0f}) m"
+            )
         source = _manifest_path(row, "source", path.parent)
         name = src.split(":", 1)[1] if src.startswith("sample:") else Path(src).with_suffix("").as_posix()
         out.append(

@@ -8,7 +8,7 @@ import shutil
 
 import pytest
 
-from tests.faults.test_faults import RUN, fault
+from tests.faults.test_faults import RUN, fault, run_cli
 from uavtune.errors import UserError
 
 
@@ -157,3 +157,58 @@ def test_a_long_key_or_value_is_named_in_a_short_line(at, capsys, where):
     (at / "p.json").write_text(json.dumps(doc))
     line = fault(["presets", "validate", "p.json"], at, capsys, contains="p.json: ")
     assert "'aaaaaaaaaaaaaaaaaaaa" in line and "...aaaaa" in line and len(line) < 400, line[:400]
+
+
+# -- batch inputs and presets list ---------------------------------------------------------------------
+def _image_folder(folder):
+    import cv2
+    import numpy as np
+
+    folder.mkdir(parents=True)
+    rng = np.random.default_rng(5)
+    for i in range(2):
+        cv2.imwrite(str(folder / f"{i:04d}.png"), (rng.random((48, 64, 3)) * 255).astype(np.uint8))
+    (folder / "source.json").write_text('{"fps": 10}')
+
+
+def test_a_link_back_to_a_folder_above_adds_no_flight(tmp_path):
+    """Before, the search followed the links until the path was too long: one link made 40 copies
+    of the flight and a flight name of hundreds of characters; with the second one beside it the
+    search did not end in minutes."""
+    from uavtune.batch.flights import find_flights
+
+    _image_folder(tmp_path / "flights" / "a" / "frames")
+    (tmp_path / "flights" / "a" / "up").symlink_to("..")
+    (tmp_path / "flights" / "again").symlink_to("a")
+    flights = find_flights([str(tmp_path / "flights")])
+    assert [f.name for f in flights] == ["a__frames"]
+
+
+@pytest.mark.parametrize("alt", ["nan", "-5", "0", "1e400", "inf"])
+def test_a_manifest_altitude_no_flight_has_is_refused_by_line(at, capsys, alt):
+    _image_folder(at / "frames")
+    (at / "m.csv").write_text(f"source,altitude\nframes,{alt}\n")
+    argv = ["batch", "m.csv", "--pipeline", "groundspeed.corners", "--out", "out", "--quiet"]
+    line = fault(argv, at, capsys, contains=f"m.csv, line 2: altitude '{alt}' is not valid")
+    assert "expected a height above ground in (0, 100000) m" in line
+    assert not (at / "out").exists()
+
+
+def test_a_failed_flight_is_said_under_quiet_too(at, capsys):
+    (at / "m.csv").write_text("source\nmissing.mp4\n")
+    argv = ["batch", "m.csv", "--pipeline", "groundspeed.corners", "--altitude", "40", "--out", "out", "--quiet"]
+    rc, err = run_cli(argv, capsys)
+    assert rc == 2 and err.strip() == "batch: flight missing: missing.mp4: no such file or folder", err
+
+
+def test_presets_list_lists_the_folder_it_is_given(at, capsys):
+    """Before, the folder was ignored and the user's and shipped presets listed instead."""
+    from uavtune.cli import main
+
+    (at / "mine").mkdir()
+    (at / "mine" / "slow.json").write_text('{"schema": 1, "pipeline": "runway", "params": {}, "note": "n"}')
+    assert main(["presets", "list", "mine"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 1 and lines[0].split() == ["slow.json", "runway", "n"], lines
+    fault(["presets", "list", "nowhere"], at, capsys, contains="nowhere: no such presets folder")
+    fault(["presets", "list", ""], at, capsys, contains="presets list '': empty, expected a folder")
