@@ -524,7 +524,6 @@ def test_telemetry_rows_match_the_header_and_other_columns_are_named(tmp_path):
     ]
 
 
-
 @pytest.mark.parametrize(("sep", "said"), [(";", "';'"), ("\t", "tabs")])
 def test_telemetry_with_another_separator_says_so(tmp_path, sep, said):
     p = tmp_path / "tel.csv"
@@ -532,6 +531,7 @@ def test_telemetry_with_another_separator_says_so(tmp_path, sep, said):
     with pytest.raises(UserError) as e:
         load_telemetry(p)
     one_line_error(e, "tel.csv", f"separated by {said}", "expected commas")
+
 
 # -- presets ---------------------------------------------------------------------------------------
 @register
