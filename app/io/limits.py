@@ -303,9 +303,10 @@ def _loader():
     return Loader
 
 
-def read_text(path, where: str, encoding: str = "utf-8") -> str:
+def read_text(path, where: str, encoding: str = "utf-8-sig") -> str:
     """A text file's content after the checks: a regular file (a FIFO or a device is refused
-    before it is opened), of at most :func:`max_text_bytes` bytes (from stat, before reading)."""
+    before it is opened), of at most :func:`max_text_bytes` bytes (from stat, before reading);
+    a UTF-8 byte-order mark (as Windows editors write it) is dropped."""
     check_input_file(path, folder_ok=True)  # a folder: the caller's open says so
     try:
         check_text_size(os.stat(path).st_size, where)

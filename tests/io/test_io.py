@@ -715,3 +715,13 @@ def test_camera_intrinsics_no_lens_has_are_refused(tmp_path):
         p.write_text(json.dumps({**base, **change}))
         with pytest.raises(UserError, match=re.escape(words)):
             load_camera(p)
+
+
+def test_a_preset_saved_with_a_byte_order_mark_loads(tmp_path):
+    from uavtune.io.presets import load_preset
+
+    p = tmp_path / "notepad.json"
+    text = '{"schema": 1, "pipeline": "groundspeed.corners", "params": {"max_corners": 300}}'
+    p.write_bytes(b"\xef\xbb\xbf" + text.encode())
+    pr = load_preset(p)
+    assert pr.pipeline == "groundspeed.corners" and pr.params["max_corners"] == 300
