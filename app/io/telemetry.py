@@ -50,6 +50,8 @@ RANGES = {
     "roll_deg": (-90.0, 90.0, True, "a roll within -90..90 deg (beyond it the camera does not face the ground)"),
     "pitch_deg": (-90.0, 90.0, True, "a pitch within -90..90 deg (beyond it the camera does not face the ground)"),
     "yaw_deg": (-1e6, 1e6, True, "a yaw angle within +-1000000 deg"),
+    # a clock in seconds, from the video's start or a log's: 1e9 s is 31 years
+    "t_s": (-1e9, 1e9, True, "a time within +-1e9 s"),
 }
 
 

@@ -725,3 +725,11 @@ def test_a_preset_saved_with_a_byte_order_mark_loads(tmp_path):
     p.write_bytes(b"\xef\xbb\xbf" + text.encode())
     pr = load_preset(p)
     assert pr.pipeline == "groundspeed.corners" and pr.params["max_corners"] == 300
+
+
+def test_telemetry_times_out_of_any_clock_are_refused(tmp_path):
+    p = tmp_path / "tel.csv"
+    p.write_text("t_s,altitude_m\n0,40\n1e308,40\n")
+    with pytest.raises(UserError) as e:
+        load_telemetry(p)
+    one_line_error(e, "tel.csv", "line 3", "t_s", "'1e308'", "1e9 s")
