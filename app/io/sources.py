@@ -16,6 +16,8 @@ iterating keeps its index, and the next good frame has the next index.
 
 Video time stamps come from the container (the pts of the decoded frame, OpenCV's
 ``CAP_PROP_POS_MSEC`` after a read) unless ``fps`` is given, in which case ``t = index / fps``.
+A video whose container gives neither a usable frame rate nor advancing time stamps is refused
+without ``fps`` (every frame would be at t = 0).
 
 Video length: ``len()`` is the container's frame count. For containers that store it (mp4/mov)
 it is exact; for others OpenCV estimates it from the duration. ``length_exact`` says whether the
@@ -211,6 +213,21 @@ def _open_capture(path: str, messages: list[str] | None = None) -> cv2.VideoCapt
     return cap
 
 
+def _stamps_advance(path: str) -> bool:
+    """Whether the video's second frame has a time stamp after the first's (True for a video of
+    one frame, which needs no time); asked only of a video whose frame rate is unusable."""
+    cap = _open_capture(path)
+    if cap is None:
+        return True  # opening it again fails: the caller says so when it iterates
+    try:
+        if not cap.read()[0] or not cap.read()[0]:
+            return True
+        ms = cap.get(cv2.CAP_PROP_POS_MSEC)
+        return math.isfinite(ms) and ms > 0
+    finally:
+        cap.release()
+
+
 def _not_a_video(path: str, said: list[str]) -> UserError:
     """The one-line error for a file no backend opens, with what FFmpeg said about it."""
     if mp4_without_index(path):
@@ -275,6 +292,12 @@ class VideoSource(Source):
             raise UserError(f"{path}: the video has no decodable frames")
         container_fps = cap.get(cv2.CAP_PROP_FPS)
         self.container_fps = container_fps if math.isfinite(container_fps) and 0 < container_fps < 10000 else None
+        if fps is None and self.container_fps is None and not _stamps_advance(path):
+            cap.release()  # every frame would be at t = 0: time and speeds would be meaningless
+            raise UserError(
+                f"{path}: the container's frame rate ({container_fps:g} fps) is unusable and its frames "
+                "carry no time stamps: pass --fps"
+            )
         self._fps_override = fps
         super().__init__(path, fps if fps is not None else self.container_fps, first.shape[1], first.shape[0])
         count = cap.get(cv2.CAP_PROP_FRAME_COUNT)
