@@ -83,7 +83,6 @@ def _parser() -> argparse.ArgumentParser:
     rn.add_argument(
         "--rrd-video",
         choices=["auto", "jpeg", "reference"],
-        default="auto",
         help="auto: reference a video file whose codec Rerun decodes, and log an image folder's "
         "JPEG files as they are; jpeg: encode every frame as JPEG; reference: insist on "
         "referencing the video",
@@ -205,6 +204,24 @@ def _session_inputs(a):
     return Inputs.from_args(a)
 
 
+def _check_recording_options(a) -> None:
+    """The --rrd-* options, named as given, before anything is opened or processed: each only
+    with --rrd (else it would be ignored), in its range (the recorder checks the same)."""
+    given = {
+        "--rrd-video": a.rrd_video,
+        "--rrd-jpeg-quality": a.rrd_jpeg_quality,
+        "--rrd-image-every": a.rrd_image_every,
+    }
+    if a.rrd is None:
+        for flag, value in given.items():
+            if value is not None:
+                raise UserError(f"{flag} {value}: only with --rrd (it sets how the recording is made)")
+    if a.rrd_jpeg_quality is not None and not 1 <= a.rrd_jpeg_quality <= 100:
+        raise UserError(f"--rrd-jpeg-quality {a.rrd_jpeg_quality}: expected an integer 1..100")
+    if a.rrd_image_every is not None and a.rrd_image_every < 1:
+        raise UserError(f"--rrd-image-every {a.rrd_image_every}: expected an integer >= 1")
+
+
 def cmd_run(a) -> int:
     from uavtune.families import family_for
     from uavtune.process import process
@@ -215,6 +232,7 @@ def cmd_run(a) -> int:
         raise UserError(f"--fps {a.fps}: expected a frame rate > 0")
     csv_path = check_output_path(a.csv, "--csv") if a.csv is not None else None
     rrd_path = check_output_path(a.rrd, "--rrd") if a.rrd is not None else None
+    _check_recording_options(a)
     sess = build_session(_session_inputs(a))
     check_outputs_apart({"--csv": csv_path, "--rrd": rrd_path}, sess.input_files())
     family = family_for(sess.pipeline_name)
@@ -246,7 +264,7 @@ def cmd_run(a) -> int:
         opts = {
             k: v for k, v in (("jpeg_quality", a.rrd_jpeg_quality), ("image_every", a.rrd_image_every)) if v is not None
         }
-        recorder = Recorder(sess, rrd_path, video=a.rrd_video, **opts)
+        recorder = Recorder(sess, rrd_path, video=a.rrd_video or "auto", **opts)
 
     bar = Progress(len(sess.source), label=sess.pipeline_name, enabled=None if not a.quiet else False)
     try:

@@ -89,3 +89,35 @@ def test_a_video_with_time_stamps_but_no_frame_rate_is_timed_by_them(tmp_path):
     assert _run(str(video), "--pipeline", "groundspeed.corners", "--altitude", "40", "--rrd", str(out)) == 0
     times = [t for _, t in _times(out, "camera/image")]
     assert len(times) == 4 and all(b > a for a, b in zip(times, times[1:]))
+
+
+@pytest.mark.parametrize(
+    "option",
+    [
+        ("--rrd-video", "reference"),
+        ("--rrd-jpeg-quality", "0"),
+        ("--rrd-jpeg-quality", "50"),
+        ("--rrd-image-every", "3"),
+    ],
+)
+def test_a_recording_option_without_rrd_is_refused_not_ignored(tmp_path, capsys, option):
+    video = _mjpg(tmp_path / "v.avi", 3)
+    rc = _run(str(video), "--pipeline", "groundspeed.corners", "--altitude", "40", *option)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and option[0] in err and "only with --rrd" in err, err
+
+
+@pytest.mark.parametrize(
+    "option", [("--rrd-jpeg-quality", "0"), ("--rrd-jpeg-quality", "101"), ("--rrd-image-every", "0")]
+)
+def test_a_recording_option_out_of_range_is_named_as_given_before_processing(tmp_path, capsys, monkeypatch, option):
+    from uavtune import session
+
+    opened = []
+    monkeypatch.setattr(session, "build_session", lambda *a, **k: opened.append(a) or pytest.fail("opened"))
+    video = _mjpg(tmp_path / "v.avi", 3)
+    out = tmp_path / "out.rrd"
+    rc = _run(str(video), "--pipeline", "groundspeed.corners", "--altitude", "40", "--rrd", str(out), *option)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and err.startswith(f"uavtune: error: {option[0]} {option[1]}:"), err
+    assert opened == [] and not out.exists()
