@@ -4,6 +4,7 @@ options given without a recording, and the documented entity layout. Inputs are 
 
 from __future__ import annotations
 
+import re
 import struct
 from pathlib import Path
 
@@ -121,3 +122,26 @@ def test_a_recording_option_out_of_range_is_named_as_given_before_processing(tmp
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and err.startswith(f"uavtune: error: {option[0]} {option[1]}:"), err
     assert opened == [] and not out.exists()
+
+
+def _documented() -> tuple[set[str], set[str]]:
+    """The entity paths of docs/recording.md's table, and the names its ``metrics/*`` row lists."""
+    rows = [ln for ln in DOCS.read_text().splitlines() if ln.startswith("| `")]
+    paths = {ln.split("`")[1] for ln in rows}
+    metrics_row = next(ln for ln in rows if ln.startswith("| `metrics/*`"))
+    return paths, set(re.findall(r"`([a-z_]+)`", metrics_row))
+
+
+@pytest.mark.parametrize("pipeline", ["groundspeed.corners", "groundspeed.edges", "runway", "neighbours"])
+def test_every_recorded_entity_is_in_the_documented_layout(tmp_path, pipeline):
+    video = _mjpg(tmp_path / "v.avi", 4)
+    out = tmp_path / "out.rrd"
+    assert _run(str(video), "--pipeline", pipeline, "--altitude", "40", "--rrd", str(out)) == 0
+    paths, metrics = _documented()
+    for entity in _entities(out) - {"__properties"}:
+        if entity.startswith("metrics/truth/"):
+            continue
+        if entity.startswith("metrics/"):
+            assert entity.removeprefix("metrics/") in metrics, entity
+        else:
+            assert entity in paths, entity
