@@ -145,3 +145,23 @@ def test_every_recorded_entity_is_in_the_documented_layout(tmp_path, pipeline):
             assert entity.removeprefix("metrics/") in metrics, entity
         else:
             assert entity in paths, entity
+
+
+def _zero_frames(path: Path, frames: tuple[int, ...]) -> Path:
+    """The MJPG AVI with the JPEG data of ``frames`` overwritten with zeros (corrupt frames)."""
+    data = bytearray(path.read_bytes())
+    starts = [m.start() for m in re.finditer(b"\xff\xd8\xff", bytes(data))]
+    for k in frames:
+        a, b = starts[k], starts[k + 1] - 8  # up to the next frame's chunk header
+        data[a:b] = bytes(b - a)
+    path.write_bytes(bytes(data))
+    return path
+
+
+def test_corrupt_frames_in_the_middle_are_absent_and_the_others_keep_their_index_and_time(tmp_path):
+    video = _zero_frames(_mjpg(tmp_path / "v.avi", 8), (3, 4))
+    out = tmp_path / "out.rrd"
+    assert _run(str(video), "--pipeline", "groundspeed.corners", "--altitude", "40", "--rrd", str(out)) == 0
+    expected = [(f, round(f * 1e9 / 25)) for f in (0, 1, 2, 5, 6, 7)]
+    for entity in ("camera/image", "world/camera", "metrics/n_points"):
+        assert _times(out, entity) == expected, entity
