@@ -37,8 +37,9 @@ Design decisions:
   34 / 39 ms. Not viser's GUI image either: it swaps the source of one ``<img>``, and a browser
   that gets a new picture before it has decoded the last shows neither (at 100 pictures/s, 11
   shown per second against 94 for the HTML element, where each update is a new, already loaded
-  element). The panel's width comes from the canvas size the browser reports at connect, in
-  device pixels (above 1440 px of height the screen is taken as HiDPI, 2x). "Viewport: 3D scene"
+  element). The panel's width comes from the canvas sizes the browser reports, in device pixels:
+  the window at connect, then the strip beside the docked panels, which gives the screen's
+  device-pixel ratio (``picture.screen_ratio``). "Viewport: 3D scene"
   hides the panel and shows the 3D scene. viser expects RGB images; the frames are BGR.
 - **Layout.** The control panel is docked on the right (viser's "fixed" layout, wide) so it never
   covers the picture; folders in the order of use: Source, Pipeline, Playback, Readouts,

@@ -6,8 +6,8 @@ sooner (the package docstring has the figures). Each picture is a new HTML eleme
 that arrives before the last one decoded never leaves the panel blank. CSS fits the picture into
 the panel, so resizing the window or the panel needs nothing from the server.
 
-- :class:`FramePanel` -- the docked panel, sized at connect to fill the window beside the
-  control panel (:func:`frame_panel_size`);
+- :class:`FramePanel` -- the docked panel, sized to fill the window beside the control panel
+  once the screen's device-pixel ratio is measured (:func:`screen_ratio`);
 - :func:`compose` -- one frame's picture: set A's overlay, or A and B side by side, one above
   the other or as a wipe;
 - :func:`picture_html` -- the panel's content; :data:`PICTURE_PROBE_JS` -- a page script for the
@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import base64
 import math
+import threading
+import time
 from typing import Any
 
 import cv2
@@ -64,20 +66,54 @@ PICTURE_PROBE_JS = """
 """
 
 
+#: what viser's docked control panel ("large", with its margins) takes of the window, CSS px
+#: (measured in chromium, viser 1.1: the canvas strip is the window less the Frame panel and this)
+CONTROL_DOCK_PX = 392
+#: device-pixel ratios of real screens and desktop scalings; a measured ratio snaps to the nearest
+#: within 6 %, else it is not trusted
+SCREEN_RATIOS = (1.0, 1.1, 1.125, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 3.0)
+#: the canvas's size reports count as settled after this long without a change, seconds
+SETTLE_S = 0.4
+#: how long after connect a settled report may still size the panel, seconds
+FIT_WINDOW_S = 6.0
+
+
 def frame_panel_size(client) -> tuple[int, int]:
-    """(width, height) in CSS px for the Frame panel. The canvas size a client reports at connect
-    is the whole window (its first camera message comes before the control panel docks), in
-    device pixels; the panel gets the window less the control panel and a strip the dock keeps
-    for the canvas. The device-pixel ratio is not reported: a canvas taller than 1440 device
-    pixels is taken as a 2x (HiDPI) screen. Without a report: 900 x 620."""
-    try:
-        w, h = int(client.camera.image_width), int(client.camera.image_height)
-    except Exception:
-        return 900, 620
+    """(width, height) in CSS px for the Frame panel on a screen of one device pixel per CSS pixel:
+    the window less the control panel and a strip the dock keeps for the canvas. The canvas size
+    a client reports at connect is the whole window (its first camera message comes before the
+    control panel docks), in device pixels; the device-pixel ratio is not reported, so
+    :class:`FramePanel` measures it once the panel has docked. Without a report: 900 x 620."""
+    w, h = _reported(client)
     if w <= 0 or h <= 0:
         return 900, 620
-    r = 2 if h > 1440 else 1
-    return max(320, w // r - CONTROL_PANEL_PX - CANVAS_LEFT_PX), max(240, h // r)
+    return max(320, w - CONTROL_PANEL_PX - CANVAS_LEFT_PX), max(240, h)
+
+
+def first_width(window_w_dev: int) -> int:
+    """The Frame panel's width asked for at connect, CSS px: narrow enough to fit beside the
+    control panel on a screen of up to two device pixels per CSS pixel (a wider request is
+    narrowed by viser, squeezing the control panel, and leaves nothing to measure the ratio by)."""
+    return int(max(240, min(window_w_dev - CONTROL_PANEL_PX - CANVAS_LEFT_PX, window_w_dev / 2 - CONTROL_DOCK_PX - 50)))
+
+
+def screen_ratio(window_w_dev: int, strip_w_dev: int, panel_w_css: float) -> float | None:
+    """The device-pixel ratio from the window's width at connect and the canvas strip's once the
+    Frame panel (``panel_w_css`` wide) and the control panel have docked, both in device pixels:
+    the strip is (window - panel - control panel) x ratio. Snapped to :data:`SCREEN_RATIOS`;
+    None when no real screen is near (a layout still moving, a panel the user dragged)."""
+    if window_w_dev <= 0 or strip_w_dev < 0 or strip_w_dev >= window_w_dev:
+        return None
+    r = (window_w_dev - strip_w_dev) / (panel_w_css + CONTROL_DOCK_PX)
+    q = min(SCREEN_RATIOS, key=lambda s: abs(s - r))
+    return q if abs(q - r) <= 0.06 * q else None
+
+
+def _reported(client) -> tuple[int, int]:
+    try:
+        return int(client.camera.image_width), int(client.camera.image_height)
+    except Exception:
+        return 0, 0
 
 
 def picture_html(bgr: np.ndarray, quality: int = 80) -> str:
@@ -107,14 +143,27 @@ def _speed_factor(s: str) -> float | None:
 
 
 class FramePanel:
-    """The "Frame" panel docked on the left: ``g_picture`` (an HTML element) shows the picture."""
+    """The "Frame" panel docked on the left: ``g_picture`` (an HTML element) shows the picture.
+
+    Sizing: the panel is first asked for :func:`first_width`; once the canvas strip beside it
+    reports a settled size, :func:`screen_ratio` gives the screen's device-pixel ratio and the
+    panel widens to the window less the control panel and the canvas strip, in CSS px. Measured
+    in chromium at 1x, 1.25x, 1.5x and 2x and in portrait windows; one adjustment per tab, within
+    :data:`FIT_WINDOW_S` of connect, so a panel the user drags later stays where it was put."""
 
     def __init__(self, ctx: TabContext):
         self.ctx = ctx
+        self.window = _reported(ctx.client)  # the window at connect, device px
         self.size = frame_panel_size(ctx.client)  # (width, height) of the Frame panel, CSS px
         self.aspect = picture_aspect(*self.size)  # of the room for the picture in it
+        self.asked = self.size[0] if self.window[0] <= 0 else first_width(self.window[0])
+        self.ratio: float | None = None  # the screen's device-pixel ratio, once measured
         self.g_frame_panel = None
         self.g_picture = None
+        self._timer: threading.Timer | None = None
+        self._done = False  # fitted, or the tab closed: no more fitting
+        self._lock = threading.Lock()
+        self._t0 = time.monotonic()
 
     def build(self, d: Desired) -> None:
         from viser import Icon
@@ -124,8 +173,44 @@ class FramePanel:
         with self.g_frame_panel.add_tab("Frame", Icon.PHOTO):
             self.g_picture = gui.add_html('<div style="padding:1em;color:#888">the first frame is on its way ...</div>')
         self.g_frame_panel.dock_left()
-        self.g_frame_panel.set_width(self.size[0])
+        self.g_frame_panel.set_width(self.asked)
         self.g_frame_panel.visible = d.viewport == VIEWPORTS[0]
+        if self.window[0] > 0 and self.g_frame_panel.visible:
+            try:
+                self.ctx.client.camera.on_update(self._on_canvas)
+            except Exception:  # noqa: BLE001  (a client without a camera: the first width stays)
+                pass
+
+    def _on_canvas(self, _camera=None) -> None:
+        """A canvas report: (re)start the settle timer, unless the panel is already fitted."""
+        with self._lock:
+            if self._done or time.monotonic() - self._t0 > FIT_WINDOW_S:
+                return
+            if self._timer is not None:
+                self._timer.cancel()
+            self._timer = threading.Timer(SETTLE_S, self._fit)
+            self._timer.daemon = True
+            self._timer.start()
+
+    def _fit(self) -> None:
+        with self._lock:
+            if self._done or not self.g_frame_panel.visible:
+                return
+            r = screen_ratio(self.window[0], _reported(self.ctx.client)[0], self.asked)
+            if r is None:
+                return
+            self.ratio, self._done = r, True
+            w, h = self.window[0] / r, self.window[1] / r
+            self.size = (int(max(320, w - CONTROL_PANEL_PX - CANVAS_LEFT_PX)), int(max(240, h)))
+            self.aspect = picture_aspect(*self.size)
+            if abs(self.size[0] - self.asked) > 4:
+                self.g_frame_panel.set_width(self.size[0])
+
+    def close(self) -> None:
+        with self._lock:
+            self._done = True
+            if self._timer is not None:
+                self._timer.cancel()
 
 
 def compose(name: str, image: np.ndarray, res_a: Any, res_b: Any, d: Desired, aspect: float) -> np.ndarray:

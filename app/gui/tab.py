@@ -137,6 +137,7 @@ class Tab:
     def close(self, wait: bool = False) -> None:
         """The tab went away: stop its worker and a tuning study; the worker closes the source."""
         self.tune.close()
+        self.picture.close()
         if self.worker is not None:
             self.worker.close(wait=wait)
         else:

@@ -233,5 +233,31 @@ def test_own_folder_samples_and_compare_in_chromium(server, photos, tmp_path):
             page.wait_for_function("document.body.innerText.includes('8 frame(s) @ 1 fps')", timeout=30000)
             assert "frame rate assumed 1 fps" in body(page) and "pass --" not in body(page)
             assert float(by_label(page, "Frame rate (fps)").input_value()) == 1.0
+
+            # 8. a screen of 1.5 device pixels per CSS pixel and a portrait window: the Frame panel
+            # takes the window less the control panel (384 px) and the canvas strip (130 px), so the
+            # control panel keeps its width and no strip of the window is left empty
+            for (w, h), dpr in (((1280, 720), 1.5), ((900, 1500), 1.0)):
+                c2 = browser.new_context(viewport={"width": w, "height": h}, device_scale_factor=dpr)
+                c2.add_init_script(HOOKS)
+                p2 = c2.new_page()
+                p2.goto(server)
+                p2.wait_for_function("window.__bg.length >= 1", timeout=30000)
+                want = w - 384 - 130
+                try:
+                    p2.wait_for_function(
+                        """(want) => { const im = [...document.images].filter(i => i.alt === "frame").pop();
+                        if (!im) return false;
+                        const p = im.closest(".mantine-ScrollArea-viewport").getBoundingClientRect();
+                        return Math.abs(p.width - want) <= 24; }""",
+                        arg=want,
+                        timeout=15000,
+                    )
+                except Exception:  # noqa: BLE001  (the assertion below says what was there)
+                    pass
+                box = picture_box(p2)
+                assert abs(box["panel"][2] - want) <= 24, (w, h, dpr, box)
+                p2.screenshot(path=str(shots / f"8-window-{w}x{h}-{dpr}x.png"))
+                c2.close()
         finally:
             browser.close()

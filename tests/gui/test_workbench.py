@@ -705,9 +705,27 @@ def test_typing_another_model_turns_the_default_models_verifier_off_and_back(tmp
         wb.close()
 
 
+@pytest.mark.parametrize("css_w, ratio", [(1280, 1.0), (1280, 1.5), (1440, 2.0), (1536, 1.25), (900, 1.0), (2560, 1.0)])
+def test_the_screen_ratio_is_measured_from_the_canvas_strip(css_w, ratio):
+    """The canvas reports the window at connect and the strip beside the docked panels later, in
+    device pixels; the ratio comes back from the two and the panel's width. The first width fits
+    beside the control panel at up to 2x (viser would squeeze the control panel otherwise)."""
+    from uavtune.gui.picture import CONTROL_DOCK_PX, first_width, screen_ratio
+
+    window = round(css_w * ratio)
+    panel = first_width(window)
+    assert panel == 240 or panel + CONTROL_DOCK_PX <= window / 2  # fits at 2x (240: the least it asks)
+    strip = round((css_w - panel - CONTROL_DOCK_PX) * ratio)
+    assert screen_ratio(window, strip, panel) == ratio
+    # a layout still moving (the control panel not docked yet) or nothing near a real screen
+    assert screen_ratio(window, window, panel) is None
+    assert screen_ratio(window, round(window * 0.7), panel) is None  # the strip of a half-docked layout
+    assert screen_ratio(0, strip, panel) is None
+
+
 def test_frame_panel_size_and_picture_html():
     """The Frame panel takes the window less viser's control panel (384 px) and the canvas strip
-    (130 px); a canvas taller than 1440 device pixels is a 2x screen; no camera report: a default.
+    (130 px); no camera report: a default.
     The picture travels as a JPEG data URL that decodes to the picture."""
     import base64
     import re
@@ -720,7 +738,7 @@ def test_frame_panel_size_and_picture_html():
         return SimpleNamespace(camera=SimpleNamespace(image_width=w, image_height=h))
 
     assert frame_panel_size(client(1280, 720)) == (1280 - 384 - 130, 720)
-    assert frame_panel_size(client(3840, 2160)) == (1920 - 384 - 130, 1080)
+    assert frame_panel_size(client(1080, 1800)) == (1080 - 384 - 130, 1800)  # a portrait window at 1x
     assert frame_panel_size(SimpleNamespace()) == (900, 620)
     img = np.zeros((54, 96, 3), np.uint8)
     img[:, 48:] = (0, 0, 255)
