@@ -318,17 +318,20 @@ def outline_offset(H: np.ndarray | None, Ht: np.ndarray, corners: np.ndarray, w:
     return max(mean_to(t, e), mean_to(e, t))
 
 
-def corners_in_view(H: np.ndarray | None, Ht: np.ndarray, corners: np.ndarray, w: int, h: int) -> float:
+def corners_in_view(
+    H: np.ndarray | None, Ht: np.ndarray, corners: np.ndarray, w: int, h: int, beyond: int = 0
+) -> float:
     """Mean distance (frame px) between where the estimate and the truth put the runway's own
-    four corners, over those the truth puts in the image (in front of the camera); inf without
-    an estimate, nan when none is in view. Past the threshold only the far corners count."""
+    four corners, over those the truth puts in the image (in front of the camera; with ``beyond``
+    px, also those that far outside it); inf without an estimate, nan when none is in view. Past
+    the threshold only the far corners count."""
     from uavtune.pipelines.runway.homography import transfer
     from uavtune.pipelines.runway.matching import inside
 
     c = np.asarray(corners, np.float64).reshape(-1, 2)
     c = c[c @ Ht[2, :2] + Ht[2, 2] > 1e-9]  # in front of the camera
     x = transfer(Ht, c)
-    seen = inside(x, w, h, 0)
+    seen = inside(x, w, h, -int(beyond))
     if not seen.any():
         return math.nan
     if H is None:
@@ -388,7 +391,7 @@ def whole(
     n = frames or (90 if quick else 180)
     width, height = size  # not H: that name holds each frame's estimate below
     configs = [(m, {"matcher": m}) for m in WHOLE_MATCHERS] + list(WHOLE_VARIANTS)
-    rows = {m: {"e": [], "d": [], "t": [], "m": [], "a": [], "o": [], "c": []} for m, _ in configs}
+    rows = {m: {"e": [], "d": [], "t": [], "m": [], "a": [], "o": [], "c": [], "c2": []} for m, _ in configs}
     scales, scale_d = [], []
     print(
         f"Whole approaches ({width} x {height}, {n} frames each, {terrain}, one reference at the start; "
@@ -426,6 +429,9 @@ def whole(
                 rows[m]["a"].append(aim_error(H, truths[i], rw.touchdown))
                 rows[m]["o"].append(outline_offset(H, truths[i], rw.corners, spec.width, spec.height))
                 rows[m]["c"].append(corners_in_view(H, truths[i], rw.corners, spec.width, spec.height))
+                rows[m]["c2"].append(
+                    corners_in_view(H, truths[i], rw.corners, spec.width, spec.height, beyond=spec.height // 2)
+                )
                 if res.ok and res.keyframe_H is not None:
                     # the matching's own error: the estimate with its key-frame's H replaced by the truth
                     Hm = res.H @ np.linalg.inv(res.keyframe_H) @ truths[res.keyframe]
@@ -466,6 +472,12 @@ def whole(
         "runway corners in view, px",
         "  (the runway's own four corners where the frame shows them; past the threshold the far corners)",
     )
+    _binned_table(
+        rows,
+        "c2",
+        "runway corners near the view, px",
+        "  (the same, with the corners in front of the camera up to half a frame height outside the frame)",
+    )
     sc, sd_ = np.array(scales), np.array(scale_d)
     print(f"{'frame px per reference px':30s}" + _bin_medians(sc[~np.isnan(sc)], sd_[~np.isnan(sc)], "{:>15.1f}"))
     print(
@@ -481,7 +493,17 @@ def whole(
         "against its key-frame add; the rest is the key-frame chain's)"
     )
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
-    print("targets (ncc, orb): median <= 0.5 px, >= 98 % within 3 px, an estimate on >= 99 % of frames")
+    print("targets (ncc, orb): runway-corner error median <= 0.5 px, >= 98 % within 3 px, an estimate on >= 99 %")
+    for m in ("ncc", "orb"):
+        c, e = np.array(rows[m]["c"]), np.array(rows[m]["e"])
+        c, est = c[~np.isnan(c)], np.isfinite(e[~np.isnan(e)]).mean()
+        met = np.median(c) <= 0.5 and np.mean(c < 3) >= 0.98 and est >= 0.99
+        v = e[~np.isnan(e)]
+        print(
+            f"  {m}: runway corners in view median {np.median(c):.2f} px, {np.mean(c < 3):.0%} within 3 px, "
+            f"estimate {est:.0%}: {'met' if met else 'NOT met'} (outline vertices: median {np.median(v):.2f} px, "
+            f"{np.mean(v < 3):.0%} within 3 px)"
+        )
     return 0
 
 

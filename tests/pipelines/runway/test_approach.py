@@ -3,6 +3,7 @@
 import csv
 import json
 import math
+import re
 
 import cv2
 import numpy as np
@@ -354,6 +355,11 @@ def test_benchmark_corners_in_view_counts_only_the_corners_the_frame_shows():
     # a frame that shows no corner
     off = np.array([[1, 0, 5000.0], [0, 1, 0], [0, 0, 1.0]]) @ first
     assert math.isnan(corners_in_view(first, off, corners, 320, 180))
+    # corners just left of the frame count only with ``beyond`` that far
+    dx = -float(transfer(first, corners)[:, 0].max()) - 10.0
+    left = np.array([[1, 0, dx], [0, 1, 0], [0, 0, 1.0]]) @ first
+    assert math.isnan(corners_in_view(shift @ left, left, corners, 320, 180))
+    assert abs(corners_in_view(shift @ left, left, corners, 320, 180, beyond=400) - 0.7) < 1e-6
 
 
 def test_benchmark_refuses_a_bad_whole_approach_shape(capsys):
@@ -382,6 +388,13 @@ def test_benchmark_whole_approaches_of_another_size_and_start_run_every_seed(cap
     for sd in (3, 4):
         line = next(x for x in out.splitlines() if x.strip().startswith(f"seed {sd}:"))
         assert "700 -> " in line
+    for m in ("ncc", "orb"):  # the verdict against the targets, on the runway's corners
+        assert re.search(
+            rf"^  {m}: runway corners in view median (?:[0-9.]+|inf) px, \d+% within 3 px, "
+            r"estimate \d+%: (met|NOT met)",
+            out,
+            re.M,
+        )
 
 
 @pytest.mark.parametrize("terrain", ["arid", "snow"])
