@@ -6,7 +6,7 @@ sooner (the package docstring has the figures). Each picture is a new HTML eleme
 that arrives before the last one decoded never leaves the panel blank. CSS fits the picture into
 the panel, so resizing the window or the panel needs nothing from the server.
 
-- :class:`FramePanel` -- the docked panel, sized to fill the window beside the control panel
+- :class:`FramePanel` -- the docked panel, shown to fill the window beside the control panel
   once the screen's device-pixel ratio is measured (:func:`screen_ratio`);
 - :func:`compose` -- one frame's picture: set A's overlay, or A and B side by side, one above
   the other or as a wipe;
@@ -18,6 +18,8 @@ the panel, so resizing the window or the panel needs nothing from the server.
 from __future__ import annotations
 
 import base64
+import heapq
+import itertools
 import math
 import threading
 import time
@@ -66,47 +68,49 @@ PICTURE_PROBE_JS = """
 """
 
 
-#: what viser's docked control panel ("large", with its margins) takes of the window, CSS px
-#: (measured in chromium, viser 1.1: the canvas strip is the window less the Frame panel and this)
-CONTROL_DOCK_PX = 392
-#: device-pixel ratios of real screens and desktop scalings; a measured ratio snaps to the nearest
-#: within 6 %, else it is not trusted
-SCREEN_RATIOS = (1.0, 1.1, 1.125, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 3.0)
+#: what viser's docked control panel ("large", with its margins) takes of the window while it is
+#: docked alone, CSS px (measured in chromium, viser 1.1, at 1x, 1.5x and 2x)
+CONTROL_ALONE_PX = 388
+#: the device-pixel ratios a measurement may give (screen scaling times browser zoom); outside,
+#: the layout was still moving, and the measurement waits for the next report
+RATIO_RANGE = (0.5, 4.0)
+#: the usual ratios (screen scalings): a measurement within 2 % of one is taken as it
+COMMON_RATIOS = (1.0, 1.1, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0)
 #: the canvas's size reports count as settled after this long without a change, seconds
-SETTLE_S = 0.4
-#: how long after connect a settled report may still size the panel, seconds
-FIT_WINDOW_S = 6.0
+SETTLE_S = 0.3
+#: without a settled measurement by then, the panel is shown at the width of a 1x screen, seconds
+FIT_TIMEOUT_S = 2.0
 
 
 def frame_panel_size(client) -> tuple[int, int]:
-    """(width, height) in CSS px for the Frame panel on a screen of one device pixel per CSS pixel:
-    the window less the control panel and a strip the dock keeps for the canvas. The canvas size
-    a client reports at connect is the whole window (its first camera message comes before the
-    control panel docks), in device pixels; the device-pixel ratio is not reported, so
-    :class:`FramePanel` measures it once the panel has docked. Without a report: 900 x 620."""
-    w, h = _reported(client)
+    """(width, height) in CSS px for the Frame panel on a 1x screen (:func:`panel_size` of the
+    window the client reported at connect). Without a report: 900 x 620."""
+    return panel_size(_reported(client))
+
+
+def panel_size(window: tuple[int, int], ratio: float = 1.0) -> tuple[int, int]:
+    """(width, height) in CSS px for the Frame panel: the window less the control panel and a
+    strip the dock keeps for the canvas. ``window`` is the canvas size a client reports at
+    connect, the whole window (its first camera message comes before the control panel docks),
+    in device pixels, ``ratio`` of them per CSS pixel (:func:`screen_ratio`). (0, 0): 900 x 620."""
+    w, h = window
     if w <= 0 or h <= 0:
         return 900, 620
-    return max(320, w - CONTROL_PANEL_PX - CANVAS_LEFT_PX), max(240, h)
+    return max(320, int(w / ratio) - CONTROL_PANEL_PX - CANVAS_LEFT_PX), max(240, int(h / ratio))
 
 
-def first_width(window_w_dev: int) -> int:
-    """The Frame panel's width asked for at connect, CSS px: narrow enough to fit beside the
-    control panel on a screen of up to two device pixels per CSS pixel (a wider request is
-    narrowed by viser, squeezing the control panel, and leaves nothing to measure the ratio by)."""
-    return int(max(240, min(window_w_dev - CONTROL_PANEL_PX - CANVAS_LEFT_PX, window_w_dev / 2 - CONTROL_DOCK_PX - 50)))
-
-
-def screen_ratio(window_w_dev: int, strip_w_dev: int, panel_w_css: float) -> float | None:
-    """The device-pixel ratio from the window's width at connect and the canvas strip's once the
-    Frame panel (``panel_w_css`` wide) and the control panel have docked, both in device pixels:
-    the strip is (window - panel - control panel) x ratio. Snapped to :data:`SCREEN_RATIOS`;
-    None when no real screen is near (a layout still moving, a panel the user dragged)."""
+def screen_ratio(window_w_dev: int, strip_w_dev: int) -> float | None:
+    """The device-pixel ratio from the window's width at connect and the canvas's once the control
+    panel has docked alone, both in device pixels: the canvas is then (window - control panel) x
+    ratio. Within 2 % of one of :data:`COMMON_RATIOS`, that one; None outside
+    :data:`RATIO_RANGE` (the layout still moving)."""
     if window_w_dev <= 0 or strip_w_dev < 0 or strip_w_dev >= window_w_dev:
         return None
-    r = (window_w_dev - strip_w_dev) / (panel_w_css + CONTROL_DOCK_PX)
-    q = min(SCREEN_RATIOS, key=lambda s: abs(s - r))
-    return q if abs(q - r) <= 0.06 * q else None
+    r = (window_w_dev - strip_w_dev) / CONTROL_ALONE_PX
+    if not RATIO_RANGE[0] <= r <= RATIO_RANGE[1]:
+        return None
+    q = min(COMMON_RATIOS, key=lambda c: abs(c - r))
+    return q if abs(q - r) <= 0.02 * q else round(r, 3)
 
 
 def _reported(client) -> tuple[int, int]:
@@ -142,28 +146,67 @@ def _speed_factor(s: str) -> float | None:
 # -- the per-tab desired state --------------------------------------------------------------------
 
 
+class _Later:
+    """One daemon thread that runs callables after a delay, for the panel fitting of every tab (a
+    timer thread per tab and report would come and go beside the server's threads)."""
+
+    def __init__(self):
+        self._cv = threading.Condition()
+        self._jobs: list = []  # heap of (when, seq, fn)
+        self._seq = itertools.count()
+        self._thread: threading.Thread | None = None
+
+    def call(self, delay_s: float, fn) -> None:
+        with self._cv:
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="uavtune-panel-fit", daemon=True)
+                self._thread.start()
+            heapq.heappush(self._jobs, (time.monotonic() + delay_s, next(self._seq), fn))
+            self._cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while not self._jobs:
+                    self._cv.wait()
+                when = self._jobs[0][0]
+                if when > time.monotonic():
+                    self._cv.wait(when - time.monotonic())
+                    continue
+                fn = heapq.heappop(self._jobs)[2]
+            try:
+                fn()
+            except Exception:  # noqa: BLE001  (a tab that went away meanwhile: nothing to fit)
+                pass
+
+
+_LATER = _Later()
+
+
 class FramePanel:
     """The "Frame" panel docked on the left: ``g_picture`` (an HTML element) shows the picture.
 
-    Sizing: the panel is first asked for :func:`first_width`; once the canvas strip beside it
-    reports a settled size, :func:`screen_ratio` gives the screen's device-pixel ratio and the
-    panel widens to the window less the control panel and the canvas strip, in CSS px. Measured
-    in chromium at 1x, 1.25x, 1.5x and 2x and in portrait windows; one adjustment per tab, within
-    :data:`FIT_WINDOW_S` of connect, so a panel the user drags later stays where it was put."""
+    Sizing: the browser reports its window at connect in device pixels, not the screen's
+    device-pixel ratio (screen scaling times zoom). The panel is docked hidden; once the canvas
+    beside the control panel reports a settled size, :func:`screen_ratio` gives the ratio, and
+    the panel is shown at the window less the control panel and the canvas strip, in CSS px
+    (without a measurement within :data:`FIT_TIMEOUT_S`, at the width of a 1x screen). Measured
+    in chromium at 0.9x (zoomed out), 1x, 1.35x, 1.5x, 2x and 3x and in a portrait window: the
+    panel within 2 px of that width each time. Once per tab, so a panel the user drags later
+    stays where it was put. :meth:`set_visible` shows or hides it (the 3D viewport)."""
 
     def __init__(self, ctx: TabContext):
         self.ctx = ctx
         self.window = _reported(ctx.client)  # the window at connect, device px
         self.size = frame_panel_size(ctx.client)  # (width, height) of the Frame panel, CSS px
         self.aspect = picture_aspect(*self.size)  # of the room for the picture in it
-        self.asked = self.size[0] if self.window[0] <= 0 else first_width(self.window[0])
         self.ratio: float | None = None  # the screen's device-pixel ratio, once measured
         self.g_frame_panel = None
         self.g_picture = None
-        self._timer: threading.Timer | None = None
-        self._done = False  # fitted, or the tab closed: no more fitting
+        self._want_visible = True
+        self._fitted = self.window[0] <= 0  # nothing to measure by: the size stays
+        self._reports = 0  # canvas reports so far: a settle check sees whether a newer one came
         self._lock = threading.Lock()
-        self._t0 = time.monotonic()
 
     def build(self, d: Desired) -> None:
         from viser import Icon
@@ -173,44 +216,57 @@ class FramePanel:
         with self.g_frame_panel.add_tab("Frame", Icon.PHOTO):
             self.g_picture = gui.add_html('<div style="padding:1em;color:#888">the first frame is on its way ...</div>')
         self.g_frame_panel.dock_left()
-        self.g_frame_panel.set_width(self.asked)
-        self.g_frame_panel.visible = d.viewport == VIEWPORTS[0]
-        if self.window[0] > 0 and self.g_frame_panel.visible:
-            try:
-                self.ctx.client.camera.on_update(self._on_canvas)
-            except Exception:  # noqa: BLE001  (a client without a camera: the first width stays)
-                pass
+        self.g_frame_panel.set_width(self.size[0])
+        self._want_visible = d.viewport == VIEWPORTS[0]
+        self.g_frame_panel.visible = self._want_visible and self._fitted
+        if self._fitted:
+            return
+        try:
+            self.ctx.client.camera.on_update(self._on_canvas)
+        except Exception:  # noqa: BLE001  (a client without a camera: shown at once)
+            self._finish(None)
+            return
+        _LATER.call(FIT_TIMEOUT_S, lambda: self._finish(None))
+
+    def set_visible(self, visible: bool) -> None:
+        """Show or hide the panel; before it is fitted, what is asked is done once it is."""
+        with self._lock:
+            self._want_visible = visible
+            if self._fitted and self.g_frame_panel is not None:
+                self.g_frame_panel.visible = visible
 
     def _on_canvas(self, _camera=None) -> None:
-        """A canvas report: (re)start the settle timer, unless the panel is already fitted."""
+        """A canvas report: check it once no newer one has come for :data:`SETTLE_S`."""
         with self._lock:
-            if self._done or time.monotonic() - self._t0 > FIT_WINDOW_S:
+            if self._fitted:
                 return
-            if self._timer is not None:
-                self._timer.cancel()
-            self._timer = threading.Timer(SETTLE_S, self._fit)
-            self._timer.daemon = True
-            self._timer.start()
+            self._reports += 1
+            n = self._reports
+        _LATER.call(SETTLE_S, lambda: self._settled(n))
 
-    def _fit(self) -> None:
+    def _settled(self, n: int) -> None:
+        if n != self._reports:
+            return  # a newer report came: the layout was still moving
+        r = screen_ratio(self.window[0], _reported(self.ctx.client)[0])
+        if r is not None:
+            self._finish(r)
+
+    def _finish(self, ratio: float | None) -> None:
+        """Size the panel for ``ratio`` (None: as it is) and show it if asked for; once."""
         with self._lock:
-            if self._done or not self.g_frame_panel.visible:
+            if self._fitted:
                 return
-            r = screen_ratio(self.window[0], _reported(self.ctx.client)[0], self.asked)
-            if r is None:
-                return
-            self.ratio, self._done = r, True
-            w, h = self.window[0] / r, self.window[1] / r
-            self.size = (int(max(320, w - CONTROL_PANEL_PX - CANVAS_LEFT_PX)), int(max(240, h)))
-            self.aspect = picture_aspect(*self.size)
-            if abs(self.size[0] - self.asked) > 4:
+            self._fitted = True
+            if ratio is not None:
+                self.ratio = ratio
+                self.size = panel_size(self.window, ratio)
+                self.aspect = picture_aspect(*self.size)
                 self.g_frame_panel.set_width(self.size[0])
+            self.g_frame_panel.visible = self._want_visible
 
     def close(self) -> None:
         with self._lock:
-            self._done = True
-            if self._timer is not None:
-                self._timer.cancel()
+            self._fitted = True  # nothing more after the tab went away
 
 
 def compose(name: str, image: np.ndarray, res_a: Any, res_b: Any, d: Desired, aspect: float) -> np.ndarray:

@@ -358,12 +358,12 @@ class Tab:
             except Exception:
                 pass
             if self._viewport_shown != d.viewport:
-                self.picture.g_frame_panel.visible = True
+                self.picture.set_visible(True)
                 self.scene3d.s_root.visible = False
                 self.scene.set_global_visibility(False)  # an idle canvas costs the browser nothing
         else:
             if self._viewport_shown != d.viewport:
-                self.picture.g_frame_panel.visible = False
+                self.picture.set_visible(False)
                 self.scene.set_global_visibility(True)
                 self.scene3d.s_root.visible = True
                 self.scene3d.key = None

@@ -705,22 +705,22 @@ def test_typing_another_model_turns_the_default_models_verifier_off_and_back(tmp
         wb.close()
 
 
-@pytest.mark.parametrize("css_w, ratio", [(1280, 1.0), (1280, 1.5), (1440, 2.0), (1536, 1.25), (900, 1.0), (2560, 1.0)])
-def test_the_screen_ratio_is_measured_from_the_canvas_strip(css_w, ratio):
-    """The canvas reports the window at connect and the strip beside the docked panels later, in
-    device pixels; the ratio comes back from the two and the panel's width. The first width fits
-    beside the control panel at up to 2x (viser would squeeze the control panel otherwise)."""
-    from uavtune.gui.picture import CONTROL_DOCK_PX, first_width, screen_ratio
+@pytest.mark.parametrize(
+    "css_w, ratio", [(1280, 1.0), (1280, 1.5), (1440, 2.0), (1536, 1.25), (900, 1.0), (1600, 1.35)]
+)
+def test_the_screen_ratio_is_measured_from_the_canvas_beside_the_control_panel(css_w, ratio):
+    """The canvas reports the window at connect and, once the control panel has docked alone, the
+    rest of the window, in device pixels; the ratio comes back from the two (the usual ones
+    exactly, others to a thousandth), and the Frame panel's size follows in CSS px."""
+    from uavtune.gui.picture import CONTROL_ALONE_PX, panel_size, screen_ratio
 
     window = round(css_w * ratio)
-    panel = first_width(window)
-    assert panel == 240 or panel + CONTROL_DOCK_PX <= window / 2  # fits at 2x (240: the least it asks)
-    strip = round((css_w - panel - CONTROL_DOCK_PX) * ratio)
-    assert screen_ratio(window, strip, panel) == ratio
-    # a layout still moving (the control panel not docked yet) or nothing near a real screen
-    assert screen_ratio(window, window, panel) is None
-    assert screen_ratio(window, round(window * 0.7), panel) is None  # the strip of a half-docked layout
-    assert screen_ratio(0, strip, panel) is None
+    strip = round((css_w - CONTROL_ALONE_PX) * ratio)
+    assert screen_ratio(window, strip) == pytest.approx(ratio, abs=0.003)
+    assert panel_size((window, round(700 * ratio)), ratio) == (css_w - 384 - 130, 700)
+    # the control panel not docked yet (the canvas is the window), or no window reported
+    assert screen_ratio(window, window) is None and screen_ratio(0, strip) is None
+    assert screen_ratio(window, window - 40) is None  # a ratio far below any screen's
 
 
 def test_frame_panel_size_and_picture_html():
