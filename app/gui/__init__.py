@@ -38,8 +38,8 @@ Design decisions:
   that gets a new picture before it has decoded the last shows neither (at 100 pictures/s, 11
   shown per second against 94 for the HTML element, where each update is a new, already loaded
   element). The panel's width comes from the canvas sizes the browser reports, in device pixels:
-  the window at connect, then the strip beside the docked panels, which gives the screen's
-  device-pixel ratio (``picture.screen_ratio``). "Viewport: 3D scene"
+  the window at connect, then the room the control panel leaves, which gives the screen's
+  device-pixel ratio (``picture.screen_ratio``); the panel is shown once that is measured. "Viewport: 3D scene"
   hides the panel and shows the 3D scene. viser expects RGB images; the frames are BGR.
 - **Layout.** The control panel is docked on the right (viser's "fixed" layout, wide) so it never
   covers the picture; folders in the order of use: Source, Pipeline, Playback, Readouts,
