@@ -550,7 +550,11 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, help="whole approaches: frames per approach (default 180)")
     ap.add_argument("--start", type=float, metavar="M", help="whole approaches: first sight M metres out")
     ap.add_argument("--size", default="960x540", metavar="WxH", help="whole approaches: frame size (default 960x540)")
-    ap.add_argument("--terrain", default="farmland", help="whole approaches: the terrain (farmland, arid, snow)")
+    ap.add_argument(
+        "--terrain",
+        default="farmland",
+        help="whole approaches: the terrain (farmland, arid, snow), several comma-separated, or all",
+    )
     ap.add_argument(
         "--threads",
         type=int,
@@ -580,9 +584,11 @@ def main(argv=None) -> int:
     if a.start is not None and not a.start > 100:
         print(f"error: --start {a.start:g}: expected a first sight beyond 100 m", file=sys.stderr)
         return 2
-    if a.terrain not in TERRAINS:
-        print(f"error: --terrain {a.terrain!r}: expected one of {', '.join(TERRAINS)}", file=sys.stderr)
-        return 2
+    terrains = list(TERRAINS) if a.terrain == "all" else [t.strip() for t in a.terrain.split(",")]
+    for t in terrains:
+        if t not in TERRAINS:
+            print(f"error: --terrain {t!r}: expected one of {', '.join(TERRAINS)}, or all", file=sys.stderr)
+            return 2
     import cv2
 
     cv2.setNumThreads(a.threads)
@@ -595,7 +601,10 @@ def main(argv=None) -> int:
         sample()
         print()
     if not a.skip_whole:
-        whole(a.quick, seeds, a.frames, a.start, size, a.terrain)
+        for k, t in enumerate(terrains):
+            if k:
+                print()
+            whole(a.quick, seeds, a.frames, a.start, size, t)
     return 0
 
 

@@ -371,6 +371,7 @@ def test_benchmark_refuses_a_bad_whole_approach_shape(capsys):
         (["--frames", "1"], "--frames 1"),
         (["--start", "20"], "--start 20"),
         (["--terrain", "mars"], "--terrain 'mars'"),
+        (["--terrain", "arid,mars"], "--terrain 'mars'"),
     ):
         assert bench([*base, *extra]) == 2
         err = capsys.readouterr().err.strip()
