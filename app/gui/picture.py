@@ -82,12 +82,6 @@ SETTLE_S = 0.3
 FIT_TIMEOUT_S = 2.0
 
 
-def frame_panel_size(client) -> tuple[int, int]:
-    """(width, height) in CSS px for the Frame panel on a 1x screen (:func:`panel_size` of the
-    window the client reported at connect). Without a report: 900 x 620."""
-    return panel_size(_reported(client))
-
-
 def panel_size(window: tuple[int, int], ratio: float = 1.0) -> tuple[int, int]:
     """(width, height) in CSS px for the Frame panel: the window less the control panel and a
     strip the dock keeps for the canvas. ``window`` is the canvas size a client reports at
@@ -114,6 +108,7 @@ def screen_ratio(window_w_dev: int, strip_w_dev: int) -> float | None:
 
 
 def _reported(client) -> tuple[int, int]:
+    """The canvas size the client last reported, device px; (0, 0) without a report."""
     try:
         return int(client.camera.image_width), int(client.camera.image_height)
     except Exception:
@@ -198,9 +193,8 @@ class FramePanel:
     def __init__(self, ctx: TabContext):
         self.ctx = ctx
         self.window = _reported(ctx.client)  # the window at connect, device px
-        self.size = frame_panel_size(ctx.client)  # (width, height) of the Frame panel, CSS px
+        self.size = panel_size(self.window)  # (width, height) of the Frame panel, CSS px (1x until measured)
         self.aspect = picture_aspect(*self.size)  # of the room for the picture in it
-        self.ratio: float | None = None  # the screen's device-pixel ratio, once measured
         self.g_frame_panel = None
         self.g_picture = None
         self._want_visible = True
@@ -258,7 +252,6 @@ class FramePanel:
                 return
             self._fitted = True
             if ratio is not None:
-                self.ratio = ratio
                 self.size = panel_size(self.window, ratio)
                 self.aspect = picture_aspect(*self.size)
                 self.g_frame_panel.set_width(self.size[0])

@@ -28,10 +28,10 @@ def frame(i: int) -> np.ndarray:
     return img
 
 
-def mjpg_video(path: Path, n: int = N) -> Path:
-    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (W, H))
+def write_video(path: Path, n: int = N, fourcc: str = "MJPG") -> Path:
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), 10.0, (W, H))
     if not vw.isOpened():
-        pytest.skip("this OpenCV build cannot write MJPG")
+        pytest.skip(f"this OpenCV build cannot write {fourcc}")
     for i in range(n):
         vw.write(frame(i))
     vw.release()
@@ -58,7 +58,7 @@ def test_a_video_and_a_camera_file_whose_names_are_not_utf8_are_read(tmp_path):
     fault, no message). Run in a child process so that a crash fails this test only."""
     folder = os.fsencode(tmp_path)
     video = folder + b"/vol\xff\xfe.avi"
-    os.rename(mjpg_video(tmp_path / "clip.avi"), video)
+    os.rename(write_video(tmp_path / "clip.avi"), video)
     cam = folder + b"/cam\xe9.yaml"
     fs = cv2.FileStorage(str(tmp_path / "cam.yaml"), cv2.FILE_STORAGE_WRITE)
     fs.write("image_width", W)
@@ -84,7 +84,7 @@ def test_an_onnx_model_whose_name_is_not_utf8_is_loaded(tmp_path, capsys):
         pytest.skip(f"no bundled detector at {model}")
     odd = os.fsdecode(os.fsencode(tmp_path) + b"/det\xff.onnx")
     Path(odd).write_bytes(model.read_bytes())
-    video = mjpg_video(tmp_path / "clip.avi")
+    video = write_video(tmp_path / "clip.avi")
     outs = []
     for name, path in (("plain", model), ("odd", odd)):
         out = tmp_path / f"{name}.csv"
@@ -177,20 +177,14 @@ def test_the_workbench_frame_cache_keeps_few_8k_frames_and_many_small_ones():
 def test_mp4_cut_before_its_index_is_named_for_what_it_is(tmp_path, capsys):
     from uavtune.io.sources import mp4_without_index
 
-    src = tmp_path / "whole.mp4"
-    vw = cv2.VideoWriter(str(src), cv2.VideoWriter_fourcc(*"mp4v"), 10.0, (W, H))
-    if not vw.isOpened():
-        pytest.skip("this OpenCV build cannot write mp4v")
-    for i in range(N):
-        vw.write(frame(i))
-    vw.release()
+    src = write_video(tmp_path / "whole.mp4", fourcc="mp4v")
     data = src.read_bytes()
     assert data[4:8] == b"ftyp" and b"moov" in data  # OpenCV writes the index at the end
     assert not mp4_without_index(str(src))
     cut = tmp_path / "cut.mp4"
     cut.write_bytes(data[: len(data) // 2])
     assert mp4_without_index(str(cut))
-    assert not mp4_without_index(str(mjpg_video(tmp_path / "v.avi")))  # not an MP4 at all
+    assert not mp4_without_index(str(write_video(tmp_path / "v.avi")))  # not an MP4 at all
     rc, err = run_cli(["run", cut, "--pipeline", "groundspeed.corners", "--altitude", "40"], capsys)
     line = expect_one_line(rc, err, contains="without its index")
     assert "cut.mp4" in line

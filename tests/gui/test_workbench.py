@@ -723,7 +723,7 @@ def test_the_screen_ratio_is_measured_from_the_canvas_beside_the_control_panel(c
     assert screen_ratio(window, window - 40) is None  # a ratio far below any screen's
 
 
-def test_frame_panel_size_and_picture_html():
+def test_panel_size_and_picture_html():
     """The Frame panel takes the window less viser's control panel (384 px) and the canvas strip
     (130 px); no camera report: a default.
     The picture travels as a JPEG data URL that decodes to the picture."""
@@ -732,14 +732,14 @@ def test_frame_panel_size_and_picture_html():
 
     import cv2
 
-    from uavtune.gui.picture import frame_panel_size, picture_html
+    from uavtune.gui.picture import _reported, panel_size, picture_html
 
     def client(w, h):
         return SimpleNamespace(camera=SimpleNamespace(image_width=w, image_height=h))
 
-    assert frame_panel_size(client(1280, 720)) == (1280 - 384 - 130, 720)
-    assert frame_panel_size(client(1080, 1800)) == (1080 - 384 - 130, 1800)  # a portrait window at 1x
-    assert frame_panel_size(SimpleNamespace()) == (900, 620)
+    assert panel_size(_reported(client(1280, 720))) == (1280 - 384 - 130, 720)
+    assert panel_size(_reported(client(1080, 1800))) == (1080 - 384 - 130, 1800)  # a portrait window at 1x
+    assert panel_size(_reported(SimpleNamespace())) == (900, 620)
     img = np.zeros((54, 96, 3), np.uint8)
     img[:, 48:] = (0, 0, 255)
     html = picture_html(img, 95)
