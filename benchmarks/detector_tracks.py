@@ -1,6 +1,7 @@
 """Tracked UAVs against the labelled CC0 clips: what a user of the ``neighbours`` pipeline sees.
 
-    python -m uavtune.benchmarks.detector_tracks [--split test|val] [--model F.onnx] [--quick] [--mosaic K] [--json OUT]
+    python -m uavtune.benchmarks.detector_tracks [--split test|val] [--model F.onnx] [--quick]
+        [--mosaic K | --far K] [--json OUT]
 
 Each clip of the split (uavtune.train.splits: by blocks of consecutive clips, every class in every
 split) runs through the ``neighbours`` pipeline frame by frame at 30 fps, detector and tracker, at
@@ -26,6 +27,11 @@ through the replays (``--verifier F`` another one, ``--no-verifier`` none; the g
 ``--mosaic K`` shows the clips of a class K x K side by side in each frame (1920x1536 for K = 3):
 footage larger than the detector was trained on, with every UAV at its clip's pixel size, where
 the pipeline's ``tile_scale`` matters (``--set tile_scale=0`` for one pass).
+
+``--far K`` shows them K x K, each shrunk to 1/K (area average), in a frame of a clip's size: the
+split's drones, birds and aircraft as seen from K times farther, a few pixels across. The clips
+hold few far drones (and the validation split almost none), so this is how the far case is
+measured on clips no model was trained on.
 
 The detector runs once per frame at a low threshold and its boxes are kept, so the sweep (the
 pipeline again at other ``confidence`` values, and the temporal rule's ``min_hits`` /
@@ -199,6 +205,40 @@ def load_mosaic(
     return Clip(name, cls, truth, dets, shape, None if cls == "drone" else objects, views=len(group))
 
 
+def load_far(
+    group: list[str],
+    det: Detector,
+    classes: list[int] | None,
+    max_frames: int = 0,
+    verifier: Verifier | None = None,
+    tile_scale: float = 0.0,
+) -> Clip:
+    """The clips of ``group`` (one class, k x k of them) each shrunk to 1/k and laid side by side in
+    one frame of the first clip's size (uavtune.train.augment.far_view): the same drones, birds and
+    aircraft as seen from k times farther, at the pixel size the detector works at."""
+    from uavtune.train.augment import far_view
+
+    k = int(round(len(group) ** 0.5))
+    cls = splits.video_class(group[0])
+    gens = [_frames(n, max_frames) for n in group]
+    truth, objects, dets, shape = [], [], [], (0, 0)
+    while True:
+        items = [next(g, None) for g in gens]
+        if any(x is None for x in items):
+            break
+        frames = [
+            img if img.shape == items[0][0].shape else cv2.resize(img, items[0][0].shape[1::-1]) for img, _ in items
+        ]
+        img, box = far_view(frames, [b + 0.5 for _, b in items], 1.0 / k)  # boxes: centres <-> edges
+        box = box - 0.5
+        shape = img.shape[:2]
+        truth.append(box if cls == "drone" else np.zeros((0, 4)))
+        objects.append(box)
+        dets.append(_detect(det, img, classes, verifier, tile_scale))
+    name = f"{group[0]}+{len(group) - 1} (1/{k})"
+    return Clip(name, cls, truth, dets, shape, None if cls == "drone" else objects, views=len(group))
+
+
 def replay(clip: Clip, params: dict) -> list[np.ndarray]:
     """The reported UAVs' boxes per frame: the pipeline on the clip's cached detections."""
     queue = iter(clip.dets)
@@ -366,6 +406,14 @@ def main(argv=None) -> int:
         help="show K x K clips of a class side by side in each frame (large frames, UAVs of the clips' pixel "
         "size; max_uavs grows K*K times); 1 = each clip alone",
     )
+    ap.add_argument(
+        "--far",
+        type=int,
+        default=1,
+        metavar="K",
+        help="show K x K clips of a class, each shrunk to 1/K, in a frame of a clip's size: every drone, bird "
+        "and aircraft as seen from K times farther (max_uavs grows K*K times); 1 = each clip as filmed",
+    )
     ap.add_argument("--grid", action="store_true", help="also sweep the temporal rule (min_hits, window, score)")
     ap.add_argument("--no-yolox", action="store_true", help="leave YOLOX-nano out")
     ap.add_argument("--only-yolox", action="store_true", help="YOLOX-nano alone (the reference, for another run)")
@@ -379,8 +427,12 @@ def main(argv=None) -> int:
     except ParamError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    if not 1 <= a.mosaic <= 6:
-        print(f"error: --mosaic {a.mosaic}: expected 1 to 6 (clips per side)", file=sys.stderr)
+    for opt, k in (("--mosaic", a.mosaic), ("--far", a.far)):
+        if not 1 <= k <= 6:
+            print(f"error: {opt} {k}: expected 1 to 6 (clips per side)", file=sys.stderr)
+            return 2
+    if a.mosaic > 1 and a.far > 1:
+        print("error: --mosaic and --far: expected one of them", file=sys.stderr)
         return 2
     names = splits.videos(a.split)
     if not names:
@@ -411,9 +463,13 @@ def main(argv=None) -> int:
     for m, (det, classes, params) in models.items():
         ver = verifier if m == "uav_detector" else None
         ts = float(params.get("tile_scale", 0.0))
-        if a.mosaic > 1:  # as many UAVs a frame as the clips it shows may hold
+        k = max(a.mosaic, a.far)
+        if k > 1:  # as many UAVs a frame as the clips it shows may hold
             own = params.get("max_uavs", pipelines.get_pipeline("neighbours").param_set().defaults()["max_uavs"])
-            params = dict(params, max_uavs=int(own) * a.mosaic**2)
+            params = dict(params, max_uavs=int(own) * k**2)
+        if a.far > 1:
+            clips = [load_far(g, det, classes, 90 if a.quick else 0, ver, ts) for g in mosaic_groups(names, a.far)]
+        elif a.mosaic > 1:
             groups = mosaic_groups(names, a.mosaic)
             q = pipelines.get_pipeline("neighbours").param_set().resolve(params)
             floor = min(float(q["confidence"]), float(q["low_confidence"]))  # what the pipeline detects at
@@ -421,7 +477,8 @@ def main(argv=None) -> int:
         else:
             clips = [load_clip(n, det, classes, 90 if a.quick else 0, ver, ts) for n in names]
         nfr = sum(len(c.dets) for c in clips)
-        what = f"{len(clips)} mosaics of {a.mosaic}x{a.mosaic} clips" if a.mosaic > 1 else f"{len(clips)} clips"
+        what = f"{len(clips)} mosaics of {k}x{k} clips" if k > 1 else f"{len(clips)} clips"
+        what += f", each at 1/{k} of its size" if a.far > 1 else ""
         size = "x".join(map(str, clips[0].shape[::-1])) if clips else "-"
         print(f"\n{m}: {what} of the {a.split} split, {nfr} frames of {size} ({time.time() - t0:.0f} s)")
         if ver is not None:

@@ -425,6 +425,12 @@ def test_the_tracked_detector_benchmark_refuses_a_mosaic_out_of_range(capsys):
     assert detector_tracks.main(["--mosaic", "0", "--split", "val"]) == 2
     err = capsys.readouterr().err.strip()
     assert "--mosaic 0" in err and "\n" not in err
+    assert detector_tracks.main(["--far", "9", "--split", "val"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--far 9" in err and "\n" not in err
+    assert detector_tracks.main(["--far", "2", "--mosaic", "2", "--split", "val"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--mosaic and --far" in err and "\n" not in err
 
 
 def test_mosaic_groups_hold_one_class_each_and_fill_the_last():
@@ -465,3 +471,33 @@ def test_a_mosaic_keeps_each_label_on_its_clip_and_the_tiles_find_the_drones(pub
         found += int(centre_hits(d.boxes, m.truth[i]).any(0).sum()) if len(d) and len(want) else 0
     assert labelled >= 80
     assert found >= 0.9 * labelled, (found, labelled)
+
+
+def test_far_clips_hold_their_labels_shrunk_and_the_detector_finds_most_drones(public_data):
+    """A test-split drone clip four times at half size in one 640x512 frame (the benchmark's
+    ``--far 2``): each label is the clip's label halved and moved to its copy, and the shipped
+    detector finds most of the shrunk drones."""
+    import numpy as np
+
+    from uavtune.benchmarks.detector_tracks import load_far
+    from uavtune.io.labels import read_drone_labels
+    from uavtune.pipelines.neighbours.detector import Detector
+    from uavtune.pipelines.neighbours.matching import centre_hits
+    from uavtune.resources import default_model
+
+    clip = "V_DRONE_012"
+    public_data(f"drones/svanstrom/videos/{clip}.mp4")  # skips, naming it, without the public data
+    lab = read_drone_labels(public_data(f"drones/svanstrom/labels/{clip}.csv"))
+    f = load_far([clip] * 4, Detector(default_model(), threads=2), None, 40)
+    assert f.shape == (512, 640) and len(f.truth) == 40 and f.views == 4
+    found = labelled = 0
+    for i in range(40):
+        b = lab.get(i + 1)
+        offsets = ([0, 0, 0, 0], [320, 0, 320, 0], [0, 256, 0, 256], [320, 256, 320, 256])
+        want = np.asarray([np.add(np.multiply(b, 0.5), off) - 0.5 for off in offsets]) if b is not None else []
+        assert np.allclose(f.truth[i], np.reshape(want, (-1, 4)))
+        d = f.dets[i]
+        labelled += len(want)
+        found += int(centre_hits(d.boxes, f.truth[i]).any(0).sum()) if len(d) and len(want) else 0
+    assert labelled >= 80
+    assert found >= 0.7 * labelled, (found, labelled)

@@ -137,3 +137,40 @@ def crop(
         o, ok = into_crop(np.asarray(others if others is not None else np.zeros((0, 4)), np.float32).reshape(-1, 4))
         return out, b, o[ok] if len(o) else o
     return out, b
+
+
+def far_tiles(shape: tuple[int, ...], scale: float) -> tuple[int, int, int, int]:
+    """The tiles of :func:`far_view` for frames of ``shape`` at ``scale``: (tile width, tile height,
+    tiles across, tiles down)."""
+    H, W = shape[:2]
+    tw, th = max(math.ceil(W * scale - 1e-9), 1), max(math.ceil(H * scale - 1e-9), 1)
+    return tw, th, math.ceil(W / tw), math.ceil(H / th)
+
+
+def far_view(frames: list[np.ndarray], boxes: list[np.ndarray], scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Frames shown farther away: each shrunk by ``scale`` (area average, as a camera farther off
+    would sample it) and laid side by side, row by row, into one frame of the first one's size
+    (the last row and column cut at its edge). ``frames`` needs one per tile (:func:`far_tiles`);
+    ``boxes`` (per frame, (n, 4) pixel edges) follow their pixels; a box whose centre is cut off
+    leaves. Returns (the frame, its boxes)."""
+    H, W = frames[0].shape[:2]
+    tw, th, *n = far_tiles(frames[0].shape, scale)
+    if len(frames) < n[0] * n[1]:
+        raise ValueError(f"far_view at scale {scale:g} needs {n[0] * n[1]} frames, got {len(frames)}")
+    out = np.zeros((H, W, 3), np.uint8)
+    kept = []
+    for j in range(n[0] * n[1]):
+        r, c = divmod(j, n[0])
+        img = frames[j]
+        small = cv2.resize(img, (tw, th), interpolation=cv2.INTER_AREA)
+        y0, x0 = r * th, c * tw
+        h, w = min(th, H - y0), min(tw, W - x0)
+        out[y0 : y0 + h, x0 : x0 + w] = small[:h, :w]
+        b = np.asarray(boxes[j], float).reshape(-1, 4)
+        if len(b):
+            sx, sy = tw / img.shape[1], th / img.shape[0]
+            b = b * np.array([sx, sy, sx, sy]) + np.array([x0, y0, x0, y0])
+            cx, cy = (b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2
+            inside = (cx < x0 + w) & (cy < y0 + h)
+            kept.append(np.minimum(b[inside], [W, H, W, H]))
+    return out, (np.concatenate(kept) if kept else np.zeros((0, 4)))

@@ -18,25 +18,37 @@ labelled clips hold about a dozen aeroplanes and a dozen helicopters; the genera
 verifier thousands of airframes, colours and views, so that it learns what an aircraft is rather
 than what those few look like. Each batch is drawn by group (``GROUPS``): UAVs 0.5 (real 0.3,
 generated 0.2) against a tenth each of the drone clips' clutter, the bird, aeroplane and
-helicopter clips, the generated clutter and the generated aircraft (shares normalised: UAVs are
-0.5 / 1.1 of a batch), so that the few aircraft clips weigh as much as the many frames of
+helicopter clips, the generated clutter and the generated aircraft, and the far views' drones 0.15
+(below; shares normalised: UAVs are 0.65 / 1.25 of a batch), so that the few aircraft clips weigh as much as the many frames of
 clutter.
 
+**Far views** (``--far-every``, 3): every third training frame (from the third) is also shown
+farther away: it and frames spread over the rest of its clip, shrunk by a scale between 0.3 and
+0.75 (``--far-scale``; area average) and laid side by side in one frame of the clip's size
+(uavtune.train.augment.far_view). The detector's boxes on them are cut like the others: the
+shrunk drones are UAVs (group ``uav_far``, 0.15, beside ``uav_real``'s near ones), the shrunk
+birds, aircraft and clutter join their clip's groups. The clips hold few drones of a few pixels
+(and many small generated aircraft, all negatives), so without them a far drone against the sky
+is taken for an aircraft; with them it is seen as it is, a drone of the same clips from farther.
+
+**Three networks** (``--members``, 3) are trained on the same patches from their own seeds and
+exported as one file whose P(UAV) is the mean of theirs (``--each`` also writes each alone): one
+network's false UAVs sit on a few whole clips, and which ones changes with the seed (one takes an
+aeroplane clip for drones, another a helicopter clip); the mean holds fewer of them.
+
 Options measured on the validation split (the model card, docs/detector.md, has the figures):
-``--contexts 1.25,3`` stacks a second, wider patch on the first; ``--members K`` trains K
-networks on the same patches from their own seeds and exports the mean of their P(UAV) in one
-file (``--each`` also writes each alone, to measure how much the seed moves the result);
-``--aircraft-every 0`` leaves the generated aircraft out; ``--drones-every N`` also pastes a
+``--contexts 1.25,3`` stacks a second, wider patch on the first; ``--aircraft-every 0`` leaves the
+generated aircraft out; ``--far-every 0`` the far views; ``--drones-every N`` also pastes a
 **generated quadcopter**, drawn and pasted exactly as the aircraft are (``--drones-px`` its sizes),
 into every N-th frame (from the third) as a UAV, so that "drawn and pasted" does not itself mean
-"not a UAV" and small drones of every colour are seen (group ``uav_pasted``, 0.1: half of a batch
-are then UAVs). Off by default: it gives far drones back and lets large helicopters in, and the
-validation split cannot tell it from the recipe without it (the model card has the figures).
+"not a UAV" and small drones of every colour are seen (group ``uav_pasted``, 0.1). Off by default:
+it gives far drones back and lets large helicopters in, and the validation split cannot tell it
+from the recipe without it (the model card has the figures).
 
 The network: five 3x3 conv-BN-ReLU layers (16-32-48-64-64 channels, stride 2 in the second to
 fourth), global average pooling and a linear layer, on 32x32 patches normalised inside the graph
 (each patch's own mean and spread, so exposure and the camera's gain do not count); about 84 k
-parameters, 330 KB. Training: AdamW, warm-up then cosine learning rate, batch 256, random views
+parameters, 330 KB a network (1 MB for the three). Training: AdamW, warm-up then cosine learning rate, batch 256, random views
 of 40-px patches (a scale within 15 % of the verifier's, a shift up to the margin, flips), gain
 and gamma. Every random choice comes from ``--seed`` and PyTorch runs deterministically, so the
 same command gives the same file on the same machine and PyTorch build.
@@ -69,6 +81,8 @@ CONTEXTS, MIN_SIDE = (1.25,), 16.0
 #: the detector's threshold the patches are cut at: the Kalman tracker's low stage (every box that
 #: may continue a track is scored at inference)
 CONFIDENCE = 0.1
+#: the scales a clip's frames are shrunk to when shown farther away (``--far-every``)
+FAR_SCALE = (0.3, 0.75)
 
 
 def meta(contexts: tuple[float, ...]) -> dict:
@@ -103,17 +117,26 @@ def clip_patches(
     aircraft_px: tuple[float, float] = SIZES_PX,
     drones_every: int = 0,
     drones_px: tuple[float, float] = SIZES_PX,
+    far_every: int = 0,
+    far_scale: tuple[float, float] = FAR_SCALE,
 ):
     """Patches of the detector's boxes on CC0 clips: (patches, labels, index of the clip in
-    ``videos``, patches of generated aircraft, patches of generated quadcopters). With
+    ``videos``, patches of generated aircraft, patches of generated quadcopters, whether a patch of
+    the first results is of a far view). With
     ``aircraft_every`` N, every N-th frame (from the second) also gets a generated aeroplane or
     helicopter pasted in (uavtune.synth.aircraft), and the detector's boxes on it are cut as the
     fourth result (all not UAVs); with ``drones_every`` M, every M-th frame (from the third) a
-    generated quadcopter drawn the same way, its boxes the fifth result (all UAVs)."""
+    generated quadcopter drawn the same way, its boxes the fifth result (all UAVs). With
+    ``far_every`` F, every F-th frame (from the third) is also shown farther away: it and frames
+    spread over the rest of the clip, shrunk by a scale drawn from ``far_scale`` and laid side by
+    side in one frame (uavtune.train.augment.far_view), whose boxes join the first results under
+    the clip's index (a shrunk drone a UAV, a shrunk bird or aircraft not) and are marked in the
+    sixth."""
     from uavtune.synth.aircraft import paste_aircraft
+    from uavtune.train.augment import far_tiles, far_view
     from uavtune.train.data import labelled_clips
 
-    P, Y, C, A, Q = [], [], [], [], []
+    P, Y, C, A, Q, F = [], [], [], [], [], []
     t = time.time()
     for k, _name, fr, lab, drone in labelled_clips(videos, data_dir):
         rng = np.random.default_rng([seed, 11, k])
@@ -129,14 +152,26 @@ def clip_patches(
             on = label_boxes(det.boxes, box.reshape(1, 4) - 0.5).astype(bool) if len(det) else []
             if np.any(on):
                 into.append(_cut(img, det.boxes[on], contexts))
-        for i in range(0, len(fr), every):
-            det = detector.detect(fr[i], confidence=confidence, nms_iou=0.45)
+        views = [(i, fr[i], lab[i] if i < len(lab) else np.zeros((0, 4))) for i in range(0, len(fr), every)]
+        n_near = len(views)
+        for i in range(2, len(fr), far_every) if far_every else ():
+            s = float(np.exp(rng.uniform(np.log(far_scale[0]), np.log(far_scale[1]))))
+            _, _, across, down = far_tiles(fr[i].shape, s)
+            m = across * down
+            picks = [(i + j * max(len(fr) // m, 1)) % len(fr) for j in range(m)]
+            img, boxes = far_view(
+                [fr[j] for j in picks], [lab[j] if j < len(lab) else np.zeros((0, 4)) for j in picks], s
+            )
+            views.append((i, img, boxes))
+        for n_view, (_i, img, label) in enumerate(views):
+            det = detector.detect(img, confidence=confidence, nms_iou=0.45)
             if not len(det):
                 continue
-            truth = lab[i] - 0.5 if (drone and i < len(lab)) else np.zeros((0, 4))  # labels: edges -> centres
-            P.append(_cut(fr[i], det.boxes, contexts))
+            truth = label - 0.5 if drone else np.zeros((0, 4))  # labels: edges -> centres
+            P.append(_cut(img, det.boxes, contexts))
             Y.append(label_boxes(det.boxes, truth))
             C.append(np.full(len(det), k))
+            F.append(np.full(len(det), n_view >= n_near))
         if (k + 1) % 10 == 0 or k + 1 == len(videos):
             n, pos = sum(len(y) for y in Y), sum(int(y.sum()) for y in Y)
             air = f", {sum(len(a) for a in A)} on generated aircraft" if aircraft_every else ""
@@ -146,8 +181,8 @@ def clip_patches(
     air = np.concatenate(A) if A else none
     quad = np.concatenate(Q) if Q else none
     if not Y:
-        return none, np.zeros(0, np.int64), np.zeros(0, np.int64), air, quad
-    return np.concatenate(P), np.concatenate(Y), np.concatenate(C), air, quad
+        return none, np.zeros(0, np.int64), np.zeros(0, np.int64), air, quad, np.zeros(0, bool)
+    return np.concatenate(P), np.concatenate(Y), np.concatenate(C), air, quad, np.concatenate(F)
 
 
 def scene_patches(detector, imgs, boxes, confidence: float, contexts=CONTEXTS):
@@ -247,23 +282,28 @@ def centre_view(torch, x):
 #: over where the detector's false boxes come from
 GROUPS = {
     "uav_real": 0.30,
+    "uav_far": 0.15,  # with --far-every: the drones of the far views (their other boxes join their clip's groups)
     "uav_generated": 0.20,
     "clutter_drone_clips": 0.10,
     "bird_clips": 0.10,
     "airplane_clips": 0.10,
     "helicopter_clips": 0.10,
     "clutter_generated": 0.10,
-    "aircraft_generated": 0.10,  # with --aircraft-every (the default): UAVs are then 0.5 / 1.1 of a batch
+    "aircraft_generated": 0.10,  # with --aircraft-every and --far-every (the defaults): UAVs 0.65 / 1.25 of a batch
     "uav_pasted": 0.10,  # with --drones-every: UAVs are then 0.6 / 1.2 of a batch, half
 }
 
 
-def groups_of(y_real, cls_real, y_gen, n_aircraft: int = 0, n_quad: int = 0) -> dict[str, np.ndarray]:
+def groups_of(
+    y_real, cls_real, y_gen, n_aircraft: int = 0, n_quad: int = 0, far: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
     """Indices of each group in the concatenation [real patches, generated patches, generated
-    aircraft patches, generated quadcopter patches]."""
+    aircraft patches, generated quadcopter patches]; ``far`` marks the real patches of far views."""
     n = len(y_real)
+    far = np.zeros(n, bool) if far is None else np.asarray(far, bool)
     out = {
-        "uav_real": np.flatnonzero(y_real == 1),
+        "uav_real": np.flatnonzero((y_real == 1) & ~far),
+        "uav_far": np.flatnonzero((y_real == 1) & far),
         "uav_generated": n + np.flatnonzero(y_gen == 1),
         "clutter_drone_clips": np.flatnonzero((y_real == 0) & (cls_real == "drone")),
         "bird_clips": np.flatnonzero(cls_real == "bird"),
@@ -393,7 +433,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--members",
         type=int,
-        default=1,
+        default=3,
         help="networks trained on the same patches from their own seeds; the verifier's P is their mean",
     )
     ap.add_argument("--each", action="store_true", help="also write each member alone (to measure their spread)")
@@ -421,6 +461,18 @@ def main(argv=None) -> int:
         default=SIZES_PX,
         help="the generated quadcopters' longest side, smallest and largest px (default %(default)s)",
     )
+    ap.add_argument(
+        "--far-every",
+        type=int,
+        default=3,
+        help="also show every N-th training frame farther away (shrunk and tiled with frames of its clip; 0: none)",
+    )
+    ap.add_argument(
+        "--far-scale",
+        type=_floats,
+        default=FAR_SCALE,
+        help="the smallest and largest scale of those far views (default %(default)s)",
+    )
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--minutes", type=float, default=60.0, help="wall-time cap (stops early; then machine-dependent)")
     ap.add_argument(
@@ -445,7 +497,7 @@ def main(argv=None) -> int:
         return 2
     det = Detector(a.detector, threads=a.threads)
     log(f"the detector's boxes (>= {a.confidence:g}) on one frame in {a.every} of {len(videos)} training clips")
-    p_real, y_real, c_real, p_air, p_quad = clip_patches(
+    p_real, y_real, c_real, p_air, p_quad, far = clip_patches(
         det,
         videos,
         a.every,
@@ -457,12 +509,14 @@ def main(argv=None) -> int:
         aircraft_px=a.aircraft_px,
         drones_every=a.drones_every,
         drones_px=a.drones_px,
+        far_every=a.far_every,
+        far_scale=a.far_scale,
     )
     cls_real = np.array([splits.video_class(v) for v in videos])[c_real]
     g_imgs, g_boxes = generated_scenes(a.seed, a.scenes, a.frames, a.render_cache, log)
     p_gen, y_gen = scene_patches(det, g_imgs, g_boxes, a.confidence, a.contexts)
     del g_imgs
-    groups = groups_of(y_real, cls_real, y_gen, len(p_air), len(p_quad))
+    groups = groups_of(y_real, cls_real, y_gen, len(p_air), len(p_quad), far)
     log("patches: " + ", ".join(f"{k} {len(v)}" for k, v in groups.items()))
     patches = np.concatenate([p_real, p_gen, p_air, p_quad])
     labels = np.concatenate([y_real, y_gen, np.zeros(len(p_air), np.int64), np.ones(len(p_quad), np.int64)])
@@ -495,6 +549,8 @@ def main(argv=None) -> int:
     skip = ("out", "render_cache", "detector", "threads", "each")
     if not a.drones_every:  # off: the command line as it reads without the option
         skip += ("drones_every", "drones_px")
+    if not a.far_every:
+        skip += ("far_every", "far_scale")
     note = "python -m uavtune.train.verifier " + " ".join(
         f"--{k.replace('_', '-')} {','.join(f'{c:g}' for c in v) if isinstance(v, tuple) else v}"
         for k, v in vars(a).items()

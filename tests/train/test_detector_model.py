@@ -277,7 +277,7 @@ def test_hard_negative_weight_scales_the_background_term_on_its_cells_only():
 
 
 def test_the_default_model_runs_with_its_verifier_on(tmp_path):
-    """With the shipped detector the app turns its verifier on (DEFAULT_FILE_PARAMS: verify 0.7;
+    """With the shipped detector the app turns its verifier on (DEFAULT_FILE_PARAMS: verify 0.75;
     the declared 0 = off suits other models); a model, --set or a preset that says otherwise wins."""
     from uavtune.io.presets import preset_to_json
     from uavtune.session import DEFAULT_FILE_PARAMS, DEFAULT_FILES, app_defaults
@@ -337,8 +337,8 @@ def _reported(clip: str, public_data, frames: int = 60, **overrides):
 
 def test_the_shipped_model_reports_the_drone_of_a_test_clip(public_data):
     # a drone clip of the test split (uavtune.train.splits), never seen in training, its label about
-    # 32 px; the far drones of a few pixels that the verifier holds back (V_DRONE_008, -011, -019)
-    # are a known limit in the model card, not asserted here
+    # 32 px; the drones of a few pixels that the verifier still holds back (V_DRONE_009, -010) are a
+    # known limit in the model card, not asserted here
     from uavtune.train import splits
 
     clip = "V_DRONE_012"
@@ -352,6 +352,21 @@ def test_the_shipped_model_reports_the_drone_of_a_test_clip(public_data):
     assert sum(r[1] > 0 for r in labelled) >= 0.85 * len(labelled)
     assert sum(r[1] > 0 for r in labelled[30:]) >= 0.95 * len(labelled[30:])
     assert sum(r[2] for r in rows) <= 3  # reported UAVs on no drone, over 120 frames
+
+
+def test_the_shipped_model_reports_a_far_drone_against_the_sky_of_a_test_clip(public_data):
+    """A drone of a few pixels against blue sky (test split): the kind a verifier without far views
+    took for a small aircraft (the previous file reported it on none of these frames)."""
+    from uavtune.train import splits
+
+    clip = "V_DRONE_011"
+    public_data(f"drones/svanstrom/videos/{clip}.mp4")  # skips, naming it, without the public data
+    assert splits.split_of(splits.clips())[clip] == "test"
+    rows = _reported(clip, public_data, frames=120)
+    labelled = [r for r in rows if r[0]]
+    assert len(labelled) >= 100
+    assert sum(r[1] > 0 for r in labelled[30:]) >= 0.8 * len(labelled[30:])
+    assert sum(r[2] for r in rows) <= 3
 
 
 def test_the_shipped_model_reports_no_uav_on_a_bird_of_a_test_clip(public_data):
@@ -384,3 +399,46 @@ def test_the_shipped_model_reports_no_uav_on_an_aeroplane_of_a_test_clip(public_
     # and it is the verifier that holds it back: without it the same tracks report the aeroplane
     alone = [r for r in _reported(clip, public_data, frames=150, verify=0.0) if r[0]]
     assert sum(r[1] > 0 for r in alone) >= 0.5 * len(alone), sum(r[1] > 0 for r in alone)
+
+
+def test_far_view_shrinks_frames_side_by_side_and_keeps_labels_on_their_pixels():
+    """Frames shown farther away (the verifier's far views, the benchmark's ``--far``): each frame
+    is shrunk, tiled row by row into one frame of the same size, and the centroid of a bright
+    rectangle in each tile equals its shrunk box's centre; a box whose centre falls beyond the frame's
+    edge leaves."""
+    from uavtune.train.augment import far_tiles, far_view
+
+    assert far_tiles((512, 640, 3), 0.5) == (320, 256, 2, 2)
+    assert far_tiles((512, 640, 3), 1 / 3) == (214, 171, 3, 3)  # 1/K gives K x K tiles
+    assert far_tiles((512, 640, 3), 0.3) == (192, 154, 4, 4)
+    ys, xs = np.mgrid[0:512, 0:640] + 0.5
+    for scale in (0.5, 0.4, 1 / 3, 0.3):
+        tw, th, nx, ny = far_tiles((512, 640), scale)
+        frames, boxes = [], []
+        for j in range(nx * ny):
+            r = np.random.default_rng([int(scale * 1000), j])
+            img = np.full((512, 640, 3), 60, np.uint8)
+            x1, y1 = int(r.integers(20, 560)), int(r.integers(20, 440))
+            img[y1 : y1 + 40, x1 : x1 + 60] = 250
+            frames.append(img)
+            boxes.append(np.array([[x1, y1, x1 + 60, y1 + 40]], float))
+        out, b = far_view(frames, boxes, scale)
+        assert out.shape == (512, 640, 3)
+        want = 0
+        for j, box in enumerate(boxes):
+            r_, c_ = divmod(j, nx)
+            cx = c_ * tw + (box[0, 0] + box[0, 2]) / 2 * tw / 640
+            cy = r_ * th + (box[0, 1] + box[0, 3]) / 2 * th / 512
+            want += cx < min((c_ + 1) * tw, 640) and cy < min((r_ + 1) * th, 512)
+        assert len(b) == want and want >= (nx - 1) * (ny - 1)
+        g = out.astype(np.float32).mean(2)
+        for x1, y1, x2, y2 in b:
+            if x2 >= 639 or y2 >= 511:  # cut at the frame's edge: its pixels are too
+                continue
+            win = (xs > x1 - 2) & (xs < x2 + 2) & (ys > y1 - 2) & (ys < y2 + 2)
+            m = np.where(win, np.clip((g - 60) / 190, 0, 1), 0)
+            assert abs((m * xs).sum() / m.sum() - (x1 + x2) / 2) < 0.2
+            assert abs((m * ys).sum() / m.sum() - (y1 + y2) / 2) < 0.2
+            assert abs(m.sum() - (x2 - x1) * (y2 - y1)) < 0.1 * (x2 - x1) * (y2 - y1) + 4  # shrunk by the scale
+    with pytest.raises(ValueError, match="needs 4 frames"):
+        far_view(frames[:3], boxes[:3], 0.5)

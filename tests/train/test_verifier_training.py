@@ -35,11 +35,18 @@ def test_groups_split_uavs_and_the_places_false_boxes_come_from():
     assert g["clutter_drone_clips"].tolist() == [1] and g["bird_clips"].tolist() == [2]
     assert g["airplane_clips"].tolist() == [3] and g["helicopter_clips"].tolist() == [4]
     assert g["clutter_generated"].tolist() == [6]
-    assert sum(v for k, v in V.GROUPS.items() if k not in ("aircraft_generated", "uav_pasted")) == pytest.approx(1.0)
+    assert "uav_far" not in g  # no far views
+    extra = ("aircraft_generated", "uav_pasted", "uav_far")  # the options' groups
+    assert sum(v for k, v in V.GROUPS.items() if k not in extra) == pytest.approx(1.0)
     g = V.groups_of(y_real, cls, y_gen, n_aircraft=2, n_quad=3)  # [real 6, generated 2, aircraft 2, quadcopters 3]
     assert g["aircraft_generated"].tolist() == [8, 9] and g["uav_pasted"].tolist() == [10, 11, 12]
     uav = sum(V.GROUPS[k] for k in ("uav_real", "uav_generated", "uav_pasted"))
-    assert uav == pytest.approx(sum(V.GROUPS.values()) / 2)  # with both generated sets, half of a batch are UAVs
+    both = sum(v for k, v in V.GROUPS.items() if k != "uav_far")
+    assert uav == pytest.approx(both / 2)  # with both generated sets, half of a batch are UAVs
+    far = np.array([False, False, True, False, False, True])  # patches 2 and 5 from far views
+    g = V.groups_of(y_real, cls, y_gen, far=far)
+    assert g["uav_real"].tolist() == [0] and g["uav_far"].tolist() == [5]  # a far drone has its own group
+    assert g["bird_clips"].tolist() == [2]  # a far bird stays with its clip's class
 
 
 def _toy_set(n=96):
