@@ -19,8 +19,8 @@ verifier thousands of airframes, colours and views, so that it learns what an ai
 than what those few look like. Each batch is drawn by group (``GROUPS``): UAVs 0.5 (real 0.3,
 generated 0.2) against a tenth each of the drone clips' clutter, the bird, aeroplane and
 helicopter clips, the generated clutter and the generated aircraft, and the far views' drones 0.15
-(below; shares normalised: UAVs are 0.65 / 1.25 of a batch), so that the few aircraft clips weigh as much as the many frames of
-clutter.
+(below; shares normalised: UAVs are 0.65 / 1.25 of a batch), so that the few aircraft clips weigh
+as much as the many frames of clutter.
 
 **Far views** (``--far-every``, 3): every third training frame (from the third) is also shown
 farther away: it and frames spread over the rest of its clip, shrunk by a scale between 0.3 and
@@ -48,9 +48,9 @@ from the recipe without it (the model card has the figures).
 The network: five 3x3 conv-BN-ReLU layers (16-32-48-64-64 channels, stride 2 in the second to
 fourth), global average pooling and a linear layer, on 32x32 patches normalised inside the graph
 (each patch's own mean and spread, so exposure and the camera's gain do not count); about 84 k
-parameters, 330 KB a network (1 MB for the three). Training: AdamW, warm-up then cosine learning rate, batch 256, random views
-of 40-px patches (a scale within 15 % of the verifier's, a shift up to the margin, flips), gain
-and gamma. Every random choice comes from ``--seed`` and PyTorch runs deterministically, so the
+parameters, 330 KB a network (1 MB for the three). Training: AdamW, warm-up then cosine learning
+rate, batch 256, random views of 40-px patches (a scale within 15 % of the verifier's, a shift up
+to the margin, flips), gain and gamma. Every random choice comes from ``--seed`` and PyTorch runs deterministically, so the
 same command gives the same file on the same machine and PyTorch build.
 """
 
