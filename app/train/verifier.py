@@ -50,8 +50,8 @@ fourth), global average pooling and a linear layer, on 32x32 patches normalised 
 (each patch's own mean and spread, so exposure and the camera's gain do not count); about 84 k
 parameters, 330 KB a network (1 MB for the three). Training: AdamW, warm-up then cosine learning
 rate, batch 256, random views of 40-px patches (a scale within 15 % of the verifier's, a shift up
-to the margin, flips), gain and gamma. Every random choice comes from ``--seed`` and PyTorch runs deterministically, so the
-same command gives the same file on the same machine and PyTorch build.
+to the margin, flips), gain and gamma. Every random choice comes from ``--seed`` and PyTorch runs
+deterministically, so the same command gives the same file on the same machine and PyTorch build.
 """
 
 from __future__ import annotations
