@@ -46,7 +46,11 @@ def test_a_sample_brings_its_pipeline_parameters_and_files():
     name, params = sample_start("sample:formation")
     assert name == "neighbours"
     assert params["object_width_m"] == pytest.approx(0.704)  # the sample's own parameter
-    assert params["verify"] == pytest.approx(0.7)  # the shipped detector runs with its verifier
+    # the shipped detector runs with its verifier, at the setting the app keeps for it
+    from uavtune.session import DEFAULT_FILE_PARAMS
+
+    own = DEFAULT_FILE_PARAMS[("neighbours", "model")]["verify"]
+    assert own > 0 and params["verify"] == pytest.approx(own)
     assert sample_start("sample:nadir")[0] == "groundspeed.corners"
     assert sample_start("flight.mp4") is None
     # the same parameters the command line resolves for the sample
