@@ -166,6 +166,24 @@ def mosaic_groups(names: list[str], k: int) -> list[list[str]]:
     return [g for g in out if len(g) == k * k]
 
 
+def _load_composed(group, compose, name, det, classes, max_frames, verifier, tile_scale, floor) -> Clip:
+    """The clips of ``group`` (one class), frame by frame, each set of their frames made into one
+    frame by ``compose`` ([(frame, its boxes)] -> (frame, boxes)) and detected at ``floor``."""
+    cls = splits.video_class(group[0])
+    gens = [_frames(n, max_frames) for n in group]
+    truth, objects, dets, shape = [], [], [], (0, 0)
+    while True:
+        items = [next(g, None) for g in gens]
+        if any(x is None for x in items):
+            break
+        img, box = compose(items)
+        shape = img.shape[:2]
+        truth.append(box if cls == "drone" else np.zeros((0, 4)))
+        objects.append(box)
+        dets.append(_detect(det, img, classes, verifier, tile_scale, floor))
+    return Clip(name, cls, truth, dets, shape, None if cls == "drone" else objects, views=len(group))
+
+
 def load_mosaic(
     group: list[str],
     det: Detector,
@@ -176,33 +194,27 @@ def load_mosaic(
     floor: float = FLOOR,
 ) -> Clip:
     """The clips of ``group`` (one class) side by side, k x k, frame by frame, as one clip of k
-    times their width and height (to the shortest clip): a wide high-resolution frame in which
-    each UAV keeps the pixels it has in its clip. Detected at ``floor``: tiles are merged at the
-    threshold they are detected at (uavtune.pipelines.neighbours.detector.merge_tiles), so the
+    times their width and height (each at the first clip's size): a wide high-resolution frame in
+    which each UAV keeps the pixels it has in its clip. Detected at ``floor``: tiles are merged at
+    the threshold they are detected at (uavtune.pipelines.neighbours.detector.merge_tiles), so the
     replay at the pipeline's own detection threshold is the pipeline's, and a sweep above it an
     approximation."""
     k = int(round(len(group) ** 0.5))
-    cls = splits.video_class(group[0])
-    gens = [_frames(n, max_frames) for n in group]
-    truth, objects, dets, shape = [], [], [], (0, 0)
-    while True:
-        items = [next(g, None) for g in gens]
-        if any(x is None for x in items):
-            break
+
+    def compose(items):
         h, w = items[0][0].shape[:2]
         mos = np.zeros((k * h, k * w, 3), np.uint8)
         boxes = []
         for j, (img, box) in enumerate(items):
             r, c = divmod(j, k)
-            mos[r * h : (r + 1) * h, c * w : (c + 1) * w] = cv2.resize(img, (w, h)) if img.shape[:2] != (h, w) else img
-            boxes.append(box + np.asarray([c * w, r * h, c * w, r * h], float))
-        box = np.concatenate(boxes)
-        shape = mos.shape[:2]
-        truth.append(box if cls == "drone" else np.zeros((0, 4)))
-        objects.append(box)
-        dets.append(_detect(det, mos, classes, verifier, tile_scale, floor))
+            sx, sy = w / img.shape[1], h / img.shape[0]
+            mos[r * h : (r + 1) * h, c * w : (c + 1) * w] = cv2.resize(img, (w, h)) if (sx, sy) != (1, 1) else img
+            edges = (box + 0.5) * np.asarray([sx, sy, sx, sy])  # boxes: centres <-> edges
+            boxes.append(edges + np.asarray([c * w, r * h, c * w, r * h], float) - 0.5)
+        return mos, np.concatenate(boxes)
+
     name = f"{group[0]}+{len(group) - 1} ({k}x{k})"
-    return Clip(name, cls, truth, dets, shape, None if cls == "drone" else objects, views=len(group))
+    return _load_composed(group, compose, name, det, classes, max_frames, verifier, tile_scale, floor)
 
 
 def load_far(
@@ -219,24 +231,13 @@ def load_far(
     from uavtune.train.augment import far_view
 
     k = int(round(len(group) ** 0.5))
-    cls = splits.video_class(group[0])
-    gens = [_frames(n, max_frames) for n in group]
-    truth, objects, dets, shape = [], [], [], (0, 0)
-    while True:
-        items = [next(g, None) for g in gens]
-        if any(x is None for x in items):
-            break
-        frames = [
-            img if img.shape == items[0][0].shape else cv2.resize(img, items[0][0].shape[1::-1]) for img, _ in items
-        ]
-        img, box = far_view(frames, [b + 0.5 for _, b in items], 1.0 / k)  # boxes: centres <-> edges
-        box = box - 0.5
-        shape = img.shape[:2]
-        truth.append(box if cls == "drone" else np.zeros((0, 4)))
-        objects.append(box)
-        dets.append(_detect(det, img, classes, verifier, tile_scale))
+
+    def compose(items):
+        img, box = far_view([f for f, _ in items], [b + 0.5 for _, b in items], 1.0 / k)  # centres <-> edges
+        return img, box - 0.5
+
     name = f"{group[0]}+{len(group) - 1} (1/{k})"
-    return Clip(name, cls, truth, dets, shape, None if cls == "drone" else objects, views=len(group))
+    return _load_composed(group, compose, name, det, classes, max_frames, verifier, tile_scale, FLOOR)
 
 
 def replay(clip: Clip, params: dict) -> list[np.ndarray]:

@@ -152,7 +152,7 @@ def clip_patches(
             on = label_boxes(det.boxes, box.reshape(1, 4) - 0.5).astype(bool) if len(det) else []
             if np.any(on):
                 into.append(_cut(img, det.boxes[on], contexts))
-        views = [(i, fr[i], lab[i] if i < len(lab) else np.zeros((0, 4))) for i in range(0, len(fr), every)]
+        views = [(fr[i], lab[i] if i < len(lab) else np.zeros((0, 4))) for i in range(0, len(fr), every)]
         n_near = len(views)
         for i in range(2, len(fr), far_every) if far_every else ():
             s = float(np.exp(rng.uniform(np.log(far_scale[0]), np.log(far_scale[1]))))
@@ -162,8 +162,8 @@ def clip_patches(
             img, boxes = far_view(
                 [fr[j] for j in picks], [lab[j] if j < len(lab) else np.zeros((0, 4)) for j in picks], s
             )
-            views.append((i, img, boxes))
-        for n_view, (_i, img, label) in enumerate(views):
+            views.append((img, boxes))
+        for n_view, (img, label) in enumerate(views):
             det = detector.detect(img, confidence=confidence, nms_iou=0.45)
             if not len(det):
                 continue

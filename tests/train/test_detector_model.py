@@ -335,17 +335,23 @@ def _reported(clip: str, public_data, frames: int = 60, **overrides):
     return out
 
 
+def _test_clip(clip: str, public_data, frames: int) -> tuple[list, list]:
+    """(every frame's row, the rows of frames with a label) of :func:`_reported` on a clip that the
+    split keeps for testing (skips, naming it, without the public data)."""
+    from uavtune.train import splits
+
+    public_data(f"drones/svanstrom/videos/{clip}.mp4")
+    assert splits.split_of(splits.clips())[clip] == "test"
+    rows = _reported(clip, public_data, frames=frames)
+    return rows, [r for r in rows if r[0]]
+
+
 def test_the_shipped_model_reports_the_drone_of_a_test_clip(public_data):
     # a drone clip of the test split (uavtune.train.splits), never seen in training, its label about
     # 32 px; the drones of a few pixels that the verifier still holds back (V_DRONE_009, -010) are a
     # known limit in the model card, not asserted here
-    from uavtune.train import splits
-
     clip = "V_DRONE_012"
-    public_data(f"drones/svanstrom/videos/{clip}.mp4")  # skips, naming it, without the public data
-    assert splits.split_of(splits.clips())[clip] == "test"
-    rows = _reported(clip, public_data, frames=120)
-    labelled = [r for r in rows if r[0]]
+    rows, labelled = _test_clip(clip, public_data, 120)
     assert len(labelled) >= 100
     # recall of reported UAVs: the verifier's mean P(UAV) needs the first few frames of a track to
     # pass, then the drone is reported on (nearly) every frame
@@ -357,26 +363,16 @@ def test_the_shipped_model_reports_the_drone_of_a_test_clip(public_data):
 def test_the_shipped_model_reports_a_far_drone_against_the_sky_of_a_test_clip(public_data):
     """A drone of a few pixels against blue sky (test split): the kind a verifier without far views
     took for a small aircraft (the previous file reported it on none of these frames)."""
-    from uavtune.train import splits
-
     clip = "V_DRONE_011"
-    public_data(f"drones/svanstrom/videos/{clip}.mp4")  # skips, naming it, without the public data
-    assert splits.split_of(splits.clips())[clip] == "test"
-    rows = _reported(clip, public_data, frames=120)
-    labelled = [r for r in rows if r[0]]
+    rows, labelled = _test_clip(clip, public_data, 120)
     assert len(labelled) >= 100
     assert sum(r[1] > 0 for r in labelled[30:]) >= 0.8 * len(labelled[30:])
     assert sum(r[2] for r in rows) <= 3
 
 
 def test_the_shipped_model_reports_no_uav_on_a_bird_of_a_test_clip(public_data):
-    from uavtune.train import splits
-
     clip = "V_BIRD_021"  # the first bird clip of the test split
-    public_data(f"drones/svanstrom/videos/{clip}.mp4")  # skips, naming it, without the public data
-    assert splits.split_of(splits.clips())[clip] == "test"
-    rows = _reported(clip, public_data, frames=150)  # here the label is the bird
-    labelled = [r for r in rows if r[0]]
+    rows, labelled = _test_clip(clip, public_data, 150)  # here the label is the bird
     assert len(labelled) >= 50
     # a reported UAV on the bird (its centre inside the bird's label) is the false alarm that matters
     # here. The bare twigs at the frame's edges are clutter the tracker still reports at times: the
@@ -387,13 +383,8 @@ def test_the_shipped_model_reports_no_uav_on_a_bird_of_a_test_clip(public_data):
 def test_the_shipped_model_reports_no_uav_on_an_aeroplane_of_a_test_clip(public_data):
     """A distant aeroplane looks like a drone to the detector alone (it is reported on most
     frames); the verifier behind it holds it back."""
-    from uavtune.train import splits
-
     clip = "V_AIRPLANE_010"
-    public_data(f"drones/svanstrom/videos/{clip}.mp4")  # skips, naming it, without the public data
-    assert splits.split_of(splits.clips())[clip] == "test"
-    rows = _reported(clip, public_data, frames=150)  # the label is the aeroplane
-    labelled = [r for r in rows if r[0]]
+    rows, labelled = _test_clip(clip, public_data, 150)  # the label is the aeroplane
     assert len(labelled) >= 100
     assert sum(r[1] for r in labelled) <= 3, sum(r[1] for r in labelled)
     # and it is the verifier that holds it back: without it the same tracks report the aeroplane
