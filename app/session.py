@@ -49,14 +49,16 @@ DEFAULT_FILES: dict[tuple[str, str], Path] = {
 #: uavtune.benchmarks.detector_tracks --split val --grid``: the grid point with the fewest false UAVs
 #: per frame on the bird / aeroplane / helicopter clips, worst class, among those whose drone recall
 #: and precision both reach 0.92, and within 0.01 of it the one reporting soonest): confidence 0.3,
-#: min_hits 2, no track score and, for the shipped verifier (its verify swept at those settings),
-#: verify 0.75: recall 0.929, precision 0.998 and 0.000 / 0.000 / 0.014 false UAVs per frame there
-#: (without the verifier, at its best settings: recall 0.932 and 0.27 / 0.38 / 0.23; docs/detector.md).
+#: min_hits 2, no track score and, for the shipped verifier (its verify and verify_stat swept at
+#: those settings), the median of a track's P(UAV) at verify 0.8: recall 0.937, precision 0.990 and
+#: 0.000 / 0.000 / 0.005 false UAVs per frame there (the mean at 0.75: 0.929, 0.998 and 0.014 on the
+#: worst class; without the verifier, at its best settings: recall 0.932 and 0.27 / 0.38 / 0.23;
+#: docs/detector.md).
 #: tile_scale 2 is the scale the shipped detector learnt at (640x512 clips into its 320x256 input):
 #: larger frames are detected in 640x512 tiles as well (docs/neighbours.md, "Large frames: tiles");
 #: 640x512 and smaller stay one pass.
 DEFAULT_FILE_PARAMS: dict[tuple[str, str], dict[str, Any]] = {
-    ("neighbours", "model"): {"verify": 0.75, "tile_scale": 2.0},
+    ("neighbours", "model"): {"verify": 0.8, "verify_stat": "median", "tile_scale": 2.0},
 }
 
 

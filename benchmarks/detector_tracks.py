@@ -22,7 +22,7 @@ seen in the frame: the rows of the CSV, the boxes the overlay draws) are scored:
 With the bundled detector the bundled patch verifier (uavtune.pipelines.neighbours.verifier) runs
 beside it, as in the app: every box of every frame gets its P(UAV) once, carried with the box
 through the replays (``--verifier F`` another one, ``--no-verifier`` none; the grid then adds the
-``verify`` threshold).
+``verify`` threshold, each with the track's mean and median, ``verify_stat``).
 
 ``--mosaic K`` shows the clips of a class K x K side by side in each frame (1920x1536 for K = 3):
 footage larger than the detector was trained on, with every UAV at its clip's pixel size, where
@@ -300,6 +300,8 @@ GRID_TRACK = (0.0, 0.4, 0.5, 0.6, 0.7)
 #: with a verifier: its threshold, and fewer track scores (the grid stays about 10 minutes)
 GRID_VERIFY = (0.0, 0.6, 0.7, 0.75, 0.8, 0.9)
 GRID_TRACK_VERIFIED = (0.0, 0.4)
+#: and the track statistic ``verify`` is compared with (uavtune.pipelines.neighbours.tracking)
+GRID_VERIFY_STAT = ("mean", "median")
 #: the app's settings are the grid point with the fewest false UAVs per frame (its worst class)
 #: among those whose drone recall and precision (centre rule) both reach PICK_FLOOR; points within
 #: PICK_TIE of that go to the one reporting soonest (fewest min_hits): a follower gets its leader
@@ -314,26 +316,26 @@ def grid(clips: list[Clip], params: dict, verified: bool = False) -> list[dict]:
     for conf in GRID_CONFIDENCE:
         for mh, win in GRID_HITS:
             for tc in GRID_TRACK_VERIFIED if verified else GRID_TRACK:
-                for vf in GRID_VERIFY if verified else (0.0,):
-                    q = dict(params, confidence=conf, min_hits=mh, confirm_window=win, track_confidence=tc, verify=vf)
+                for vf, st in _verify_points(verified):
+                    q = dict(params, confidence=conf, min_hits=mh, confirm_window=win, track_confidence=tc)
+                    q.update(verify=vf, verify_stat=st)
                     r = score(clips, q)
-                    rows.append(
-                        {
-                            "confidence": conf,
-                            "min_hits": mh,
-                            "confirm_window": win,
-                            "track_confidence": tc,
-                            "verify": vf,
-                            **r,
-                        }
-                    )
+                    point = {"confidence": conf, "min_hits": mh, "confirm_window": win, "track_confidence": tc}
+                    rows.append({**point, "verify": vf, "verify_stat": st, **r})
                     _print(
                         f"  confidence {conf:.2f} min_hits {mh} window {win or mh} track_confidence {tc:.2f}"
-                        + (f" verify {vf:.2f}" if verified else ""),
+                        + (f" verify {vf:.2f} ({st})" if verified else ""),
                         r,
                         True,
                     )
     return rows
+
+
+def _verify_points(verified: bool) -> list[tuple[float, str]]:
+    """(verify, verify_stat) of the grid: off once, then each threshold with each statistic."""
+    if not verified:
+        return [(0.0, "mean")]
+    return [(vf, st) for vf in GRID_VERIFY for st in (GRID_VERIFY_STAT if vf else ("mean",))]
 
 
 def pick(rows: list[dict]) -> dict | None:
@@ -347,7 +349,8 @@ def pick(rows: list[dict]) -> dict | None:
     least = min(worst(r) for r in ok)
     near = [r for r in ok if worst(r) <= least + PICK_TIE]
     best = min(near, key=lambda r: (r["min_hits"], r["confirm_window"], round(worst(r), 4), -r["centre"]["recall"]))
-    return {k: best[k] for k in ("confidence", "min_hits", "confirm_window", "track_confidence", "verify")}
+    keys = ("confidence", "min_hits", "confirm_window", "track_confidence", "verify", "verify_stat")
+    return {k: best[k] for k in keys if k in best}
 
 
 def is_bundled(model: Path) -> bool:

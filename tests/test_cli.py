@@ -433,6 +433,31 @@ def test_the_tracked_detector_benchmark_refuses_a_mosaic_out_of_range(capsys):
     assert "--mosaic and --far" in err and "\n" not in err
 
 
+def test_the_settings_pick_takes_the_fewest_false_uavs_then_the_soonest_and_names_the_statistic():
+    from uavtune.benchmarks.detector_tracks import _verify_points, pick
+
+    def row(mh, vf, st, recall, precision, worst):
+        return {
+            "confidence": 0.3, "min_hits": mh, "confirm_window": 0, "track_confidence": 0.0, "verify": vf,
+            "verify_stat": st, "centre": {"recall": recall, "precision": precision},
+            "false_per_frame": {"bird": 0.0, "airplane": worst, "helicopter": None},
+        }  # fmt: skip
+
+    rows = [
+        row(2, 0.7, "mean", 0.96, 0.99, 0.021),
+        row(2, 0.9, "mean", 0.85, 1.00, 0.000),  # fewest false, but under the recall floor
+        row(5, 0.8, "median", 0.93, 0.99, 0.000),  # fewest false of those above the floor
+        row(2, 0.8, "median", 0.94, 0.99, 0.005),  # within the tie of it and reporting sooner
+        row(2, 0.75, "mean", 0.93, 0.99, 0.014),  # more than the tie above the fewest
+    ]
+    assert pick(rows) == {k: rows[3][k] for k in rows[3] if k not in ("centre", "false_per_frame")}
+    assert pick(rows[:2]) == {k: rows[0][k] for k in rows[0] if k not in ("centre", "false_per_frame")}
+    assert pick([rows[1]]) is None
+    points = _verify_points(True)
+    assert points[0] == (0.0, "mean") and (0.8, "median") in points and (0.8, "mean") in points
+    assert len(points) == len(set(points)) and _verify_points(False) == [(0.0, "mean")]
+
+
 def test_mosaic_groups_hold_one_class_each_and_fill_the_last():
     from uavtune.benchmarks.detector_tracks import mosaic_groups
     from uavtune.train import splits

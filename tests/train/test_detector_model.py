@@ -277,12 +277,14 @@ def test_hard_negative_weight_scales_the_background_term_on_its_cells_only():
 
 
 def test_the_default_model_runs_with_its_verifier_on(tmp_path):
-    """With the shipped detector the app turns its verifier on (DEFAULT_FILE_PARAMS: verify 0.75;
-    the declared 0 = off suits other models); a model, --set or a preset that says otherwise wins."""
+    """With the shipped detector the app turns its verifier on (DEFAULT_FILE_PARAMS: the median of
+    a track's P(UAV) at verify 0.8; the declared 0 = off and the mean suit other models); a model,
+    --set or a preset that says otherwise wins."""
     from uavtune.io.presets import preset_to_json
     from uavtune.session import DEFAULT_FILE_PARAMS, DEFAULT_FILES, app_defaults
 
     own = DEFAULT_FILE_PARAMS[("neighbours", "model")]["verify"]
+    own_stat = DEFAULT_FILE_PARAMS[("neighbours", "model")]["verify_stat"]
     assert DEFAULT_FILES[("neighbours", "verifier")].is_file()
     video = ROOT / "samples" / "formation" / "formation.mp4"
     declared = Neighbours.param_set().defaults()["verify"]
@@ -290,13 +292,15 @@ def test_the_default_model_runs_with_its_verifier_on(tmp_path):
     s = build_session(Inputs(source=str(video), pipeline="neighbours"))
     p = s.make_pipeline()
     assert s.params["verify"] == pytest.approx(own) and p.params["verify"] == pytest.approx(own)
+    assert own_stat != Neighbours.param_set().defaults()["verify_stat"]  # not the declared default
+    assert s.params["verify_stat"] == own_stat and p.tracker.verify_stat == own_stat
     assert p.verifier is not None  # the shipped verifier file filled in
     yolox = DATA / "models" / "yolox_nano" / "yolox_nano.onnx"
     other = yolox if yolox.is_file() else MODEL  # any file given with --model counts as "not the default"
     s = build_session(Inputs(source=str(video), pipeline="neighbours", files={"model": str(other)}))
-    assert s.params["verify"] == pytest.approx(declared)
+    assert s.params["verify"] == pytest.approx(declared) and s.params["verify_stat"] == "mean"
     s = build_session(Inputs(source=str(video), pipeline="neighbours", overrides=["verify=0.2"]))
-    assert s.params["verify"] == pytest.approx(0.2)
+    assert s.params["verify"] == pytest.approx(0.2) and s.params["verify_stat"] == own_stat
     pr = tmp_path / "p.json"
     pr.write_text(preset_to_json("neighbours", {"verify": 0.35}, "mine"))
     assert build_session(Inputs(source=str(video), preset=str(pr))).params["verify"] == pytest.approx(0.35)
