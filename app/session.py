@@ -53,12 +53,21 @@ DEFAULT_FILES: dict[tuple[str, str], Path] = {
 #: those settings), the median of a track's P(UAV) at verify 0.8: recall 0.937, precision 0.990 and
 #: 0.000 / 0.000 / 0.005 false UAVs per frame there (the mean at 0.75: 0.929, 0.998 and 0.014 on the
 #: worst class; without the verifier, at its best settings: recall 0.932 and 0.27 / 0.38 / 0.23;
-#: docs/detector.md).
+#: docs/detector.md). At that point the verifier's hold, swept after it (verify_hold_after 10-50,
+#: verify_hold 0.3-0.7): a track passed over 30 detections stays while its median stays >= 0.7
+#: (a hysteresis, the mildest of the points with the most recall and no more false UAVs: recall
+#: 0.964, the same 0.005 on the worst class; holds after 10 or 20 let a helicopter clip in).
 #: tile_scale 2 is the scale the shipped detector learnt at (640x512 clips into its 320x256 input):
 #: larger frames are detected in 640x512 tiles as well (docs/neighbours.md, "Large frames: tiles");
 #: 640x512 and smaller stay one pass.
 DEFAULT_FILE_PARAMS: dict[tuple[str, str], dict[str, Any]] = {
-    ("neighbours", "model"): {"verify": 0.8, "verify_stat": "median", "tile_scale": 2.0},
+    ("neighbours", "model"): {
+        "verify": 0.8,
+        "verify_stat": "median",
+        "verify_hold_after": 30,
+        "verify_hold": 0.7,
+        "tile_scale": 2.0,
+    },
 }
 
 

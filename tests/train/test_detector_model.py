@@ -294,11 +294,15 @@ def test_the_default_model_runs_with_its_verifier_on(tmp_path):
     assert s.params["verify"] == pytest.approx(own) and p.params["verify"] == pytest.approx(own)
     assert own_stat != Neighbours.param_set().defaults()["verify_stat"]  # not the declared default
     assert s.params["verify_stat"] == own_stat and p.tracker.verify_stat == own_stat
+    hold = {k: DEFAULT_FILE_PARAMS[("neighbours", "model")][k] for k in ("verify_hold_after", "verify_hold")}
+    assert hold["verify_hold_after"] > 0 and hold["verify_hold"] < own  # a hysteresis below verify
+    assert (p.tracker.verify_hold_after, p.tracker.verify_hold) == (hold["verify_hold_after"], hold["verify_hold"])
     assert p.verifier is not None  # the shipped verifier file filled in
     yolox = DATA / "models" / "yolox_nano" / "yolox_nano.onnx"
     other = yolox if yolox.is_file() else MODEL  # any file given with --model counts as "not the default"
     s = build_session(Inputs(source=str(video), pipeline="neighbours", files={"model": str(other)}))
     assert s.params["verify"] == pytest.approx(declared) and s.params["verify_stat"] == "mean"
+    assert s.params["verify_hold_after"] == Neighbours.param_set().defaults()["verify_hold_after"] == 0
     s = build_session(Inputs(source=str(video), pipeline="neighbours", overrides=["verify=0.2"]))
     assert s.params["verify"] == pytest.approx(0.2) and s.params["verify_stat"] == own_stat
     pr = tmp_path / "p.json"
