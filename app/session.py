@@ -57,6 +57,9 @@ DEFAULT_FILES: dict[tuple[str, str], Path] = {
 #: verify_hold 0.3-0.7): a track passed over 30 detections stays while its median stays >= 0.7
 #: (a hysteresis, the mildest of the points with the most recall and no more false UAVs: recall
 #: 0.964, the same 0.005 on the worst class; holds after 10 or 20 let a helicopter clip in).
+#: The full grid ties confidence 0.3 / 0.4 / 0.5 on false UAVs and gives 0.5 0.3 points more recall;
+#: confidence stays 0.3, which reports 2.5 points more of the far validation clips' drones
+#: (docs/detector.md, "Where the app departs from the rule").
 #: tile_scale 2 is the scale the shipped detector learnt at (640x512 clips into its 320x256 input):
 #: larger frames are detected in 640x512 tiles as well (docs/neighbours.md, "Large frames: tiles");
 #: 640x512 and smaller stay one pass.
