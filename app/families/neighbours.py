@@ -5,7 +5,9 @@
 image (:func:`uavtune.families.render` hands it a copy):
 
 * every UAV in view: a box in its track's colour, labelled ``#id conf range`` (e.g. ``#2 0.81 14.3 m``),
-  with the verifier's mean P(UAV) when it runs (``UAV 97%``); the leader is marked ``L``;
+  with the verifier's P(UAV) over the track when it runs (``UAV 97%``: its mean or median,
+  ``verify_stat``), and ``held`` when the verifier's hold reports it under ``verify``
+  (``UAV 71% held``); the leader is marked ``L``;
 * a UAV held after a miss (until ``lost_timeout_s``): a dashed, dimmed box labelled ``#id lost``;
 * detections no track took (below the threshold of a new track, beyond ``max_uavs``, merged
   duplicates): thin grey boxes with their score, when ``style.weak`` (off by default);
@@ -156,6 +158,7 @@ def draw_neighbours(image_bgr: np.ndarray, result: Any, style: Any = None) -> np
             label = f"#{tr.track_id} {tr.confidence:.2f} {tr.range_m:.1f} m"
             pu = getattr(tr, "p_uav", float("nan"))
             label += f" UAV {pu:.0%}" if math.isfinite(pu) else ""
+            label += " held" if getattr(tr, "held", False) else ""
             if leader == tr.track_id:
                 label = "L " + label
         else:

@@ -68,7 +68,8 @@ class NeighbourTrack:
     range_m: float
     bearing_deg: float  # atan2(Y, X): positive to the left
     elevation_deg: float  # positive up
-    p_uav: float = float("nan")  # the mean verifier probability of its detections (nan: no verifier ran)
+    p_uav: float = float("nan")  # the verifier's P(UAV) over its detections, verify_stat (nan: no verifier ran)
+    held: bool = False  # reported by the verifier's hold while its P(UAV) is under verify
 
     @property
     def u_px(self) -> float:
@@ -583,6 +584,7 @@ class Neighbours(Pipeline):
             rp = relative_position(
                 cam, u, v, max(w, 1e-3), L, camera_yaw_deg=float(p["camera_yaw_deg"]), ranging=p["ranging"]
             )
+            pu = float(tr.verify_level(p["verify_stat"])) if tr.verify_n else float("nan")
             res.tracks.append(
                 NeighbourTrack(
                     tr.track_id,
@@ -595,7 +597,8 @@ class Neighbours(Pipeline):
                     rp.range_m,
                     rp.bearing_deg,
                     rp.elevation_deg,
-                    float(tr.verify_level(p["verify_stat"])) if tr.verify_n else float("nan"),
+                    pu,
+                    bool(tr.held and pu < float(p["verify"]) - 1e-12),
                 )
             )
         tm.lap("localisation")

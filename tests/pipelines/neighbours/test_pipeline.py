@@ -389,6 +389,42 @@ def test_shipped_default_model_is_used_without_model(tmp_path):
     assert all(float(r["range_m"]) > 0 for r in rows)
 
 
+def test_a_track_the_hold_reports_under_verify_is_marked_held_and_let_go_under_verify_hold(monkeypatch):
+    """One box, P(UAV) 0.95 on its first 6 detections and 0.1 after, the median at verify 0.8 held
+    after 5 down to 0.5: after 12 detections (6 high, 6 low) the median is (0.95 + 0.1) / 2 = 0.525,
+    under verify, and the track is reported only by the hold, marked so (drawn ``UAV 52% held``);
+    after 13 (median 0.1) it is let go. Without the hold it leaves at the 12th."""
+    import uavtune.families.neighbours as fam
+
+    img = np.full((240, 320, 3), 80, np.uint8)
+
+    def run(after: int, n: int) -> list:
+        count = iter(range(n))
+
+        def det(_img):
+            p = 0.95 if next(count) < 6 else 0.1
+            return Detections(np.array([[40.0, 40.0, 60.0, 52.0]]), np.array([0.9]), np.array([0]), np.array([p]))
+
+        params = {"min_hits": 2, "verify": 0.8, "verify_stat": "median", "verify_hold_after": after, "verify_hold": 0.5}
+        p = Neighbours(params, Context(extra={"detector": det}))
+        return [p.step(Frame(i, i / 30, img)) for i in range(n)]
+
+    def seen(res):
+        return [(round(t.p_uav, 3), t.held) for t in res.seen_tracks]
+
+    held, plain = run(5, 13), run(0, 13)
+    assert seen(held[5]) == seen(plain[5]) == [(0.95, False)]  # passed by its median: not held
+    assert seen(held[11]) == [(0.525, True)] and seen(held[12]) == []
+    assert seen(plain[10]) == [(0.95, False)] and seen(plain[11]) == []
+    labels = []
+    monkeypatch.setattr(fam, "_text", lambda img, text, *a, **k: labels.append(text))
+    fam.draw_neighbours(img.copy(), held[11])
+    assert any(t.endswith("UAV 52% held") for t in labels), labels
+    labels.clear()
+    fam.draw_neighbours(img.copy(), held[5])
+    assert any(t.endswith("UAV 95%") for t in labels), labels
+
+
 def test_verify_holds_back_the_tracks_the_verifier_calls_not_a_uav(tmp_path):
     """Boxes that carry a verifier P(UAV) (an injected detector's, as the benchmark replays them):
     with verify 0.7 the box at P 0.95 is a UAV (labelled with its P), the one at P 0.2 is drawn
