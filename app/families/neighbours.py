@@ -13,8 +13,8 @@ image (:func:`uavtune.families.render` hands it a copy):
   duplicates): thin grey boxes with their score, when ``style.weak`` (off by default);
 * boxes of a model's other classes (a bird, an aircraft: the project's own detector has them),
   which never reach the tracker: thin blue dashed boxes labelled ``bird 0.74`` (at or above
-  ``confidence``); tracks the verifier holds back (mean P(UAV) under ``verify``) alike, labelled
-  ``not a UAV 0.12`` (their mean P(UAV));
+  ``confidence``); tracks the verifier holds back (their P(UAV), mean or median, under ``verify``)
+  alike, labelled ``not a UAV 0.12`` (that P(UAV));
 * the leader-follower command (§5.2 of the CTU Prague bachelor thesis "Implementation of a computer
   vision algorithm for onboard detection of unmanned aircraft"): an arrow from the principal point
   along the image-plane command (right, down), its length the thrust gain m times a quarter of the
@@ -207,7 +207,7 @@ NOT_UAV_BGR = (255, 160, 120)
 
 def not_uav_boxes(result) -> list[tuple[str, np.ndarray, float]]:
     """(class name, box, score) of the frame's boxes of the model's other classes at or above
-    ``confidence``, then ("not a UAV", box, mean P(UAV)) of the tracks the verifier holds back."""
+    ``confidence``, then ("not a UAV", box, its P(UAV)) of the tracks the verifier holds back."""
     out = []
     nu = getattr(result, "not_uav", None)
     if nu is not None and len(nu):

@@ -103,7 +103,7 @@ class NeighboursResult:
     tiles: int = 0  # tiles the frame was detected in besides the whole frame (``tile_scale``), 0 = one pass
     det_track_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # per detection, 0 = none
     tracks: list[NeighbourTrack] = field(default_factory=list)
-    #: tracks in view that the verifier holds back (mean P(UAV) under ``verify``): box, P(UAV)
+    #: tracks in view that the verifier holds back (their P(UAV), verify_stat, under ``verify``): box, P(UAV)
     rejected: list[tuple[tuple[float, float, float, float], float]] = field(default_factory=list)
     follower: FollowerCommand | None = None
     object_width_m: float = 0.0
