@@ -76,8 +76,8 @@ class Clip:
     dets: list[Detections]  # per frame, scores >= FLOOR
     shape: tuple[int, int]
     objects: list[np.ndarray] | None = None  # a bird / aircraft clip: its labelled object per frame
-    #: clips shown side by side in each frame (a mosaic, ``--mosaic``): false UAVs per frame are
-    #: counted per clip frame, comparable with the clips' own
+    #: clips shown side by side in each frame (``--mosaic``, ``--far``): false UAVs per frame are
+    #: counted per clip frame, comparable with the clips' own, and the replay lets in max_uavs each
     views: int = 1
 
 
@@ -241,7 +241,12 @@ def load_far(
 
 
 def replay(clip: Clip, params: dict) -> list[np.ndarray]:
-    """The reported UAVs' boxes per frame: the pipeline on the clip's cached detections."""
+    """The reported UAVs' boxes per frame: the pipeline on the clip's cached detections. A clip
+    showing several (a mosaic, a far view) may hold as many UAVs a frame as they do: ``max_uavs``
+    grows by their number."""
+    if clip.views > 1:
+        own = params.get("max_uavs", Neighbours.param_set().defaults()["max_uavs"])
+        params = dict(params, max_uavs=int(own) * clip.views)
     queue = iter(clip.dets)
     p = Neighbours(params, Context(extra={"detector": lambda _img: next(queue)}))
     h, w = clip.shape
@@ -317,11 +322,10 @@ def grid(clips: list[Clip], params: dict, verified: bool = False) -> list[dict]:
         for mh, win in GRID_HITS:
             for tc in GRID_TRACK_VERIFIED if verified else GRID_TRACK:
                 for vf, st in _verify_points(verified):
-                    q = dict(params, confidence=conf, min_hits=mh, confirm_window=win, track_confidence=tc)
-                    q.update(verify=vf, verify_stat=st)
-                    r = score(clips, q)
                     point = {"confidence": conf, "min_hits": mh, "confirm_window": win, "track_confidence": tc}
-                    rows.append({**point, "verify": vf, "verify_stat": st, **r})
+                    point.update(verify=vf, verify_stat=st)
+                    r = score(clips, dict(params, **point))
+                    rows.append({**point, **r})
                     _print(
                         f"  confidence {conf:.2f} min_hits {mh} window {win or mh} track_confidence {tc:.2f}"
                         + (f" verify {vf:.2f} ({st})" if verified else ""),
@@ -467,10 +471,7 @@ def main(argv=None) -> int:
     for m, (det, classes, params) in models.items():
         ver = verifier if m == "uav_detector" else None
         ts = float(params.get("tile_scale", 0.0))
-        k = max(a.mosaic, a.far)
-        if k > 1:  # as many UAVs a frame as the clips it shows may hold
-            own = params.get("max_uavs", pipelines.get_pipeline("neighbours").param_set().defaults()["max_uavs"])
-            params = dict(params, max_uavs=int(own) * k**2)
+        k = max(a.mosaic, a.far)  # max_uavs grows with the clips a frame shows (replay)
         if a.far > 1:
             clips = [load_far(g, det, classes, 90 if a.quick else 0, ver, ts) for g in mosaic_groups(names, a.far)]
         elif a.mosaic > 1:

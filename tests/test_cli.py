@@ -458,6 +458,20 @@ def test_the_settings_pick_takes_the_fewest_false_uavs_then_the_soonest_and_name
     assert len(points) == len(set(points)) and _verify_points(False) == [(0.0, "mean")]
 
 
+def test_a_replay_of_a_clip_showing_several_lets_in_max_uavs_for_each():
+    """Eight steady, well-apart boxes; max_uavs 2: a clip as filmed reports 2 of them, one showing
+    four clips (a mosaic or a far view) 8, as the four clips alone would together."""
+    from uavtune.benchmarks.detector_tracks import Clip, replay
+    from uavtune.pipelines.neighbours import Detections
+
+    boxes = np.array([[20.0 + 70 * i, 40.0, 36.0 + 70 * i, 52.0] for i in range(8)])
+    dets = [Detections(boxes.copy(), np.full(8, 0.9), np.zeros(8, int)) for _ in range(4)]
+    params = {"max_uavs": 2, "min_hits": 2}
+    for views, want in ((1, 2), (4, 8)):
+        clip = Clip("c", "bird", [np.zeros((0, 4))] * 4, dets, (240, 640), [boxes] * 4, views=views)
+        assert [len(b) for b in replay(clip, params)][1:] == [want] * 3
+
+
 def test_mosaic_groups_hold_one_class_each_and_fill_the_last():
     from uavtune.benchmarks.detector_tracks import mosaic_groups
     from uavtune.train import splits

@@ -598,7 +598,7 @@ class Neighbours(Pipeline):
                     rp.bearing_deg,
                     rp.elevation_deg,
                     pu,
-                    bool(tr.held and pu < float(p["verify"]) - 1e-12),
+                    self.tracker.held_only(tr),
                 )
             )
         tm.lap("localisation")

@@ -210,9 +210,17 @@ class _Base:
             tr.track_id = self._next_id
             self._next_id += 1
 
+    def _reaches(self, tr: Track) -> bool:
+        """Whether the track's statistic reaches ``verify`` (always, with the verifier off)."""
+        return tr.verify_level(self.verify_stat) >= self.verify - 1e-12
+
     def _passes(self, tr: Track) -> bool:
         """The verifier's verdict on a track: its statistic reaches ``verify``, or it is held."""
-        return tr.verify_level(self.verify_stat) >= self.verify - 1e-12 or (tr.held and self.verify_hold_after > 0)
+        return self._reaches(tr) or (tr.held and self.verify_hold_after > 0)
+
+    def held_only(self, tr: Track) -> bool:
+        """Whether the verifier's hold alone passes the track (its statistic is under ``verify``)."""
+        return self._passes(tr) and not self._reaches(tr)
 
     def _hold(self) -> None:
         """The verifier's hold, after a frame's probabilities: a track is held once its statistic
@@ -226,7 +234,7 @@ class _Base:
             if tr.held:
                 tr.held = level >= low
             else:
-                tr.held = tr.verify_n >= self.verify_hold_after and level >= self.verify - 1e-12
+                tr.held = tr.verify_n >= self.verify_hold_after and self._reaches(tr)
 
     def _hopeless(self, tr: Track) -> bool:
         """A tentative track that can no longer be confirmed in its window (M of N, module docstring)."""
