@@ -45,6 +45,10 @@ into every N-th frame (from the third) as a UAV, so that "drawn and pasted" does
 it gives far drones back and lets large helicopters in, and the validation split cannot tell it
 from the recipe without it (the model card has the figures).
 
+``--photometric full`` adds camera noise to the patches' augmentation (a colour cast, a slight blur,
+noise): it judged far drones better and let a helicopter clip of the validation split in at every
+threshold that keeps recall; off by default (gain and gamma only, the recipe).
+
 The network: five 3x3 conv-BN-ReLU layers (16-32-48-64-64 channels, stride 2 in the second to
 fourth), global average pooling and a linear layer, on 32x32 patches normalised inside the graph
 (each patch's own mean and spread, so exposure and the camera's gain do not count); about 84 k
@@ -242,11 +246,12 @@ def normalise(torch, x):
     return ((v - m) / s).reshape(n, c, h, w)
 
 
-def augment(torch, x, g, contexts=CONTEXTS):
+def augment(torch, x, g, contexts=CONTEXTS, photometric: str = "gain"):
     """Random views of STORE-px patches at PATCH px: a scale within +-15 % of the verifier's, a shift
     of up to the margin the STORE-px patch leaves, a horizontal flip; then gain and gamma
     (x: float 0-255, [N, 3 K, STORE, STORE]). Every scale of a patch gets the same view: the same
-    zoom and flip, and the same shift in frame pixels (a smaller one in a wider patch's units)."""
+    zoom and flip, and the same shift in frame pixels (a smaller one in a wider patch's units).
+    ``photometric`` "gain" (the recipe) stops there; "full" adds :func:`camera_noise`."""
     F = torch.nn.functional
     n = x.shape[0]
     u = torch.rand(n, 6, generator=g)
@@ -265,7 +270,34 @@ def augment(torch, x, g, contexts=CONTEXTS):
     x = torch.cat(views, dim=1)
     gain = torch.exp((u[:, 4] - 0.5) * 0.6).view(n, 1, 1, 1)
     gamma = torch.exp((u[:, 5] - 0.5) * 0.6).view(n, 1, 1, 1)
-    return (255.0 * (x / 255.0).clamp(0, 1) ** gamma * gain).clamp(0, 255)
+    x = (255.0 * (x / 255.0).clamp(0, 1) ** gamma * gain).clamp(0, 255)
+    if photometric == "gain":
+        return x
+    return camera_noise(torch, x, g)
+
+
+#: ``--photometric full`` (measured, not the recipe): a colour cast of up to this factor per channel
+#: (log-uniform, +-15 %), a slight blur on this share of the patches, and Gaussian noise of up to
+#: this many grey levels
+CAST, BLUR_SHARE, NOISE = 0.15, 0.3, 6.0
+
+
+def camera_noise(torch, x, g):
+    """What another camera, lens or light does to a patch: a colour cast (each channel's gain within
+    CAST), on BLUR_SHARE of them a [1 2 1] blur, and Gaussian noise with a spread drawn from 0 to
+    NOISE grey levels (x: float 0-255, [N, C, S, S])."""
+    F = torch.nn.functional
+    n, c = x.shape[:2]
+    u = torch.rand(n, 2, generator=g)
+    cast = torch.exp((torch.rand(n, 3, generator=g) - 0.5) * 2 * CAST).repeat(1, c // 3).view(n, c, 1, 1)
+    x = x * cast
+    k = torch.tensor([0.25, 0.5, 0.25])
+    kernel = (k[:, None] * k[None, :]).view(1, 1, 3, 3).repeat(c, 1, 1, 1)
+    blurred = F.conv2d(F.pad(x, (1, 1, 1, 1), mode="replicate"), kernel, groups=c)
+    m = (u[:, 0] < BLUR_SHARE).view(n, 1, 1, 1).float()
+    x = m * blurred + (1 - m) * x
+    x = x + torch.randn(x.shape, generator=g) * (u[:, 1] * NOISE).view(n, 1, 1, 1)
+    return x.clamp(0, 255)
 
 
 def centre_view(torch, x):
@@ -317,7 +349,20 @@ def groups_of(
 
 
 def train(
-    torch, patches, labels, groups, *, steps, batch, lr, seed, contexts=CONTEXTS, member=0, log=print, deadline=None
+    torch,
+    patches,
+    labels,
+    groups,
+    *,
+    steps,
+    batch,
+    lr,
+    seed,
+    contexts=CONTEXTS,
+    member=0,
+    log=print,
+    deadline=None,
+    photometric: str = "gain",
 ):
     """One network. ``member`` k > 0 of an ensemble starts from its own weights and draws its own
     batches and views (seeded by ``seed`` and k); member 0 is the network of ``seed`` alone."""
@@ -338,7 +383,7 @@ def train(
     for i in range(steps):
         k = rng.multinomial(batch, share)
         idx = np.concatenate([rng.choice(groups[nm], size=c) for nm, c in zip(names, k, strict=True) if c])
-        x = augment(torch, x_all[idx].float(), g, contexts)
+        x = augment(torch, x_all[idx].float(), g, contexts, photometric)
         y = y_all[idx]
         for pg in opt.param_groups:
             pg["lr"] = lr * (min(1.0, (i + 1) / 200) * 0.5 * (1 + np.cos(np.pi * i / steps)))
@@ -473,6 +518,13 @@ def main(argv=None) -> int:
         default=FAR_SCALE,
         help="the smallest and largest scale of those far views (default %(default)s)",
     )
+    ap.add_argument(
+        "--photometric",
+        choices=("gain", "full"),
+        default="gain",
+        help="the patches' photometric augmentation: gain and gamma, or (full) also a colour cast, a slight blur "
+        "and noise (default %(default)s; full was measured and not taken, see the model card)",
+    )
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--minutes", type=float, default=60.0, help="wall-time cap (stops early; then machine-dependent)")
     ap.add_argument(
@@ -543,6 +595,7 @@ def main(argv=None) -> int:
                 member=k,
                 log=log,
                 deadline=deadline,
+                photometric=a.photometric,
             )
         )
     out = Path(a.out)
@@ -551,6 +604,8 @@ def main(argv=None) -> int:
         skip += ("drones_every", "drones_px")
     if not a.far_every:
         skip += ("far_every", "far_scale")
+    if a.photometric == "gain":
+        skip += ("photometric",)
     note = "python -m uavtune.train.verifier " + " ".join(
         f"--{k.replace('_', '-')} {','.join(f'{c:g}' for c in v) if isinstance(v, tuple) else v}"
         for k, v in vars(a).items()

@@ -142,6 +142,7 @@ def test_a_verifier_at_two_scales_loads_with_its_scales_and_a_wrong_count_is_ref
         (["--aircraft-px", "6"], "'6': expected the smallest and the largest size in px"),
         (["--drones-px", "30,6"], "'30,6': expected the smallest and the largest size in px"),
         (["--contexts", "1.25,wide"], "'1.25,wide': expected positive numbers separated by commas"),
+        (["--photometric", "blur"], "--photometric: invalid choice: 'blur'"),
     ],
 )
 def test_a_bad_size_or_scale_option_is_refused_in_one_line(args, said, capsys):
@@ -149,3 +150,23 @@ def test_a_bad_size_or_scale_option_is_refused_in_one_line(args, said, capsys):
         V.main(["--out", "unused.onnx", *args])
     err = capsys.readouterr().err
     assert e.value.code == 2 and said in err.splitlines()[-1] and "Traceback" not in err
+
+
+def test_camera_noise_casts_blurs_and_noises_within_its_bounds_and_gain_mode_adds_none():
+    torch = pytest.importorskip("torch")
+    g = torch.Generator().manual_seed(3)
+    flat = torch.full((400, 3, 40, 40), 128.0)
+    out = V.augment(torch, flat, g, photometric="gain")
+    # gain and gamma only: a flat patch stays flat and grey (the same factor on every channel)
+    assert float(out.std(dim=(2, 3)).max()) < 1e-3
+    assert float((out[:, 0] - out[:, 2]).abs().max()) < 1e-3
+    x = V.camera_noise(torch, flat, torch.Generator().manual_seed(3))
+    means = x.mean(dim=(2, 3))
+    ratio = means / 128.0
+    # each channel's cast within +-CAST in log (noise averages out over 1600 px), and not all alike
+    assert float(ratio.log().abs().max()) < V.CAST + 0.01
+    assert float((ratio[:, 0] - ratio[:, 2]).abs().mean()) > 0.03
+    # noise: the spread of a patch is drawn from 0 to NOISE grey levels (a [1 2 1] blur on some lowers it)
+    spread = x.std(dim=(2, 3)).mean(dim=1)
+    assert float(spread.max()) < V.NOISE * 1.1 and float(spread.median()) > 0.5
+    assert bool((x >= 0).all() and (x <= 255).all())
