@@ -271,11 +271,13 @@ def augment(torch, x, g, contexts=CONTEXTS, photometric: str = "gain"):
     gain = torch.exp((u[:, 4] - 0.5) * 0.6).view(n, 1, 1, 1)
     gamma = torch.exp((u[:, 5] - 0.5) * 0.6).view(n, 1, 1, 1)
     x = (255.0 * (x / 255.0).clamp(0, 1) ** gamma * gain).clamp(0, 255)
-    if photometric == "gain":
-        return x
-    return camera_noise(torch, x, g)
+    if photometric not in PHOTOMETRIC:
+        raise ValueError(f"photometric {photometric!r}: expected one of {', '.join(PHOTOMETRIC)}")
+    return x if photometric == "gain" else camera_noise(torch, x, g)
 
 
+#: the photometric augmentations of ``--photometric``: "gain" (gain and gamma, the recipe) and "full"
+PHOTOMETRIC = ("gain", "full")
 #: ``--photometric full`` (measured, not the recipe): a colour cast of up to this factor per channel
 #: (log-uniform, +-15 %), a slight blur on this share of the patches, and Gaussian noise of up to
 #: this many grey levels
@@ -520,8 +522,8 @@ def main(argv=None) -> int:
     )
     ap.add_argument(
         "--photometric",
-        choices=("gain", "full"),
-        default="gain",
+        choices=PHOTOMETRIC,
+        default=PHOTOMETRIC[0],
         help="the patches' photometric augmentation: gain and gamma, or (full) also a colour cast, a slight blur "
         "and noise (default %(default)s; full was measured and not taken, see the model card)",
     )

@@ -170,3 +170,24 @@ def test_camera_noise_casts_blurs_and_noises_within_its_bounds_and_gain_mode_add
     spread = x.std(dim=(2, 3)).mean(dim=1)
     assert float(spread.max()) < V.NOISE * 1.1 and float(spread.median()) > 0.5
     assert bool((x >= 0).all() and (x <= 255).all())
+
+
+def test_camera_noise_blurs_its_share_of_the_patches():
+    torch = pytest.importorskip("torch")
+    # a 1-px checkerboard, no cast and no noise: the [1 2 1] blur flattens it to its mean, so the
+    # patches it touched are the ones whose contrast fell, about BLUR_SHARE of them
+    board = (torch.arange(40)[:, None] + torch.arange(40)[None, :]) % 2 * 100.0 + 50.0
+    x = board.expand(2000, 3, 40, 40).clone()
+    mp = pytest.MonkeyPatch()
+    mp.setattr(V, "CAST", 0.0)
+    mp.setattr(V, "NOISE", 0.0)
+    try:
+        out = V.camera_noise(torch, x, torch.Generator().manual_seed(5))
+    finally:
+        mp.undo()
+    inner = out[:, :, 1:-1, 1:-1].std(dim=(1, 2, 3))
+    blurred = inner < 1.0
+    assert float(inner[~blurred].min()) > 49.0  # the others untouched
+    assert abs(float(blurred.float().mean()) - V.BLUR_SHARE) < 0.04
+    with pytest.raises(ValueError, match="photometric 'blur'"):
+        V.augment(torch, x[:2], torch.Generator().manual_seed(0), photometric="blur")
