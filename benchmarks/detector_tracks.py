@@ -471,7 +471,7 @@ def main(argv=None) -> int:
     for m, (det, classes, params) in models.items():
         ver = verifier if m == "uav_detector" else None
         ts = float(params.get("tile_scale", 0.0))
-        k = max(a.mosaic, a.far)  # max_uavs grows with the clips a frame shows (replay)
+        k = max(a.mosaic, a.far)  # clips across a frame (the replay grows max_uavs by the k * k it shows)
         if a.far > 1:
             clips = [load_far(g, det, classes, 90 if a.quick else 0, ver, ts) for g in mosaic_groups(names, a.far)]
         elif a.mosaic > 1:
