@@ -333,6 +333,9 @@ def cmd_batch(a) -> int:
 
     if a.altitude is not None and not (0 < a.altitude < MAX_ALTITUDE_M):
         raise UserError(f"--altitude {a.altitude:g}: expected a height above ground in (0, {MAX_ALTITUDE_M:.0f}) m")
+    from uavtune.io.presets import preset_arg
+
+    a.preset = preset_arg(a.preset)
     if a.preset and not Path(a.preset).is_file():
         raise UserError(f"--preset {a.preset}: file not found")
     check_parameters(a.pipeline, a.preset, a.overrides)  # once, before any flight

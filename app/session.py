@@ -157,11 +157,13 @@ class Inputs:
         def opt(name: str, default=None):
             return getattr(a, name, default)
 
+        from uavtune.io.presets import preset_arg
+
         files = {k: opt(k) for k in ("reference", "runway", "model")}
         return cls(
             source=given_source(opt("source")),
             pipeline=opt("pipeline"),
-            preset=opt("preset"),
+            preset=preset_arg(opt("preset")),
             overrides=list(opt("overrides", []) or []),
             camera=opt("camera"),
             altitude=opt("altitude"),

@@ -136,6 +136,23 @@ def test_set_override_changes_result(flight, tmp_path):
     assert max(nb) <= 20 < max(na)
 
 
+def test_preset_by_name_from_the_user_folder(flight, tmp_path, monkeypatch):
+    """``--preset NAME`` (as ``uavtune presets list`` shows it, with or without .json) is the saved
+    preset of that name: its max_corners caps the tracked points as --set does."""
+    home = tmp_path / "home"
+    monkeypatch.setenv("UAVTUNE_HOME", str(home))
+    (home / "presets").mkdir(parents=True)
+    preset = {"schema": 1, "pipeline": "groundspeed.corners", "params": {"max_corners": 20, "min_inliers": 5}}
+    (home / "presets" / "few-corners.json").write_text(json.dumps(preset))
+    common = [str(flight / "flight.mp4"), "--camera", str(flight / "camera.json"), "--altitude", "30", "--quiet"]
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    assert run_cli("run", *common, "--pipeline", "groundspeed.corners", "--csv", str(a)) == 0
+    assert run_cli("run", *common, "--preset", "few-corners", "--csv", str(b)) == 0
+    na = [int(r["n_points"]) for r in read_csv(a)[1:]]
+    nb = [int(r["n_points"]) for r in read_csv(b)[1:]]
+    assert max(nb) <= 20 < max(na)
+
+
 def test_params_and_presets_commands(capsys, tmp_path):
     assert run_cli("params", "groundspeed.corners") == 0
     out = capsys.readouterr().out

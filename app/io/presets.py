@@ -212,6 +212,16 @@ def _json_files(base: Path) -> list[Path]:
     return [p for p in base.iterdir() if p.suffix.lower() == ".json" and p.is_file() and not p.name.startswith(".")]
 
 
+def preset_arg(value: str | None) -> str | None:
+    """A ``--preset`` value as a path: the file itself when it exists, else the preset of that name
+    (``uavtune presets list``: yours, then the shipped ones), else the value unchanged (its reader
+    then says it is missing)."""
+    if not value or Path(value).exists():
+        return value
+    found = find_preset(value)
+    return str(found) if found is not None else value
+
+
 def find_preset(name: str) -> Path | None:
     """The preset called ``name`` (a file name, not a path; ``.json`` may be left out) in
     :func:`preset_folders`, or None."""
