@@ -243,10 +243,11 @@ def load_far(
 def replay(clip: Clip, params: dict) -> list[np.ndarray]:
     """The reported UAVs' boxes per frame: the pipeline on the clip's cached detections. A clip
     showing several (a mosaic, a far view) may hold as many UAVs a frame as they do: ``max_uavs``
-    grows by their number."""
+    grows by their number, up to its declared maximum."""
     if clip.views > 1:
-        own = params.get("max_uavs", Neighbours.param_set().defaults()["max_uavs"])
-        params = dict(params, max_uavs=int(own) * clip.views)
+        spec = Neighbours.param_set().by_name["max_uavs"]
+        own = int(params.get("max_uavs", spec.default))
+        params = dict(params, max_uavs=min(own * clip.views, int(spec.max)))  # within its declared range
     queue = iter(clip.dets)
     p = Neighbours(params, Context(extra={"detector": lambda _img: next(queue)}))
     h, w = clip.shape

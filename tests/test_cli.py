@@ -557,3 +557,22 @@ def test_far_clips_hold_their_labels_shrunk_and_the_detector_finds_most_drones(p
         found += int(centre_hits(d.boxes, f.truth[i]).any(0).sum()) if len(d) and len(want) else 0
     assert labelled >= 80
     assert found >= 0.7 * labelled, (found, labelled)
+
+
+def test_the_tracked_detector_replay_grows_max_uavs_by_the_views_within_its_range():
+    """A mosaic of k clips may hold k times max_uavs UAVs a frame, up to the parameter's declared
+    maximum (a larger --set max_uavs is not refused by the replay)."""
+    from uavtune.benchmarks import detector_tracks
+    from uavtune.pipelines.neighbours import Neighbours
+    from uavtune.pipelines.neighbours.detector import Detections
+
+    top = int(Neighbours.param_set().by_name["max_uavs"].max)
+    n = top + 10  # more well-separated, confident boxes per frame than any setting lets in
+    x = np.arange(n, dtype=float)[:, None] * 20.0
+    boxes = np.hstack([x, np.full((n, 1), 10.0), x + 8.0, np.full((n, 1), 18.0)])
+    dets = [Detections(boxes=boxes.copy(), scores=np.full(n, 0.9), classes=np.zeros(n, np.int64)) for _ in range(4)]
+    params = {"max_uavs": 20, "min_hits": 2, "gate_px": 5}
+    one = detector_tracks.Clip("a", "drone", [np.zeros((0, 4))] * 4, dets, (64, 2048))
+    four = detector_tracks.Clip("a", "drone", [np.zeros((0, 4))] * 4, dets, (64, 2048), views=4)
+    assert [len(b) for b in detector_tracks.replay(one, params)][1:] == [20, 20, 20]
+    assert [len(b) for b in detector_tracks.replay(four, params)][1:] == [top, top, top]
