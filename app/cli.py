@@ -383,7 +383,7 @@ def cmd_params(a) -> int:
 
 
 def cmd_presets(a) -> int:
-    from uavtune.io.presets import find_preset, list_presets, load_preset, preset_to_json
+    from uavtune.io.presets import list_presets, load_preset, preset_arg, preset_to_json
 
     if a.file is not None and not a.file.strip():
         raise UserError(f"presets {a.action} '': empty, expected a {'folder' if a.action == 'list' else 'preset file'}")
@@ -397,9 +397,7 @@ def cmd_presets(a) -> int:
         return 0
     if not a.file:
         raise UserError(f"presets {a.action}: expected a preset file")
-    path = Path(a.file)
-    if not path.exists() and find_preset(a.file) is not None:
-        path = find_preset(a.file)
+    path = Path(preset_arg(a.file))
     pr = load_preset(path)
     if a.action == "show":
         print(preset_to_json(pr.pipeline, pr.params, pr.note), end="")

@@ -246,12 +246,22 @@ def normalise(torch, x):
     return ((v - m) / s).reshape(n, c, h, w)
 
 
+#: the photometric augmentations of ``--photometric``: "gain" (gain and gamma, the recipe) and "full"
+PHOTOMETRIC = ("gain", "full")
+#: ``--photometric full`` (measured, not the recipe): a colour cast of up to this factor per channel
+#: (log-uniform, +-15 %), a slight blur on this share of the patches, and Gaussian noise of up to
+#: this many grey levels
+CAST, BLUR_SHARE, NOISE = 0.15, 0.3, 6.0
+
+
 def augment(torch, x, g, contexts=CONTEXTS, photometric: str = "gain"):
     """Random views of STORE-px patches at PATCH px: a scale within +-15 % of the verifier's, a shift
     of up to the margin the STORE-px patch leaves, a horizontal flip; then gain and gamma
     (x: float 0-255, [N, 3 K, STORE, STORE]). Every scale of a patch gets the same view: the same
     zoom and flip, and the same shift in frame pixels (a smaller one in a wider patch's units).
     ``photometric`` "gain" (the recipe) stops there; "full" adds :func:`camera_noise`."""
+    if photometric not in PHOTOMETRIC:
+        raise ValueError(f"photometric {photometric!r}: expected one of {', '.join(PHOTOMETRIC)}")
     F = torch.nn.functional
     n = x.shape[0]
     u = torch.rand(n, 6, generator=g)
@@ -271,17 +281,7 @@ def augment(torch, x, g, contexts=CONTEXTS, photometric: str = "gain"):
     gain = torch.exp((u[:, 4] - 0.5) * 0.6).view(n, 1, 1, 1)
     gamma = torch.exp((u[:, 5] - 0.5) * 0.6).view(n, 1, 1, 1)
     x = (255.0 * (x / 255.0).clamp(0, 1) ** gamma * gain).clamp(0, 255)
-    if photometric not in PHOTOMETRIC:
-        raise ValueError(f"photometric {photometric!r}: expected one of {', '.join(PHOTOMETRIC)}")
     return x if photometric == "gain" else camera_noise(torch, x, g)
-
-
-#: the photometric augmentations of ``--photometric``: "gain" (gain and gamma, the recipe) and "full"
-PHOTOMETRIC = ("gain", "full")
-#: ``--photometric full`` (measured, not the recipe): a colour cast of up to this factor per channel
-#: (log-uniform, +-15 %), a slight blur on this share of the patches, and Gaussian noise of up to
-#: this many grey levels
-CAST, BLUR_SHARE, NOISE = 0.15, 0.3, 6.0
 
 
 def camera_noise(torch, x, g):

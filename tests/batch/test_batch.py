@@ -169,7 +169,7 @@ def test_ray_engine_gives_the_local_summary(flights, tmp_path, ray_cluster):
     assert ray_cluster.is_initialized()  # the batch used the running cluster and left it running
 
 
-def test_batch_wide_settings_are_refused_once_before_any_flight(flights, tmp_path, capsys):
+def test_batch_wide_settings_are_refused_once_before_any_flight(flights, tmp_path, capsys, monkeypatch):
     base = ["batch", str(flights / "calm"), "--pipeline", "groundspeed.corners", "--quiet"]
     for extra, expect in (
         (["--set", "foo=1"], "--set: unknown parameter 'foo'"),
@@ -184,6 +184,13 @@ def test_batch_wide_settings_are_refused_once_before_any_flight(flights, tmp_pat
     preset = tmp_path / "nan.json"
     preset.write_text('{"schema": 1, "pipeline": "groundspeed.corners", "params": {"quality_level": NaN}}')
     assert main([*base, "--out", str(tmp_path / "o"), "--preset", str(preset)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "quality_level = nan is not valid" in err and len(err.splitlines()) == 1
+    # a preset saved in the user folder, given by its name: read (and refused for its value) as the file is
+    monkeypatch.setenv("UAVTUNE_HOME", str(tmp_path / "home"))
+    (tmp_path / "home" / "presets").mkdir(parents=True)
+    shutil.copy(preset, tmp_path / "home" / "presets" / "nan.json")
+    assert main([*base, "--out", str(tmp_path / "o"), "--preset", "nan"]) == 2
     err = capsys.readouterr().err.strip()
     assert "quality_level = nan is not valid" in err and len(err.splitlines()) == 1
 

@@ -172,19 +172,15 @@ def test_camera_noise_casts_blurs_and_noises_within_its_bounds_and_gain_mode_add
     assert bool((x >= 0).all() and (x <= 255).all())
 
 
-def test_camera_noise_blurs_its_share_of_the_patches():
+def test_camera_noise_blurs_its_share_of_the_patches(monkeypatch):
     torch = pytest.importorskip("torch")
     # a 1-px checkerboard, no cast and no noise: the [1 2 1] blur flattens it to its mean, so the
     # patches it touched are the ones whose contrast fell, about BLUR_SHARE of them
     board = (torch.arange(40)[:, None] + torch.arange(40)[None, :]) % 2 * 100.0 + 50.0
     x = board.expand(2000, 3, 40, 40).clone()
-    mp = pytest.MonkeyPatch()
-    mp.setattr(V, "CAST", 0.0)
-    mp.setattr(V, "NOISE", 0.0)
-    try:
-        out = V.camera_noise(torch, x, torch.Generator().manual_seed(5))
-    finally:
-        mp.undo()
+    monkeypatch.setattr(V, "CAST", 0.0)
+    monkeypatch.setattr(V, "NOISE", 0.0)
+    out = V.camera_noise(torch, x, torch.Generator().manual_seed(5))
     inner = out[:, :, 1:-1, 1:-1].std(dim=(1, 2, 3))
     blurred = inner < 1.0
     assert float(inner[~blurred].min()) > 49.0  # the others untouched
