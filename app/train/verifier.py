@@ -45,6 +45,10 @@ into every N-th frame (from the third) as a UAV, so that "drawn and pasted" does
 it gives far drones back and lets large helicopters in, and the validation split cannot tell it
 from the recipe without it (the model card has the figures).
 
+``--clips train+val`` learns from the validation split's clips too (which then no longer measure
+it): more clips removed false UAVs on unseen birds, and moved them on unseen aeroplanes either way;
+the training split alone is the recipe.
+
 ``--photometric full`` adds camera noise to the patches' augmentation (a colour cast, a slight blur,
 noise): it judged far drones better and let a helicopter clip of the validation split in at every
 threshold that keeps recall; off by default (gain and gamma only, the recipe).
@@ -440,6 +444,16 @@ def export(torch, nets, out: Path, note: str, contexts=CONTEXTS) -> None:
     finish_onnx(tmp, out, props, "uavtune.train.verifier")
 
 
+def training_clips(which: str, data_dir: Path = DRONES_DIR) -> list[str]:
+    """The labelled clips of ``which`` ("train" or "train+val"), each split's in name order; never the test split's."""
+    from uavtune.train import splits
+
+    parts = which.split("+")
+    if "test" in parts:
+        raise ValueError(f"clips {which!r}: the test split is never learnt from")
+    return [v for split in parts for v in splits.videos(split, data_dir=data_dir)]
+
+
 def _floats(v: str) -> tuple[float, ...]:
     """A comma-separated list of positive numbers (an option's value)."""
     try:
@@ -527,6 +541,13 @@ def main(argv=None) -> int:
         help="the patches' photometric augmentation: gain and gamma, or (full) also a colour cast, a slight blur "
         "and noise (default %(default)s; full was measured and not taken, see the model card)",
     )
+    ap.add_argument(
+        "--clips",
+        choices=("train", "train+val"),
+        default="train",
+        help="the labelled clips it learns from: the training split, or it and the validation split (which then "
+        "no longer measures it)",
+    )
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--minutes", type=float, default=60.0, help="wall-time cap (stops early; then machine-dependent)")
     ap.add_argument(
@@ -545,7 +566,7 @@ def main(argv=None) -> int:
     from uavtune.train import splits
     from uavtune.train.detector import generated_scenes
 
-    videos = splits.videos("train")
+    videos = training_clips(a.clips)
     if not videos:
         print(f"no labelled clips in {DRONES_DIR}: set UAVTUNE_DATA to the public data folder", file=sys.stderr)
         return 2
@@ -608,6 +629,8 @@ def main(argv=None) -> int:
         skip += ("far_every", "far_scale")
     if a.photometric == "gain":
         skip += ("photometric",)
+    if a.clips == "train":
+        skip += ("clips",)
     note = "python -m uavtune.train.verifier " + " ".join(
         f"--{k.replace('_', '-')} {','.join(f'{c:g}' for c in v) if isinstance(v, tuple) else v}"
         for k, v in vars(a).items()

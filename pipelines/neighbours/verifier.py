@@ -118,6 +118,8 @@ class Verifier:
                 f"{self.path}: metadata uavtune_verifier: expected a whole patch, a context number or list "
                 f"of numbers and a min_side_px number, got {meta}"
             ) from None
+        #: the command that trained it (the training code's metadata; empty for other files)
+        self.note = str(settings.get("note", ""))
         if not self.contexts or min(self.contexts) <= 0:
             raise InputError(f"{self.path}: metadata uavtune_verifier: context must be > 0, got {settings['context']}")
         shape = ins[0].shape

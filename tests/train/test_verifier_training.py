@@ -82,6 +82,7 @@ def test_training_is_deterministic_and_the_export_computes_the_network(tmp_path)
     assert digests[0] == digests[1]
     ver = Verifier(tmp_path / "v0.onnx", threads=1)
     assert (ver.patch, ver.contexts, ver.min_side_px) == (V.PATCH, V.CONTEXTS, V.MIN_SIDE)
+    assert ver.note == "test"  # the training command the export records
     # the ONNX graph (normalisation inside) against the torch network on the same centre views
     want = V.predict(torch, net, patches)
     views = V.centre_view(torch, torch.from_numpy(patches).float()).numpy()
@@ -187,3 +188,23 @@ def test_camera_noise_blurs_its_share_of_the_patches(monkeypatch):
     assert abs(float(blurred.float().mean()) - V.BLUR_SHARE) < 0.04
     with pytest.raises(ValueError, match="photometric 'blur'"):
         V.augment(torch, x[:2], torch.Generator().manual_seed(0), photometric="blur")
+
+
+def test_training_clips_add_the_validation_split_and_never_a_test_clip(tmp_path):
+    from uavtune.train import splits
+
+    (tmp_path / "videos").mkdir()
+    (tmp_path / "labels").mkdir()
+    names = [f"V_DRONE_{n:03d}" for n in range(1, 61)] + [f"V_BIRD_{n:03d}" for n in range(1, 31)]
+    names += [f"V_AIRPLANE_{n:03d}" for n in range(1, 16)] + [f"V_HELICOPTER_{n:03d}" for n in range(1, 16)]
+    for n in names:
+        (tmp_path / "videos" / f"{n}.mp4").write_bytes(b"")
+        (tmp_path / "labels" / f"{n}.csv").write_text("frame,x,y,w,h\n")
+    split = splits.split_of(names)
+    train = V.training_clips("train", tmp_path)
+    both = V.training_clips("train+val", tmp_path)
+    assert train and {split[n] for n in train} == {"train"}
+    assert both[: len(train)] == train and {split[n] for n in both[len(train) :]} == {"val"}
+    assert sorted(both) == sorted(n for n in names if split[n] != "test")
+    with pytest.raises(ValueError, match="test split"):
+        V.training_clips("train+test", tmp_path)
