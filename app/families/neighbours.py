@@ -100,6 +100,28 @@ def _text(img, text, org, color=WHITE, scale=None, alpha=0.55) -> tuple[int, int
     return w + 2 * pad, h + base + 2 * pad
 
 
+def _label_size(img, text, scale=None) -> tuple[int, int]:
+    """The size :func:`_text` gives ``text``'s box."""
+    s = _scale(img) if scale is None else scale
+    (w, h), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, s, max(1, int(round(s * 2))))
+    pad = max(2, int(h * 0.3))
+    return w + 2 * pad, h + base + 2 * pad
+
+
+def free_spot(placed: list[tuple[int, int, int, int]], x: int, y: int, w: int, h: int, limit: int) -> int:
+    """The top of a ``w`` x ``h`` label at ``x``: ``y``, or the first place below it (a label's
+    height at a time, no lower than ``limit``) where it covers no label in ``placed``, which gets
+    it. Neighbouring boxes (an aeroplane boxed twice, a drone beside a twig) then keep legible labels."""
+    for _ in range(8):
+        if y + h > limit or not any(
+            x < px + pw and px < x + w and y < py + ph and py < y + h for px, py, pw, ph in placed
+        ):
+            break
+        y += h + 1
+    placed.append((x, y, w, h))
+    return y
+
+
 def _dashed_rect(img, p0, p1, color, th, dash=6) -> None:
     x0, y0 = p0
     x1, y1 = p1
@@ -144,9 +166,13 @@ def draw_neighbours(image_bgr: np.ndarray, result: Any, style: Any = None) -> np
             cv2.rectangle(img, _pt(b[0], b[1]), _pt(b[2], b[3]), GREY, 1, cv2.LINE_AA)
             _text(img, f"{s:.2f}", (int(b[0]), int(b[3]) + 2), GREY, scale=_scale(img) * 0.8, alpha=0.3)
 
+    placed: list[tuple[int, int, int, int]] = []  # the labels drawn so far (x, y, w, h)
     for name, b, sc in not_uav_boxes(result):
         _dashed_rect(img, _pt(b[0], b[1]), _pt(b[2], b[3]), NOT_UAV_BGR, th)
-        _text(img, f"{name} {sc:.2f}", (int(b[0]), int(b[3]) + 2), NOT_UAV_BGR, scale=_scale(img) * 0.8)
+        text, s = f"{name} {sc:.2f}", _scale(img) * 0.8
+        w, h = _label_size(img, text, s)
+        x = int(min(max(0, b[0]), max(0, W - w)))
+        _text(img, text, (x, free_spot(placed, x, int(b[3]) + 2, w, h, H)), NOT_UAV_BGR, scale=s)
 
     fol = getattr(result, "follower", None)
     leader = fol.leader_id if fol is not None else None
@@ -165,12 +191,12 @@ def draw_neighbours(image_bgr: np.ndarray, result: Any, style: Any = None) -> np
             dim = tuple(int(v * 0.6) for v in c)
             _dashed_rect(img, _pt(x0, y0), _pt(x1, y1), dim, th)
             label = f"#{tr.track_id} lost"
-        s = _scale(img)
-        (tw, thh), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, s, max(1, int(round(s * 2))))
-        ty = int(y0) - thh - base - 6
-        if ty < 2.5 * (thh + base) and hud:  # under the HUD line: put the label below the box
+        w, h = _label_size(img, label)
+        ty = int(y0) - h - 2
+        if ty < 2.5 * h and hud:  # under the HUD line: put the label below the box
             ty = int(y1) + 3
-        _text(img, label, (int(x0), ty), c if tr.seen else GREY)
+        x = int(min(max(0, x0), max(0, W - w)))
+        _text(img, label, (x, free_spot(placed, x, max(0, ty), w, h, H)), c if tr.seen else GREY)
 
     if fol is not None:
         cx, cy = W / 2.0, H / 2.0

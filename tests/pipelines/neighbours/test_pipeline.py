@@ -25,6 +25,7 @@ from uavtune.families.neighbours import (  # noqa: E402
     NEIGHBOURS_COLUMNS,
     detections_text,
     draw_neighbours,
+    free_spot,
     neighbours_rows,
 )
 from uavtune.pipelines.base import Context, Frame, InputError  # noqa: E402
@@ -452,3 +453,17 @@ def test_verify_holds_back_the_tracks_the_verifier_calls_not_a_uav(tmp_path):
     with pytest.raises(InputError) as e:
         Neighbours({"model": str(model), "verify": 0.5})
     assert "verify = 0.5 needs a verifier" in str(e.value) and "\n" not in str(e.value)
+
+
+def test_labels_of_neighbouring_boxes_are_moved_apart_and_a_free_one_stays_put():
+    placed = []
+    assert free_spot(placed, 100, 50, 80, 14, 480) == 50
+    # two more labels where the first is (boxes side by side, their labels overlapping)
+    ys = [free_spot(placed, 100 + dx, 52, 80, 14, 480) for dx in (30, 60)]
+    for i, (x, y, w, h) in enumerate(placed):
+        for qx, qy, qw, qh in placed[i + 1 :]:
+            assert not (x < qx + qw and qx < x + w and y < qy + qh and qy < y + h)
+    assert ys[0] > 50 and ys[1] > ys[0]
+    # one far to the side keeps its place; at the frame's bottom edge one is not pushed out
+    assert free_spot(placed, 300, 52, 80, 14, 480) == 52
+    assert free_spot(placed, 100, 470, 80, 14, 480) == 470
