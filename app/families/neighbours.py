@@ -159,14 +159,17 @@ def draw_neighbours(image_bgr: np.ndarray, result: Any, style: Any = None) -> np
     # off by default: with the second association stage every box down to low_confidence (0.1)
     # comes back, and on textured ground they bury the tracks (the GUI's Display folder turns them on)
     weak = getattr(style, "weak", False) if style is not None else False
+    placed: list[tuple[int, int, int, int]] = []  # the labels drawn so far (x, y, w, h)
     if weak and det is not None and len(det):
         for i, (b, s) in enumerate(zip(det.boxes, det.scores)):
             if i < len(ids) and ids[i] > 0:
                 continue
             cv2.rectangle(img, _pt(b[0], b[1]), _pt(b[2], b[3]), GREY, 1, cv2.LINE_AA)
-            _text(img, f"{s:.2f}", (int(b[0]), int(b[3]) + 2), GREY, scale=_scale(img) * 0.8, alpha=0.3)
+            text, sc = f"{s:.2f}", _scale(img) * 0.8
+            w, h = _label_size(img, text, sc)
+            x = int(min(max(0, b[0]), max(0, W - w)))
+            _text(img, text, (x, free_spot(placed, x, int(b[3]) + 2, w, h, H)), GREY, scale=sc, alpha=0.3)
 
-    placed: list[tuple[int, int, int, int]] = []  # the labels drawn so far (x, y, w, h)
     for name, b, sc in not_uav_boxes(result):
         _dashed_rect(img, _pt(b[0], b[1]), _pt(b[2], b[3]), NOT_UAV_BGR, th)
         text, s = f"{name} {sc:.2f}", _scale(img) * 0.8
