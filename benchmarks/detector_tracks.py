@@ -451,7 +451,7 @@ def main(argv=None) -> int:
         names = names[::3]
     verifier = Verifier(a.verifier) if a.verifier else app_verifier(Path(a.model))
     verifier = None if a.no_verifier else verifier
-    if verifier is not None and a.split != "train" and f"--clips train+{a.split}" in verifier.note:
+    if verifier is not None and f"--clips train+{a.split}" in verifier.note:
         print(f"note: {verifier.path} learnt from these clips ({a.split} split) too: its figures here are not held out")
     params = app_params(Path(a.model))
     params.update(overrides)

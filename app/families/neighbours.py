@@ -85,10 +85,7 @@ def _scale(img: np.ndarray) -> float:
 def _text(img, text, org, color=WHITE, scale=None, alpha=0.55) -> tuple[int, int]:
     """Text on a translucent dark box, top-left at ``org`` (clamped into the image). Returns the
     box size."""
-    s = _scale(img) if scale is None else scale
-    th = max(1, int(round(s * 2)))
-    (w, h), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, s, th)
-    pad = max(2, int(h * 0.3))
+    s, th, (w, h), base, pad = _text_metrics(img, text, scale)
     H, W = img.shape[:2]
     x = int(min(max(0, org[0]), max(0, W - w - 2 * pad)))
     y = int(min(max(0, org[1]), max(0, H - h - base - 2 * pad)))
@@ -100,12 +97,22 @@ def _text(img, text, org, color=WHITE, scale=None, alpha=0.55) -> tuple[int, int
     return w + 2 * pad, h + base + 2 * pad
 
 
-def _label_size(img, text, scale=None) -> tuple[int, int]:
-    """The size :func:`_text` gives ``text``'s box."""
+def _text_metrics(img, text, scale=None):
+    """Font scale, stroke, text size, baseline and padding of :func:`_text`'s box for ``text``."""
     s = _scale(img) if scale is None else scale
-    (w, h), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, s, max(1, int(round(s * 2))))
-    pad = max(2, int(h * 0.3))
-    return w + 2 * pad, h + base + 2 * pad
+    th = max(1, int(round(s * 2)))
+    (w, h), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, s, th)
+    return s, th, (w, h), base, max(2, int(h * 0.3))
+
+
+def _label(img, placed, text, org, color, scale=None, alpha=0.55) -> None:
+    """:func:`_text` at ``org``, or moved down until it covers none of the ``placed`` labels
+    (:func:`free_spot`, which then holds this one too)."""
+    _, _, (w, h), base, pad = _text_metrics(img, text, scale)
+    w, h = w + 2 * pad, h + base + 2 * pad
+    H, W = img.shape[:2]
+    x = int(min(max(0, org[0]), max(0, W - w)))
+    _text(img, text, (x, free_spot(placed, x, max(0, int(org[1])), w, h, H)), color, scale, alpha)
 
 
 def free_spot(placed: list[tuple[int, int, int, int]], x: int, y: int, w: int, h: int, limit: int) -> int:
@@ -165,17 +172,11 @@ def draw_neighbours(image_bgr: np.ndarray, result: Any, style: Any = None) -> np
             if i < len(ids) and ids[i] > 0:
                 continue
             cv2.rectangle(img, _pt(b[0], b[1]), _pt(b[2], b[3]), GREY, 1, cv2.LINE_AA)
-            text, sc = f"{s:.2f}", _scale(img) * 0.8
-            w, h = _label_size(img, text, sc)
-            x = int(min(max(0, b[0]), max(0, W - w)))
-            _text(img, text, (x, free_spot(placed, x, int(b[3]) + 2, w, h, H)), GREY, scale=sc, alpha=0.3)
+            _label(img, placed, f"{s:.2f}", (b[0], b[3] + 2), GREY, scale=_scale(img) * 0.8, alpha=0.3)
 
     for name, b, sc in not_uav_boxes(result):
         _dashed_rect(img, _pt(b[0], b[1]), _pt(b[2], b[3]), NOT_UAV_BGR, th)
-        text, s = f"{name} {sc:.2f}", _scale(img) * 0.8
-        w, h = _label_size(img, text, s)
-        x = int(min(max(0, b[0]), max(0, W - w)))
-        _text(img, text, (x, free_spot(placed, x, int(b[3]) + 2, w, h, H)), NOT_UAV_BGR, scale=s)
+        _label(img, placed, f"{name} {sc:.2f}", (b[0], b[3] + 2), NOT_UAV_BGR, scale=_scale(img) * 0.8)
 
     fol = getattr(result, "follower", None)
     leader = fol.leader_id if fol is not None else None
@@ -194,12 +195,11 @@ def draw_neighbours(image_bgr: np.ndarray, result: Any, style: Any = None) -> np
             dim = tuple(int(v * 0.6) for v in c)
             _dashed_rect(img, _pt(x0, y0), _pt(x1, y1), dim, th)
             label = f"#{tr.track_id} lost"
-        w, h = _label_size(img, label)
-        ty = int(y0) - h - 2
-        if ty < 2.5 * h and hud:  # under the HUD line: put the label below the box
+        _, _, (_, h), base, pad = _text_metrics(img, label)
+        ty = int(y0) - h - base - 2 * pad - 2
+        if ty < 2.5 * (h + base + 2 * pad) and hud:  # under the HUD line: put the label below the box
             ty = int(y1) + 3
-        x = int(min(max(0, x0), max(0, W - w)))
-        _text(img, label, (x, free_spot(placed, x, max(0, ty), w, h, H)), c if tr.seen else GREY)
+        _label(img, placed, label, (x0, ty), c if tr.seen else GREY)
 
     if fol is not None:
         cx, cy = W / 2.0, H / 2.0

@@ -467,3 +467,18 @@ def test_labels_of_neighbouring_boxes_are_moved_apart_and_a_free_one_stays_put()
     # one far to the side keeps its place; at the frame's bottom edge one is not pushed out
     assert free_spot(placed, 300, 52, 80, 14, 480) == 52
     assert free_spot(placed, 100, 470, 80, 14, 480) == 470
+    # drawn: two held-back tracks side by side get their labels on two rows, one alone on one
+    from uavtune.families.draw import Style
+    from uavtune.pipelines.neighbours import NeighboursResult
+
+    img = np.full((240, 320, 3), 200, np.uint8)
+
+    def label_rows(rejected):
+        res = NeighboursResult(frame=0, t_s=0.0, width=320, height=240, rejected=rejected)
+        out = draw_neighbours(img.copy(), res, Style(hud=False))
+        rows = np.flatnonzero((out[101:, :] < 150).all(axis=2).any(axis=1))  # the labels' dark boxes
+        return rows.max() - rows.min() + 1
+
+    one = label_rows([((100.0, 80.0, 130.0, 100.0), 0.2)])
+    two = label_rows([((100.0, 80.0, 130.0, 100.0), 0.2), ((115.0, 80.0, 145.0, 100.0), 0.1)])
+    assert two > 1.8 * one
