@@ -510,6 +510,13 @@ def build_session(inp: Inputs) -> Session:
     offset, auto = parse_offset(inp.telemetry_offset)
     if tel_path:
         telemetry = load_any(tel_path)
+        if not telemetry.columns:  # subtitles without telemetry (a film's dialogue, a cut DJI file)
+            if origin == "found beside the video":
+                telemetry, tel_path, origin = None, None, ""
+            else:
+                raise UserError(
+                    f"{tel_path}: holds no telemetry (no height, position or heading in any of its records)"
+                )
     if telemetry is not None:
         tel_path = telemetry.path
         if inp.altitude is not None:  # an explicit height wins over the log's

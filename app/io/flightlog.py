@@ -41,6 +41,12 @@ WINDOW_MIN_S, WINDOW_MAX_S = 1.0, 10.0
 MAX_SPEED_MPS = 60.0  # a step between fixes faster than this is a break in the track
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
+#: what a file named like a binary flight log must start with (else the error says so)
+BINARY_LOGS = {
+    ".ulg": ("a PX4 ULog", "the bytes 'ULog'"),
+    ".bin": ("an ArduPilot DataFlash log", "the bytes A3 95"),
+    ".tlog": ("a MAVLink telemetry log", "an 8-byte time stamp, then a MAVLink packet"),
+}
 
 
 def metres_per_degree(lat_deg: float) -> tuple[float, float]:
@@ -287,6 +293,10 @@ def sniff(path: str | os.PathLike) -> str:
         return "dataflash-text"
     if where.lower().endswith(".srt") and (not text.strip() or text.strip().lstrip("\ufeff").isdigit()):
         return "srt"  # an empty subtitle file, or one cut after its first entry number
+    ext = os.path.splitext(where)[1].lower()
+    if ext in BINARY_LOGS:  # named as a binary log, but its content is none: say so, not "not a CSV"
+        kind, first = BINARY_LOGS[ext]
+        raise UserError(f"{where}: not {kind}: it starts with {head[:8]!r}, expected {first}")
     return "csv"
 
 

@@ -247,6 +247,14 @@ def main(argv=None) -> int:
         "taught the model that specks are drones: on the held-out real bird video every frame "
         "became a confident UAV (best recall at precision >= 0.8 fell from 0.92 to 0.06)",
     )
+    ap.add_argument(
+        "--far-share",
+        type=float,
+        default=0.0,
+        help="share of training views shrunk below the usual 0.6-1.5x, down to --far-lowest (drones of a "
+        "few pixels, as from farther away; 0 = none, the recipe)",
+    )
+    ap.add_argument("--far-lowest", type=float, default=0.3, help="the smallest scale of those views")
     a = ap.parse_args(argv)
     t0 = time.time()
     deadline = t0 + a.minutes * 60
@@ -312,7 +320,7 @@ def main(argv=None) -> int:
                 j = int(rng.integers(len(g_imgs)))
                 img, bx = g_imgs[j], g_boxes[j]
             dropped = [] if a.ignore_small else None
-            im, b, others = augment(img, bx, rng, a.min_box, dropped, others)
+            im, b, others = augment(img, bx, rng, a.min_box, dropped, others, (a.far_share, a.far_lowest))
             im, b, others = crop(
                 im, b, rng, a.crop[0], a.crop[1], a.target_crop, a.min_box, dropped, others, return_others=True
             )
@@ -368,6 +376,7 @@ def main(argv=None) -> int:
         + (f" --hard-negative-weight {a.hard_negative_weight:g}" if a.hard_negative_weight != 1.0 else "")
         + (f" --ignore-small {a.ignore_small}" if a.ignore_small else "")
         + (f" --real-distractors {a.real_distractors:g}" if a.real_distractors else "")
+        + (f" --far-share {a.far_share:g} --far-lowest {a.far_lowest:g}" if a.far_share else "")
         + "; "
         f"trained {done} steps; torch {torch.__version__}"
     )  # no wall time: a rerun gives the same bytes

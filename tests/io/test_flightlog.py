@@ -154,3 +154,39 @@ def test_one_per_second_subtitles_hold_over_the_first_second(tmp_path):
     with pytest.raises(UserError, match="video starts at"):
         tab.offset_s = -1.5
         tab.check_covers(0.0, 1.0)
+
+
+@pytest.mark.parametrize("name,kind", [("f.ulg", "PX4 ULog"), ("f.BIN", "ArduPilot DataFlash"), ("f.tlog", "MAVLink")])
+def test_a_file_named_as_a_binary_log_but_holding_none_says_what_it_is_not(tmp_path, name, kind):
+    p = tmp_path / name
+    p.write_bytes(b"t_s,garbage\n0,1\n")
+    with pytest.raises(UserError) as e:
+        load_any(p)
+    msg = str(e.value)
+    assert str(p) in msg and f"not a {kind}" in msg.replace("not an ", "not a ") and "\n" not in msg
+
+
+DIALOGUE = "1\n00:00:00,000 --> 00:00:00,500\nHello there\n\n2\n00:00:00,500 --> 00:00:01,000\nA drone!\n"
+
+
+def test_subtitles_without_telemetry_beside_a_video_are_not_its_log(tmp_path, capsys):
+    """A film's subtitles beside the video are no flight log: the run goes on without them; named
+    with --telemetry, they are refused in one line that names the file."""
+    import cv2
+
+    from uavtune.cli import main
+
+    v = tmp_path / "clip.mp4"
+    w = cv2.VideoWriter(str(v), cv2.VideoWriter_fourcc(*"mp4v"), 10.0, (160, 120))
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        w.write(rng.integers(0, 255, (120, 160, 3), dtype=np.uint8))
+    w.release()
+    (tmp_path / "clip.srt").write_text(DIALOGUE)
+    run = ["run", str(v), "--pipeline", "groundspeed.corners", "--altitude", "30", "--quiet"]
+    assert main([*run, "--csv", str(tmp_path / "a.csv")]) == 0
+    assert "truth_speed_mps" not in (tmp_path / "a.csv").read_text().splitlines()[0]
+    capsys.readouterr()
+    assert main([*run, "--telemetry", str(tmp_path / "clip.srt")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "clip.srt" in err and "holds no telemetry" in err and "\n" not in err

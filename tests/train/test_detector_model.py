@@ -171,6 +171,38 @@ def test_training_augmentation_keeps_labels_on_their_pixels():
     assert np.all(np.percentile(np.abs(e), 90, axis=0) < 0.3), np.percentile(np.abs(e), 90, axis=0)
 
 
+def test_far_views_shrink_the_scene_below_the_usual_scale_and_keep_labels_on_their_pixels():
+    """``far`` = (share, lowest): every view shrunk to lowest-0.6x (the box's side shrinks by the
+    same factor as the drawn rectangle, whose centroid stays at the box's centre), and the recipe
+    without it draws the same views as before (no extra random number)."""
+    from uavtune.train.augment import augment
+
+    img = np.full((256, 320, 3), 114, np.uint8)
+    img[110:140, 140:180] = 255
+    box = np.array([[140, 110, 180, 140]], np.float32)
+    scales = []
+    for k in range(60):
+        out, b = augment(img, box, np.random.default_rng(k), (0, 0), far=(1.0, 0.3))
+        if not len(b):
+            continue
+        s = (b[0, 2] - b[0, 0]) / 40.0
+        scales.append(s)
+        g = out.astype(np.float32).mean(2)
+        m = g > (np.median(g) + 0.5 * (g.max() - np.median(g)))
+        yy, xx = np.nonzero(m)
+        assert abs(xx.mean() + 0.5 - (b[0, 0] + b[0, 2]) / 2) < 0.6
+        assert abs(yy.mean() + 0.5 - (b[0, 1] + b[0, 3]) / 2) < 0.6
+        assert abs(m.sum() - (b[0, 2] - b[0, 0]) * (b[0, 3] - b[0, 1])) < 0.35 * m.sum() + 4
+    assert len(scales) >= 50 and 0.3 - 1e-4 <= min(scales) and max(scales) <= 0.6 + 1e-4
+    assert min(scales) < 0.4 and max(scales) > 0.5  # spread over the range, not one scale
+    for k in range(5):
+        a1, b1 = augment(img, box, np.random.default_rng(k), (0, 0))
+        a2, b2 = augment(img, box, np.random.default_rng(k), (0, 0), far=(0.0, 0.3))
+        assert np.array_equal(a1, a2) and np.array_equal(b1, b2)
+        _, b3 = augment(img, box, np.random.default_rng(k), (0, 0))
+        assert (b3[0, 2] - b3[0, 0]) / 40.0 >= 0.6 - 1e-4
+
+
 def test_hard_negatives_follow_their_pixels_and_draw_the_crop():
     """A bird's box (not a target) goes through the same transform as a drone's, is kept at any size,
     and a crop of its frame is centred near it as often as a drone crop is near the drone."""
