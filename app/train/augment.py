@@ -24,6 +24,7 @@ def augment(
     dropped: list | None = None,
     others: np.ndarray | None = None,
     far: tuple[float, float] | None = None,
+    info: dict | None = None,
 ):
     """Scale/shift/flip, exposure, blur, noise. Boxes smaller than ``min_wh`` afterwards leave the
     labels; with a ``dropped`` list they are appended to it (the caller may make them "ignore").
@@ -32,12 +33,16 @@ def augment(
 
     The scale is log-uniform in 0.6-1.5; ``far`` = (share, lowest) shrinks that share of the views
     to a scale between ``lowest`` and 0.6 instead (the scene as from up to 1/lowest times farther,
-    on the pad colour). Without it no extra random number is drawn (earlier recipes repeat)."""
+    on the pad colour). Without it no extra random number is drawn (earlier recipes repeat). An
+    ``info`` dict gets the view's ``scale`` and whether it was ``far``."""
     H, W = img.shape[:2]
-    if far is not None and far[0] > 0 and rng.random() < far[0]:
+    shrunk = far is not None and far[0] > 0 and rng.random() < far[0]
+    if shrunk:
         s = float(np.exp(rng.uniform(math.log(far[1]), math.log(0.6))))
     else:
         s = float(np.exp(rng.uniform(math.log(0.6), math.log(1.5))))
+    if info is not None:
+        info.update(scale=s, far=shrunk)
     tx = rng.uniform(-0.25, 0.25) * W + (1 - s) * W / 2
     ty = rng.uniform(-0.25, 0.25) * H + (1 - s) * H / 2
     flip = rng.random() < 0.5

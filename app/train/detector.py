@@ -255,6 +255,14 @@ def main(argv=None) -> int:
         "few pixels, as from farther away; 0 = none, the recipe)",
     )
     ap.add_argument("--far-lowest", type=float, default=0.3, help="the smallest scale of those views")
+    ap.add_argument(
+        "--far-ignore",
+        type=int,
+        choices=[0, 1],
+        default=0,
+        help="1: in those far views the drones shrunk below --min-box become 'ignore' regions instead of "
+        "background (a thin crossing drone there is a drone too small to label, not sky)",
+    )
     a = ap.parse_args(argv)
     t0 = time.time()
     deadline = t0 + a.minutes * 60
@@ -319,8 +327,9 @@ def main(argv=None) -> int:
             else:
                 j = int(rng.integers(len(g_imgs)))
                 img, bx = g_imgs[j], g_boxes[j]
-            dropped = [] if a.ignore_small else None
-            im, b, others = augment(img, bx, rng, a.min_box, dropped, others, (a.far_share, a.far_lowest))
+            dropped = [] if a.ignore_small or a.far_ignore else None
+            view: dict = {}
+            im, b, others = augment(img, bx, rng, a.min_box, dropped, others, (a.far_share, a.far_lowest), view)
             im, b, others = crop(
                 im, b, rng, a.crop[0], a.crop[1], a.target_crop, a.min_box, dropped, others, return_others=True
             )
@@ -333,8 +342,9 @@ def main(argv=None) -> int:
                 hm, reg, wt = class_targets(b, np.zeros(len(b), np.int64), a.classes, gh, gw, a.stride)
             if real:
                 wt = wt * np.float32(a.real_box_weight)
-            if dropped is not None:
-                igs.append(ignore_mask(dropped, a.crop[1] // a.stride, a.crop[0] // a.stride, a.stride))
+            if dropped is not None:  # --far-ignore alone: only a far view's dropped drones are "ignore"
+                ign = dropped if a.ignore_small or view["far"] else []
+                igs.append(ignore_mask(ign, a.crop[1] // a.stride, a.crop[0] // a.stride, a.stride))
             if hard_neg:  # the bird / aircraft as background, weighted (no random number drawn)
                 hns.append(1.0 + (a.hard_negative_weight - 1.0) * ignore_mask(others, gh, gw, a.stride))
             xs.append(im.transpose(2, 0, 1))
@@ -377,6 +387,7 @@ def main(argv=None) -> int:
         + (f" --ignore-small {a.ignore_small}" if a.ignore_small else "")
         + (f" --real-distractors {a.real_distractors:g}" if a.real_distractors else "")
         + (f" --far-share {a.far_share:g} --far-lowest {a.far_lowest:g}" if a.far_share else "")
+        + (f" --far-ignore {a.far_ignore}" if a.far_ignore else "")
         + "; "
         f"trained {done} steps; torch {torch.__version__}"
     )  # no wall time: a rerun gives the same bytes

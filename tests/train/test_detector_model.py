@@ -182,10 +182,12 @@ def test_far_views_shrink_the_scene_below_the_usual_scale_and_keep_labels_on_the
     box = np.array([[140, 110, 180, 140]], np.float32)
     scales = []
     for k in range(60):
-        out, b = augment(img, box, np.random.default_rng(k), (0, 0), far=(1.0, 0.3))
+        view: dict = {}
+        out, b = augment(img, box, np.random.default_rng(k), (0, 0), far=(1.0, 0.3), info=view)
         if not len(b):
             continue
         s = (b[0, 2] - b[0, 0]) / 40.0
+        assert view["far"] and abs(view["scale"] - s) < 1e-3
         scales.append(s)
         g = out.astype(np.float32).mean(2)
         m = g > (np.median(g) + 0.5 * (g.max() - np.median(g)))
