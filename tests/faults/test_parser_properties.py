@@ -145,3 +145,27 @@ def test_png_and_bmp_headers_give_the_declared_size(w, h):
     assert image_header_size(png) == (w, h)
     bmp = b"BM" + b"\x00" * 16 + struct.pack("<ii", w, -h)
     assert image_header_size(bmp) == (w, h)
+
+
+#: headers of the binary logs, so that random bytes also reach their readers
+_LOG_HEADS = st.sampled_from(
+    [b"", b"ULog\x01\x12\x35\x01", b"\xa3\x95\x80\x80", struct.pack(">Q", 1_600_000_000_000_000) + b"\xfe"]
+)
+
+
+@SETTINGS
+@given(
+    st.sampled_from(["f.ulg", "f.bin", "f.tlog", "f.SRT", "f.log", "f.csv"]),
+    _LOG_HEADS,
+    st.binary(max_size=300),
+)
+def test_a_flight_log_of_any_bytes_under_any_log_name_is_a_table_or_a_user_error(tmp_path, name, head, body):
+    from uavtune.io.flightlog import load_any
+
+    p = tmp_path / name
+    p.write_bytes(head + body)
+    try:
+        load_any(p)
+    except UserError as e:
+        _one_line(e)
+        assert name in str(e)
