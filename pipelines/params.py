@@ -22,6 +22,7 @@ Only ``name`` and ``default`` are positional (plus ``min`` and ``max`` for :func
 
 from __future__ import annotations
 
+import difflib
 import math
 import reprlib
 from collections.abc import Callable, Iterable, Sequence
@@ -277,7 +278,9 @@ class ParamSet:
             p = self.by_name.get(key)
             if p is None:
                 known = ", ".join(sorted(self.by_name))
-                raise ParamError(f"{prefix}unknown parameter {brief(key)} (known: {known})")
+                near = difflib.get_close_matches(str(key), list(self.by_name), n=1) if isinstance(key, str) else []
+                hint = f"did you mean {near[0]!r}? " if near else ""
+                raise ParamError(f"{prefix}unknown parameter {brief(key)} ({hint}known: {known})")
             out[key] = p.coerce(value, where=where)
         if not partial:
             missing = [p.name for p in self.params if p.name not in out]

@@ -167,8 +167,11 @@ def test_parameter_validation_names_key_and_range():
     ps = pipelines.get_pipeline("groundspeed.corners").param_set()
     with pytest.raises(pipelines.ParamError, match=r"max_corners.*\[10, 3000\]"):
         ps.validate({"max_corners": 5})
-    with pytest.raises(pipelines.ParamError, match="unknown parameter 'maxcorners'"):
+    with pytest.raises(pipelines.ParamError, match="unknown parameter 'maxcorners' \\(did you mean 'max_corners'"):
         ps.validate({"maxcorners": 50})
+    with pytest.raises(pipelines.ParamError) as e:
+        ps.validate({"zzz": 50})
+    assert "did you mean" not in str(e.value)
     with pytest.raises(pipelines.ParamError, match="global_init"):
         ps.validate({"global_init": "sift"})
     assert ps.parse_overrides(["max_corners=50", "rescue=false"]) == {"max_corners": 50, "rescue": False}
