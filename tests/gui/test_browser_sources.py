@@ -251,7 +251,7 @@ def test_own_folder_samples_and_compare_in_chromium(server, photos, tmp_path):
                         const p = im.closest(".mantine-ScrollArea-viewport").getBoundingClientRect();
                         return Math.abs(p.width - want) <= 24; }""",
                         arg=want,
-                        timeout=15000,
+                        timeout=30000,  # a loaded machine lays the dock out late
                     )
                 except Exception:  # noqa: BLE001  (the assertion below says what was there)
                     pass
