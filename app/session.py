@@ -493,13 +493,13 @@ def build_session(inp: Inputs) -> Session:
         camera_desc = f"default: {camera.hfov_deg:.0f} deg horizontal field of view, no distortion (pass --camera)"
 
     # altitude / telemetry
-    telemetry, origin = None, ""
+    telemetry, origin, found = None, "", False
     if inp.telemetry:
         tel_path, origin = inp.telemetry, "--telemetry"
     elif sample and sample[1].get("telemetry") and inp.altitude is None:
         tel_path, origin = str(sample[0] / sample[1]["telemetry"]), "the sample"
     elif not sample and source.kind == "video" and srt_beside(source_spec):
-        tel_path, origin = srt_beside(source_spec), "found beside the video"
+        tel_path, origin, found = srt_beside(source_spec), "found beside the video", True
     else:
         tel_path = None
     if bag and not tel_path:
@@ -511,7 +511,7 @@ def build_session(inp: Inputs) -> Session:
     if tel_path:
         telemetry = load_any(tel_path)
         if not telemetry.columns:  # subtitles without telemetry (a film's dialogue, a cut DJI file)
-            if origin == "found beside the video":
+            if found:  # not named by the user: the video simply has no log
                 telemetry, tel_path, origin = None, None, ""
             else:
                 raise UserError(

@@ -266,7 +266,8 @@ def from_srt(path: str | os.PathLike, text: str | None = None) -> TelemetryTable
 
 def sniff(path: str | os.PathLike) -> str:
     """``"ulog"``, ``"srt"``, ``"csv"``, ``"dataflash"`` (binary), ``"dataflash-text"`` or ``"tlog"``
-    from the file's first bytes."""
+    from the file's first bytes; a UserError for a file named as a binary log (``BINARY_LOGS``) that
+    is none of them."""
     where = os.fspath(path)
     check_input_file(where)
     try:

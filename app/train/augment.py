@@ -15,6 +15,9 @@ import numpy as np
 
 from uavtune.train.recipe import CROP_GRID, MIN_BOX, PAD
 
+#: the views' scale range (log-uniform); a far view (``far``) goes below its lower end
+SCALE = (0.6, 1.5)
+
 
 def augment(
     img: np.ndarray,
@@ -37,10 +40,8 @@ def augment(
     ``info`` dict gets the view's ``scale`` and whether it was ``far``."""
     H, W = img.shape[:2]
     shrunk = far is not None and far[0] > 0 and rng.random() < far[0]
-    if shrunk:
-        s = float(np.exp(rng.uniform(math.log(far[1]), math.log(0.6))))
-    else:
-        s = float(np.exp(rng.uniform(math.log(0.6), math.log(1.5))))
+    lo, hi = (far[1], SCALE[0]) if shrunk else SCALE
+    s = float(np.exp(rng.uniform(math.log(lo), math.log(hi))))
     if info is not None:
         info.update(scale=s, far=shrunk)
     tx = rng.uniform(-0.25, 0.25) * W + (1 - s) * W / 2

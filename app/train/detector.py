@@ -97,7 +97,7 @@ import numpy as np
 
 from uavtune.resources import default_model
 from uavtune.train import splits
-from uavtune.train.augment import augment, crop
+from uavtune.train.augment import SCALE, augment, crop
 from uavtune.train.data import add_distractors, generated_set, real_set, renderer_digest
 from uavtune.train.export import export_onnx, start_torch, timed_log
 from uavtune.train.model import build_model, class_targets, ignore_mask, losses
@@ -251,8 +251,8 @@ def main(argv=None) -> int:
         "--far-share",
         type=float,
         default=0.0,
-        help="share of training views shrunk below the usual 0.6-1.5x, down to --far-lowest (drones of a "
-        "few pixels, as from farther away; 0 = none, the recipe)",
+        help=f"share of training views shrunk below the usual {SCALE[0]:g}-{SCALE[1]:g}x, down to --far-lowest "
+        "(drones of a few pixels, as from farther away; 0 = none, the recipe)",
     )
     ap.add_argument("--far-lowest", type=float, default=0.3, help="the smallest scale of those views")
     ap.add_argument(

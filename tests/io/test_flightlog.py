@@ -187,6 +187,9 @@ def test_subtitles_without_telemetry_beside_a_video_are_not_its_log(tmp_path, ca
     assert main([*run, "--csv", str(tmp_path / "a.csv")]) == 0
     assert "truth_speed_mps" not in (tmp_path / "a.csv").read_text().splitlines()[0]
     capsys.readouterr()
+    assert main(run[:-3] + ["--quiet"]) == 2  # no height: the error asks for one, it does not blame the subtitles
+    err = capsys.readouterr().err
+    assert "--altitude" in err and "clip.srt" not in err
     assert main([*run, "--telemetry", str(tmp_path / "clip.srt")]) == 2
     err = capsys.readouterr().err.strip()
     assert "clip.srt" in err and "holds no telemetry" in err and "\n" not in err

@@ -201,8 +201,7 @@ def test_far_views_shrink_the_scene_below_the_usual_scale_and_keep_labels_on_the
         a1, b1 = augment(img, box, np.random.default_rng(k), (0, 0))
         a2, b2 = augment(img, box, np.random.default_rng(k), (0, 0), far=(0.0, 0.3))
         assert np.array_equal(a1, a2) and np.array_equal(b1, b2)
-        _, b3 = augment(img, box, np.random.default_rng(k), (0, 0))
-        assert (b3[0, 2] - b3[0, 0]) / 40.0 >= 0.6 - 1e-4
+        assert (b1[0, 2] - b1[0, 0]) / 40.0 >= 0.6 - 1e-4
 
 
 def test_hard_negatives_follow_their_pixels_and_draw_the_crop():
