@@ -132,6 +132,12 @@ def generated_scenes(seed: int, scenes: int, frames: int, render_cache, log=prin
     return g_imgs, g_boxes
 
 
+def far_views(share: float, lowest: float, on: str, real: bool) -> tuple[float, float] | None:
+    """``augment``'s ``far`` for one training image: (share, lowest), or None for a generated scene
+    when only the real clips' views are shrunk (``on`` "real"; then no random number is drawn)."""
+    return (share, lowest) if real or on == "all" else None
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m uavtune.train.detector", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(default_model()))
@@ -263,6 +269,13 @@ def main(argv=None) -> int:
         help="1: in those far views the drones shrunk below --min-box become 'ignore' regions instead of "
         "background (a thin crossing drone there is a drone too small to label, not sky)",
     )
+    ap.add_argument(
+        "--far-on",
+        choices=["all", "real"],
+        default="all",
+        help="the views --far-share shrinks: of every training image, or of the real clips only (the "
+        "generated scenes already hold drones of 5 px, shrunk further they fall under the label size)",
+    )
     a = ap.parse_args(argv)
     t0 = time.time()
     deadline = t0 + a.minutes * 60
@@ -329,7 +342,8 @@ def main(argv=None) -> int:
                 img, bx = g_imgs[j], g_boxes[j]
             dropped = [] if a.ignore_small or a.far_ignore else None
             view: dict = {}
-            im, b, others = augment(img, bx, rng, a.min_box, dropped, others, (a.far_share, a.far_lowest), view)
+            far = far_views(a.far_share, a.far_lowest, a.far_on, real)
+            im, b, others = augment(img, bx, rng, a.min_box, dropped, others, far, view)
             im, b, others = crop(
                 im, b, rng, a.crop[0], a.crop[1], a.target_crop, a.min_box, dropped, others, return_others=True
             )
@@ -388,6 +402,7 @@ def main(argv=None) -> int:
         + (f" --real-distractors {a.real_distractors:g}" if a.real_distractors else "")
         + (f" --far-share {a.far_share:g} --far-lowest {a.far_lowest:g}" if a.far_share else "")
         + (f" --far-ignore {a.far_ignore}" if a.far_ignore else "")
+        + (f" --far-on {a.far_on}" if a.far_share and a.far_on != "all" else "")
         + "; "
         f"trained {done} steps; torch {torch.__version__}"
     )  # no wall time: a rerun gives the same bytes

@@ -204,6 +204,31 @@ def test_far_views_shrink_the_scene_below_the_usual_scale_and_keep_labels_on_the
         assert (b1[0, 2] - b1[0, 0]) / 40.0 >= 0.6 - 1e-4
 
 
+def test_far_views_of_the_real_clips_only_leave_the_generated_scenes_at_the_usual_scale():
+    """``--far-on real``: with every view to be shrunk (share 1), a real clip's views are all far and
+    a generated scene's never (and draw what the recipe without far views draws)."""
+    from uavtune.train.augment import augment
+    from uavtune.train.detector import far_views
+
+    img = np.full((256, 320, 3), 114, np.uint8)
+    img[110:140, 140:180] = 255
+    box = np.array([[140, 110, 180, 140]], np.float32)
+    for k in range(20):
+        seen = {}
+        for real in (True, False):
+            view: dict = {}
+            augment(img, box, np.random.default_rng(k), (0, 0), far=far_views(1.0, 0.3, "real", real), info=view)
+            seen[real] = view
+        assert seen[True]["far"] and seen[True]["scale"] <= 0.6 + 1e-6
+        assert not seen[False]["far"] and seen[False]["scale"] >= 0.6 - 1e-6
+        a1, b1 = augment(img, box, np.random.default_rng(k), (0, 0))
+        a2, b2 = augment(img, box, np.random.default_rng(k), (0, 0), far=far_views(1.0, 0.3, "real", False))
+        assert np.array_equal(a1, a2) and np.array_equal(b1, b2)
+        view = {}
+        augment(img, box, np.random.default_rng(k), (0, 0), far=far_views(1.0, 0.3, "all", False), info=view)
+        assert view["far"]
+
+
 def test_hard_negatives_follow_their_pixels_and_draw_the_crop():
     """A bird's box (not a target) goes through the same transform as a drone's, is kept at any size,
     and a crop of its frame is centred near it as often as a drone crop is near the drone."""
