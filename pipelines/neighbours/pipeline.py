@@ -617,7 +617,12 @@ class Neighbours(Pipeline):
         if res.tiles:
             notes.append(f"detected in {res.tiles} tiles and the whole frame")
         if res.rejected:
-            notes.append(f"{len(res.rejected)} track(s) the verifier holds back (not a UAV)")
+            levels = ", ".join(f"{pu:.2f}" for _, pu in sorted(res.rejected, key=lambda r: -r[1])[:3])
+            more = ", ..." if len(res.rejected) > 3 else ""
+            notes.append(
+                f"{len(res.rejected)} track(s) the verifier holds back (not a UAV: P(UAV) {levels}{more} "
+                f"under verify {float(p['verify']):.2f})"
+            )
         if self.tracker.ignored:
             notes.append(f"{self.tracker.ignored} box(es) ignored: max_uavs reached")
         res.note = "; ".join(notes)

@@ -446,7 +446,7 @@ def test_verify_holds_back_the_tracks_the_verifier_calls_not_a_uav(tmp_path):
         if verify:
             assert res.seen_tracks[0].p_uav == pytest.approx(0.95)
             assert [(n, round(pu, 2)) for n, _, pu in not_uav_boxes(res)] == [("not a UAV", 0.2)]
-            assert "verifier holds back" in res.note
+            assert "verifier holds back (not a UAV: P(UAV) 0.20 under verify 0.70)" in res.note
         else:
             assert not res.rejected and all(math.isnan(t.p_uav) for t in res.seen_tracks)
     model = e2e_model(tmp_path / "m.onnx", [(70, 54, 90, 64, 0.9, 4)])
