@@ -291,7 +291,7 @@ def cmd_run(a) -> int:
     finally:
         bar.close()
     if not a.quiet:
-        msg = f"{stats.frames} frames processed, {stats.estimates} with an estimate"
+        msg = f"{stats.frames} frames processed, {stats.estimates} {family.ok_words}"
         if stats.skipped:
             msg += f", {stats.skipped} corrupt frame(s) skipped"
         if n_low:

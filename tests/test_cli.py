@@ -4,6 +4,7 @@ import csv
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -576,3 +577,15 @@ def test_the_tracked_detector_replay_grows_max_uavs_by_the_views_within_its_rang
     four = detector_tracks.Clip("a", "drone", [np.zeros((0, 4))] * 4, dets, (64, 2048), views=4)
     assert [len(b) for b in detector_tracks.replay(one, params)][1:] == [20, 20, 20]
     assert [len(b) for b in detector_tracks.replay(four, params)][1:] == [top, top, top]
+
+
+def test_the_summary_of_a_neighbours_run_counts_the_frames_with_a_uav_in_view(tmp_path, capsys):
+    """The summary line speaks of UAVs for the neighbours pipeline, and its count is the number of
+    frames the CSV (one row per reported UAV) holds."""
+    out = tmp_path / "n.csv"
+    assert run_cli("run", "sample:formation", "--csv", str(out)) == 0
+    line = [x for x in capsys.readouterr().err.splitlines() if "frames processed" in x][-1]
+    m = re.search(r"(\d+) frames processed, (\d+) with a UAV in view", line)
+    assert m, line
+    frames = {r["frame"] for r in read_csv(out)}
+    assert int(m.group(2)) == len(frames) > 0 and int(m.group(1)) >= len(frames)

@@ -59,6 +59,9 @@ class Family:
     scene_objects: Callable[[Any], list[tuple[int, tuple[float, float, float], float]]] | None = None
     #: the truth column plotted beside ``primary`` (None: the truth measures something else)
     truth_primary: str | None = None
+    #: what a frame whose result is ``ok`` has, for the run's summary line ("317 frames processed,
+    #: 12 with an estimate")
+    ok_words: str = "with an estimate"
 
     def covers(self, pipeline_name: str) -> bool:
         if self.prefix.endswith("."):

@@ -451,6 +451,7 @@ FAMILY = Family(
     overlay_entities=(E_DETECTIONS, E_WEAK, E_NOT_UAV, E_NEIGHBOURS),
     hidden_entities=(E_WEAK,),
     mount="forward",
+    ok_words="with a UAV in view",
     readouts=readouts,
     primary=primary,
     scene_objects=scene_objects,
