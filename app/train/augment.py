@@ -34,8 +34,8 @@ def augment(
     ``others`` (boxes of things that are not targets: a bird, an aeroplane) follow the same
     transform and are returned third, whatever their size, while any part is in the image.
 
-    The scale is log-uniform in 0.6-1.5; ``far`` = (share, lowest) shrinks that share of the views
-    to a scale between ``lowest`` and 0.6 instead (the scene as from up to 1/lowest times farther,
+    The scale is log-uniform in ``SCALE``; ``far`` = (share, lowest) shrinks that share of the views
+    to a scale between ``lowest`` and ``SCALE``'s lower end instead (the scene as from up to 1/lowest times farther,
     on the pad colour). Without it no extra random number is drawn (earlier recipes repeat). An
     ``info`` dict gets the view's ``scale`` and whether it was ``far``."""
     H, W = img.shape[:2]
