@@ -223,6 +223,19 @@ def _check_recording_options(a) -> None:
 
 
 def cmd_run(a) -> int:
+    """``uavtune run``; FFmpeg's messages about a damaged video said in one line at the end."""
+    from uavtune.io.ffmpeg_log import ffmpeg_summarised
+
+    said: list[str] = []
+    try:
+        with ffmpeg_summarised(str(a.source), said.append):
+            return _run(a)
+    finally:
+        for line in said:
+            print(f"uavtune: warning: {line}", file=sys.stderr)
+
+
+def _run(a) -> int:
     from uavtune.families import family_for
     from uavtune.process import process
     from uavtune.progress import Progress

@@ -119,10 +119,9 @@ def quiet_opencv() -> None:
     """OpenCV's own warnings off (errors stay), unless ``OPENCV_LOG_LEVEL`` says otherwise: they
     repeat what uavtune's one-line errors say, in OpenCV's words ("VIDEOIO(FFMPEG): backend is
     generally available but can't be used to capture by name" for a file that is no video).
-    FFmpeg's messages while decoding a damaged file ("Error at MB") are left: they say what is
-    wrong with the user's file, which a concealed decoding error otherwise hides (what it says
-    about a file that cannot be opened at all goes into the one-line error instead:
-    uavtune.io.sources)."""
+    FFmpeg's messages are not OpenCV's and are not touched here: what it says about a file that
+    cannot be opened goes into the one-line error (uavtune.io.sources), what it says while
+    ``uavtune run`` decodes a damaged video into one warning (uavtune.io.ffmpeg_log)."""
     if "OPENCV_LOG_LEVEL" in os.environ:
         return
     import cv2

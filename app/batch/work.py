@@ -113,17 +113,26 @@ def run_flight(
     so that each worker stays on one core. It changes no output. ``on_frame()`` is called after
     every frame (the batch's progress bar)."""
     import cv2
+
+    from uavtune.process import quiet_opencv
+
+    cv2.setNumThreads(1)  # one core per flight: K workers do not fight over the cores
+    quiet_opencv()
+
+    from uavtune.io.ffmpeg_log import ffmpeg_summarised
+
+    with ffmpeg_summarised(flight.source):  # FFmpeg's lines about a damaged video: one warning
+        return _run_flight(flight, job, out_dir, decode_ahead, on_frame)
+
+
+def _run_flight(flight: Flight, job: Job, out_dir: str, decode_ahead: bool, on_frame) -> dict:
     import numpy as np
 
     from uavtune.families import family_for
     from uavtune.io.truth import error_summary, read_given_truth
     from uavtune.logtruth import TRUTH_COLUMNS, TruthLog
-    from uavtune.process import process, quiet_opencv
-    from uavtune.session import load_truth
-
-    cv2.setNumThreads(1)  # one core per flight: K workers do not fight over the cores
-    quiet_opencv()
-    from uavtune.session import Inputs, build_session
+    from uavtune.process import process
+    from uavtune.session import Inputs, build_session, load_truth
 
     t0 = time.perf_counter()
     d = Path(out_dir) / flight.name

@@ -41,8 +41,6 @@ import json
 import math
 import os
 import re
-import sys
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -50,6 +48,7 @@ import cv2
 import numpy as np
 
 from uavtune.errors import UserError, check_input_file
+from uavtune.io.ffmpeg_log import captured_stderr, write_back
 from uavtune.io.files import opencv_path
 from uavtune.io.limits import check_image_header, check_pixels, read_text
 from uavtune.pipelines.base import Frame
@@ -166,36 +165,15 @@ class Source:
 
 
 # -- video ---------------------------------------------------------------------------------------
-@contextlib.contextmanager
-def _captured_stderr(out: list[str]):
-    """What compiled code (FFmpeg's log) writes to the process's stderr meanwhile, as lines into
-    ``out`` instead of the terminal (with the ``[demuxer @ 0x...]`` prefix taken off)."""
-    try:
-        sys.stderr.flush()
-        saved = os.dup(2)
-    except (OSError, ValueError, AttributeError):  # no stderr to redirect
-        yield
-        return
-    with tempfile.TemporaryFile() as tmp:
-        os.dup2(tmp.fileno(), 2)
-        try:
-            yield
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-            tmp.seek(0)
-            text = tmp.read().decode("utf-8", "replace")
-            out.extend(re.sub(r"^\[[^\]]* @ 0x[0-9a-f]+\] ", "", ln).strip() for ln in text.splitlines() if ln.strip())
-
-
 def _open_capture(path: str, messages: list[str] | None = None) -> cv2.VideoCapture | None:
     """The file opened by OpenCV's FFmpeg backend, else any backend; None when neither can. With
     ``messages``, what FFmpeg says while trying goes there (distinct lines, in order), not to the
     terminal, when the file cannot be opened; when it can, FFmpeg's lines are written as usual."""
     said: list[str] = []
+    raw: list[str] = []
     with contextlib.ExitStack() as stack:
         if messages is not None:
-            stack.enter_context(_captured_stderr(said))
+            stack.enter_context(captured_stderr(said, raw))
         cap = None
         for api in (cv2.CAP_FFMPEG, cv2.CAP_ANY):
             try:
@@ -207,8 +185,8 @@ def _open_capture(path: str, messages: list[str] | None = None) -> cv2.VideoCapt
                 break
             c.release()
     if messages is not None:
-        if cap is not None and said:
-            print("\n".join(said), file=sys.stderr)
+        if cap is not None:
+            write_back(raw)
         messages.extend(dict.fromkeys(said))
     return cap
 
