@@ -78,8 +78,11 @@ RATIO_RANGE = (0.5, 4.0)
 COMMON_RATIOS = (1.0, 1.1, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0)
 #: the canvas's size reports count as settled after this long without a change, seconds
 SETTLE_S = 0.3
-#: without a settled measurement by then, the panel is shown at the width of a 1x screen, seconds
-FIT_TIMEOUT_S = 2.0
+#: without a settled measurement by then, the panel is shown at the width of a 1x screen, seconds.
+#: A settled report normally comes within half a second; on a 2-core machine whose cores the
+#: browser and the server share with other work it took over 2 s, and a panel shown at the 1x
+#: width then stayed too wide on a 1.5x screen: waiting (the panel hidden) costs less than that
+FIT_TIMEOUT_S = 8.0
 
 
 def panel_size(window: tuple[int, int], ratio: float = 1.0) -> tuple[int, int]:
