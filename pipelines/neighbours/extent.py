@@ -1,0 +1,92 @@
+"""The UAV's own outline inside a detector's box, for ranging (``range_from = extent``).
+
+§4.3 reads the distance from the box width, d = f L / l, so a box twice as wide as the UAV halves
+its range. Detectors trained on loosely drawn labels draw loose boxes: the drone-detection data
+set of Svanström, Alonso-Fernandez and Englund labels a drone of 8 px with a box of about 28, and
+a detector learns to do the same. Against a plain background (sky, cloud, haze) the UAV's own
+outline is plain to see: :func:`object_extent` finds it by its contrast with the ring of pixels
+around the box, and the range is read from its width instead.
+
+How: a window 1.4 times the box around its centre; its outermost 2-px ring is the background
+(median colour, and the median absolute deviation as its noise, per channel). A pixel is the
+object when it differs from that colour by more than ``contrast`` times the noise (and at least
+:data:`MIN_STEP` grey levels) in any channel; the connected parts that reach into the central
+half of the box are the UAV, and the outline their bounding box. Nothing is returned (the box
+stays what the range is read from) where the ring is not a plain background: its noise over
+:data:`MAX_BACKGROUND` grey levels (terrain, trees, buildings: the outline of a UAV cannot be told
+from the texture there) or more than 5 % of it as far from its colour as the object; and where the
+outline is implausible for the box, under a fifth or over 1.15 times its width.
+
+Measured on generated formation scenes with their true extents (``uavtune bench neighbours``;
+docs/neighbours.md): against the sky the outline's width is within about 1 % of the truth
+(median), from the detector's box as from a box two to four times too wide.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+#: the window around the box the background ring is taken from, times the box's size
+GROW = 1.4
+#: the ring's width, px
+RING_PX = 2
+#: the ring's noise (median absolute deviation, grey levels, scaled to a standard deviation) up to
+#: which the background counts as plain; sky in compressed video is 1-3, generated sky with its
+#: sensor noise about 10, terrain and trees 14 and more
+MAX_BACKGROUND = 12.0
+#: the smallest difference from the background that counts as the object, grey levels
+MIN_STEP = 8.0
+#: the share of the ring that may differ from its colour as much as the object does
+RING_OUTLIERS = 0.05
+#: the outline's width, times the box's, that is taken as the UAV's
+WIDTH_RANGE = (0.2, 1.15)
+
+
+def object_extent(image: np.ndarray, box, contrast: float = 5.0) -> tuple[float, float, float, float] | None:
+    """The UAV's outline (x1, y1, x2, y2, frame pixels, pixel edges as the box's) inside ``box``
+    in ``image`` (BGR or grey uint8), or None where the background around it is not plain or the
+    outline is implausible (see the module docstring)."""
+    H, W = image.shape[:2]
+    x1, y1, x2, y2 = (float(v) for v in box)
+    w, h = x2 - x1, y2 - y1
+    if not (w > 0 and h > 0 and np.isfinite([x1, y1, x2, y2]).all()):
+        return None
+    cx, cy = 0.5 * (x1 + x2), 0.5 * (y1 + y2)
+    hw, hh = max(0.5 * GROW * w, 4.0), max(0.5 * GROW * h, 4.0)
+    X1, Y1 = int(max(0, np.floor(cx - hw))), int(max(0, np.floor(cy - hh)))
+    X2, Y2 = int(min(W, np.ceil(cx + hw))), int(min(H, np.ceil(cy + hh)))
+    if X2 - X1 < 3 * RING_PX or Y2 - Y1 < 3 * RING_PX:
+        return None
+    p = image[Y1:Y2, X1:X2].astype(np.float32)
+    if p.ndim == 2:
+        p = p[..., None]
+    ring = np.zeros(p.shape[:2], bool)
+    ring[:RING_PX] = ring[-RING_PX:] = True
+    ring[:, :RING_PX] = ring[:, -RING_PX:] = True
+    r = p[ring]
+    bg = np.median(r, axis=0)
+    noise = float((1.4826 * np.median(np.abs(r - bg), axis=0)).max())
+    if noise > MAX_BACKGROUND:
+        return None
+    diff = np.abs(p - bg).max(axis=2)
+    step = max(contrast * noise, MIN_STEP)
+    if float((diff[ring] > step).mean()) > RING_OUTLIERS:
+        return None
+    n, _, st, _ = cv2.connectedComponentsWithStats((diff > step).astype(np.uint8), connectivity=8)
+    # the parts that reach into the central half of the box
+    ix1, ix2 = cx - 0.25 * w - X1, cx + 0.25 * w - X1
+    iy1, iy2 = cy - 0.25 * h - Y1, cy + 0.25 * h - Y1
+    parts = [
+        st[i]
+        for i in range(1, n)
+        if st[i, 0] <= ix2 and st[i, 0] + st[i, 2] >= ix1 and st[i, 1] <= iy2 and st[i, 1] + st[i, 3] >= iy1
+    ]
+    if not parts:
+        return None
+    a = np.array(parts)
+    ex1, ey1 = X1 + a[:, 0].min() - 0.5, Y1 + a[:, 1].min() - 0.5
+    ex2, ey2 = X1 + (a[:, 0] + a[:, 2]).max() - 0.5, Y1 + (a[:, 1] + a[:, 3]).max() - 0.5
+    if not WIDTH_RANGE[0] * w <= ex2 - ex1 <= WIDTH_RANGE[1] * w:
+        return None
+    return float(ex1), float(ey1), float(ex2), float(ey2)
