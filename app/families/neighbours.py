@@ -21,11 +21,12 @@ image (:func:`uavtune.families.render` hands it a copy):
   image height, and a readout of m, the body-frame velocity and the setpoint;
 * a HUD line: UAVs in view, detections, tracker, note.
 
-CSV columns ``frame,t_s,track_id,x_m,y_m,z_m,range_m,confidence,u_px,v_px,w_px,h_px``, one row per
-UAV seen in the frame: ``u_px, v_px`` the box centre and ``w_px, h_px`` its size in frame pixels;
-``x_m, y_m, z_m`` the position in the observer's body frame (X forward, Y left, Z up) and
-``range_m`` the distance from the camera. Tracks held after a miss are not written: a row is an
-observation of that frame, and a frame without a UAV writes no row.
+CSV columns ``frame,t_s,track_id,x_m,y_m,z_m,range_m,confidence,u_px,v_px,w_px,h_px,range_w_px``,
+one row per UAV seen in the frame: ``u_px, v_px`` the box centre and ``w_px, h_px`` its size in
+frame pixels; ``x_m, y_m, z_m`` the position in the observer's body frame (X forward, Y left, Z up),
+``range_m`` the distance from the camera and ``range_w_px`` the width it was read from (the UAV's
+outline inside the box, ``range_from = extent``, else the box's width). Tracks held after a miss
+are not written: a row is an observation of that frame, and a frame without a UAV writes no row.
 
 Tuning (``uavtune tune``): the tracks seen in a frame are matched to its truth boxes (a generated
 formation flight's ``truth.csv`` or a drone video's labels, uavtune.io.labels.read_box_truth) by
@@ -185,6 +186,9 @@ def draw_neighbours(image_bgr: np.ndarray, result: Any, style: Any = None) -> np
         x0, y0, x1, y1 = tr.box
         if tr.seen:
             cv2.rectangle(img, _pt(x0, y0), _pt(x1, y1), c, th + 1, cv2.LINE_AA)
+            ext = getattr(tr, "extent", None)
+            if ext is not None:  # the outline the range is read from: a thin frame inside the box
+                cv2.rectangle(img, _pt(ext[0], ext[1]), _pt(ext[2], ext[3]), c, 1, cv2.LINE_AA)
             label = f"#{tr.track_id} {tr.confidence:.2f} {tr.range_m:.1f} m"
             pu = getattr(tr, "p_uav", float("nan"))
             label += f" UAV {pu:.0%}" if math.isfinite(pu) else ""
@@ -362,6 +366,7 @@ NEIGHBOURS_COLUMNS = [
     "v_px",
     "w_px",
     "h_px",
+    "range_w_px",
 ]
 
 
@@ -383,6 +388,7 @@ def neighbours_rows(result: Any) -> list[list[str]]:
                 _num(tr.v_px, 3),
                 _num(tr.w_px, 3),
                 _num(tr.h_px, 3),
+                _num(getattr(tr, "range_w_px", tr.w_px), 3),
             ]
         )
     return rows

@@ -90,3 +90,37 @@ def object_extent(image: np.ndarray, box, contrast: float = 5.0) -> tuple[float,
     if not WIDTH_RANGE[0] * w <= ex2 - ex1 <= WIDTH_RANGE[1] * w:
         return None
     return float(ex1), float(ey1), float(ex2), float(ey2)
+
+
+#: the outlines a track remembers (their width over the box's), the newest kept
+MEMORY = 15
+
+
+class ExtentMemory:
+    """Per track, the width of its UAV's outline over its box's width in the frames where the
+    outline was found (the newest :data:`MEMORY`): a frame where it is not (the UAV in front of a
+    tree line, a faint frame) reads the range from the box times their median, so that its range
+    does not jump by the box's looseness from frame to frame."""
+
+    def __init__(self) -> None:
+        self._ratios: dict[int, list[float]] = {}
+
+    def width(self, track_id: int, box, extent) -> tuple[float, bool]:
+        """The width to read track ``track_id``'s range from this frame and whether it comes from an
+        outline (this frame's ``extent``, or the remembered ratio); ``extent`` None: not found."""
+        w = float(box[2]) - float(box[0])
+        r = self._ratios.get(track_id)
+        if extent is not None and w > 0:
+            r = self._ratios.setdefault(track_id, [])
+            r.append((extent[2] - extent[0]) / w)
+            del r[:-MEMORY]
+            return extent[2] - extent[0], True
+        if r:
+            return w * float(np.median(r)), True
+        return w, False
+
+    def keep(self, track_ids) -> None:
+        """Forget the tracks not among ``track_ids`` (ended)."""
+        ids = {int(i) for i in track_ids}
+        for k in [k for k in self._ratios if k not in ids]:
+            del self._ratios[k]

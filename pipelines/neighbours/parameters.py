@@ -204,6 +204,24 @@ PARAMS = [
             resets=False,
         ),
         Enum(
+            "range_from",
+            "extent",
+            choices=("extent", "box"),
+            resets=False,
+            help="the width the range is read from: extent = the UAV's own outline inside its box, found by "
+            "its contrast where the background is plain (sky), else the box (a loose box reads the UAV nearer)",
+        ),
+        Float(
+            "extent_contrast",
+            5.0,
+            2.0,
+            20.0,
+            step=0.5,
+            unit="x noise",
+            resets=False,
+            help="extent: how far a pixel must differ from the background around the box, times its noise",
+        ),
+        Enum(
             "ranging",
             "angular",
             choices=("angular", "seed"),

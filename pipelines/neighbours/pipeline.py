@@ -44,6 +44,7 @@ import numpy as np
 from ..base import Frame, InputError, Pipeline, StageTimer, register
 from ..camera import CameraModel
 from .detector import Detections, Detector
+from .extent import ExtentMemory, object_extent
 from .follower import Follower, FollowerCommand, image_offset
 from .geometry import relative_position
 from .parameters import PARAMS, parse_classes
@@ -70,6 +71,9 @@ class NeighbourTrack:
     elevation_deg: float  # positive up
     p_uav: float = float("nan")  # the verifier's P(UAV) over its detections, verify_stat (nan: no verifier ran)
     held: bool = False  # reported by the verifier's hold while its P(UAV) is under verify
+    #: the UAV's outline found inside the box this frame (``range_from = extent``), else None
+    extent: tuple[float, float, float, float] | None = None
+    range_w_px: float = float("nan")  # the width the range was read from (px): the outline's, else the box's
 
     @property
     def u_px(self) -> float:
@@ -235,6 +239,7 @@ class Neighbours(Pipeline):
 
     def reset(self) -> None:
         p = self.params
+        self._extent = ExtentMemory()
         self.tracker = make_tracker(
             p["tracker"],
             max_uavs=int(p["max_uavs"]),
@@ -338,9 +343,17 @@ class Neighbours(Pipeline):
 
         cam = self._camera(W, H)
         L = float(p["object_width_m"])
+        fit = p["range_from"] == "extent"
+        if fit:
+            self._extent.keep(tr.track_id for tr in tracks)
         for tr in tracks:
             b = tuple(float(x) for x in tr.box)
+            ext = object_extent(img, b, float(p["extent_contrast"])) if fit and tr.seen else None
             u, v, w = 0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3]), b[2] - b[0]
+            if ext is not None:  # the outline's centre is the UAV's direction too
+                u, v = 0.5 * (ext[0] + ext[2]), 0.5 * (ext[1] + ext[3])
+            if fit:
+                w = self._extent.width(tr.track_id, b, ext)[0]
             rp = relative_position(
                 cam, u, v, max(w, 1e-3), L, camera_yaw_deg=float(p["camera_yaw_deg"]), ranging=p["ranging"]
             )
@@ -359,6 +372,8 @@ class Neighbours(Pipeline):
                     rp.elevation_deg,
                     pu,
                     self.tracker.held_only(tr),
+                    ext,
+                    float(w),
                 )
             )
         tm.lap("localisation")

@@ -310,8 +310,10 @@ def test_pipeline_on_truth_boxes_tracks_and_locates():
             np.zeros(len(rows), np.int64),
         )
 
+    # the boxes are the UAVs' true extents: the range is read from them (range_from = box)
     p = Neighbours(
-        {"object_width_m": spec.object_width_m, "gate_px": 40}, Context(camera=r.camera, extra={"detector": det})
+        {"object_width_m": spec.object_width_m, "gate_px": 40, "range_from": "box"},
+        Context(camera=r.camera, extra={"detector": det}),
     )
     ids = set()
     for i in range(spec.n_frames):
