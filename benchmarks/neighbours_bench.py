@@ -53,9 +53,10 @@ import cv2
 import numpy as np
 
 from uavtune.io.labels import read_drone_labels  # noqa: E402
-from uavtune.pipelines.base import Frame  # noqa: E402
+from uavtune.pipelines.base import Context, Frame  # noqa: E402
 from uavtune.pipelines.neighbours import Detections, Neighbours  # noqa: E402
 from uavtune.pipelines.neighbours.detector import Detector, iou_matrix  # noqa: E402
+from uavtune.pipelines.neighbours.extent import object_extent  # noqa: E402
 from uavtune.pipelines.neighbours.geometry import relative_position  # noqa: E402
 from uavtune.pipelines.neighbours.tracking import make_tracker  # noqa: E402
 from uavtune.resources import bundled_samples_dir, public_data_dir  # noqa: E402
@@ -216,6 +217,11 @@ def render_and_detect(specs, detectors: dict[str, tuple[Detector, list | None]])
             dets = {
                 m: d.detect(fr.image, confidence=0.1, classes=cls, nms_iou=0.45) for m, (d, cls) in detectors.items()
             }
+            # the UAV's outline inside each box (range_from = extent), for the boxes ranged below
+            for det in dets.values():
+                det.extents = [
+                    object_extent(fr.image, b) if sc >= 0.3 else None for b, sc in zip(det.boxes, det.scores)
+                ]
             frames.append((rows, dets))
         out[sname] = (spec, r.camera, frames)
     return out
@@ -236,9 +242,13 @@ def ranging_detections(rendered, L: float, conf: float = 0.3) -> dict:
     res = {}
     for _spec, cam, frames in rendered.values():
         for m in frames[0][1]:
-            a = res.setdefault(m, {"range": [], "signed": [], "dir": [], "truth": 0, "hit": 0, "det": 0})
+            a = res.setdefault(
+                m, {"range": [], "signed": [], "dir": [], "truth": 0, "hit": 0, "det": 0, "outline": [], "found": 0}
+            )
             for rows, dets in frames:
-                d = dets[m].subset(dets[m].scores >= conf)
+                keep = dets[m].scores >= conf
+                extents = [e for e, k in zip(dets[m].extents, keep) if k]
+                d = dets[m].subset(keep)
                 good = [q for q in rows if usable(q)]
                 tb = [[q["x1"], q["y1"], q["x2"], q["y2"]] for q in good]
                 a["truth"] += len(good)
@@ -250,7 +260,64 @@ def ranging_detections(rendered, L: float, conf: float = 0.3) -> dict:
                     a["range"].append(abs(rp.range_m / q["range_m"] - 1) * 100)
                     a["signed"].append((rp.range_m / q["range_m"] - 1) * 100)
                     a["dir"].append(direction_error_deg(rp.xyz_m, q))
+                    e = extents[j]  # read from the outline where one is found, else the box
+                    if e is not None:
+                        a["found"] += 1
+                        rp = relative_position(cam, (e[0] + e[2]) / 2, (e[1] + e[3]) / 2, e[2] - e[0], L)
+                    a["outline"].append(abs(rp.range_m / q["range_m"] - 1) * 100)
     return res
+
+
+def _loose_box(q, rng) -> tuple[float, float, float, float]:
+    """A box drawn as loosely as the real clips' labels around truth row ``q``: at least 26-32 x 21-26
+    px, 1.1-1.5 times a larger UAV, off centre by up to a tenth of the box."""
+    k = rng.uniform(1.1, 1.5)
+    w, h = max(k * q["w_px"], rng.uniform(26, 32)), max(k * q["h_px"], rng.uniform(21, 26))
+    cx, cy = q["u_px"] + rng.uniform(-0.1, 0.1) * w, q["v_px"] + rng.uniform(-0.1, 0.1) * h
+    return cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2
+
+
+def ranging_loose(specs: dict[str, FormationSpec], L: float, seed: int = 7) -> dict:
+    """Range errors from loose boxes (:func:`_loose_box`, seeded) per scene: read from the box and
+    from the UAV's outline inside it (where none is found, the box), box by box; and through the
+    pipeline fed those boxes (its tracks, ``range_from`` box and extent: a frame without an outline
+    reads the track's remembered ratio), its tracks matched to the nearest truth."""
+    out = {}
+    for sname, spec in specs.items():
+        r = FormationRenderer(spec)
+        acc = out.setdefault(sname, {"box": [], "outline": [], "found": 0, "track box": [], "track outline": []})
+        frames = [r.frame(i) for i in range(spec.n_frames)]
+        rng = np.random.default_rng(seed)
+        loose = [[(q, _loose_box(q, rng)) for q in rows if usable(q)] for _, rows in frames]
+        for (fr, _), boxes in zip(frames[::2], loose[::2]):
+            for q, b in boxes:
+                cx, cy, w = (b[0] + b[2]) / 2, (b[1] + b[3]) / 2, b[2] - b[0]
+                acc["box"].append(abs(relative_position(r.camera, cx, cy, w, L).range_m / q["range_m"] - 1) * 100)
+                e = object_extent(fr.image, b)
+                if e is not None:
+                    acc["found"] += 1
+                    cx, cy, w = (e[0] + e[2]) / 2, (e[1] + e[3]) / 2, e[2] - e[0]
+                acc["outline"].append(abs(relative_position(r.camera, cx, cy, w, L).range_m / q["range_m"] - 1) * 100)
+        for mode in ("box", "extent"):
+            cur = {}
+
+            def det(_img, cur=cur):
+                b = np.array([bx for _, bx in cur["boxes"]]).reshape(-1, 4)
+                return Detections(b, np.full(len(b), 0.9), np.zeros(len(b), np.int64))
+
+            p = Neighbours(
+                {"object_width_m": L, "range_from": mode, "follow": False},
+                Context(camera=r.camera, extra={"detector": det}),
+            )
+            key = "track outline" if mode == "extent" else "track box"
+            for (fr, _), boxes in zip(frames, loose):
+                cur["boxes"] = boxes
+                res = p.step(fr)
+                for t in res.seen_tracks:
+                    if boxes:
+                        q = min((q for q, _ in boxes), key=lambda q: math.hypot(q["u_px"] - t.u_px, q["v_px"] - t.v_px))
+                        acc[key].append(abs(t.range_m / q["range_m"] - 1) * 100)
+    return out
 
 
 # -- 3. ID switches ---------------------------------------------------------------------------------------
@@ -476,9 +543,9 @@ def main(argv=None) -> int:
         report["ranging_detections"] = {}
         print(
             "| airframe | detector | truth boxes | recall | detections | median range error | signed (median) | "
-            "direction median |"
+            "direction median | from the outline (found) |"
         )
-        print("|---|---|---|---|---|---|---|---|")
+        print("|---|---|---|---|---|---|---|---|---|")
         t0 = time.perf_counter()
         for airframe, af_specs in by_airframe.items():
             rend = render_and_detect(af_specs, dets)
@@ -495,12 +562,41 @@ def main(argv=None) -> int:
                     "matched": v["hit"],
                     "truth": v["truth"],
                     "detections": v["det"],
+                    "median_range_outline_pct": med(v["outline"]),
+                    "outline_found_pct": 100.0 * v["found"] / max(v["hit"], 1),
                 }
                 print(
                     f"| {airframe} | {m} | {v['truth']} | {rec:.1f} % | {v['det']} | {med(v['range']):.1f} % | "
-                    f"{med(v['signed']):+.1f} % | {med(v['dir']):.2f} deg |"
+                    f"{med(v['signed']):+.1f} % | {med(v['dir']):.2f} deg | {med(v['outline']):.1f} % "
+                    f"({100.0 * v['found'] / max(v['hit'], 1):.0f} %) |"
                 )
         print(f"\n(rendering and detection: {time.perf_counter() - t0:.0f} s)")
+
+    af = next(a for a, g in AIRFRAMES.items() if g == "none")
+    print(
+        f"\nBoxes drawn as loosely as the real clips' labels ({af}, the calibrated L; where no outline is found, "
+        "the box):\n"
+    )
+    print(
+        "| scene | boxes | median range error, from the box | from the outline | outline found | "
+        "tracks, from the box | tracks, from the outline (range_from = extent) |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    report["ranging_loose"] = {}
+    for sname, v in ranging_loose(by_airframe[af], L_cals[af]).items():
+        n = len(v["box"])
+        report["ranging_loose"][sname] = {
+            "box_pct": med(v["box"]),
+            "outline_pct": med(v["outline"]),
+            "found_pct": 100.0 * v["found"] / max(n, 1),
+            "tracks_box_pct": med(v["track box"]),
+            "tracks_outline_pct": med(v["track outline"]),
+        }
+        found = 100.0 * v["found"] / max(n, 1)
+        print(
+            f"| {sname} | {n} | {med(v['box']):.1f} % | {med(v['outline']):.1f} % | {found:.0f} % | "
+            f"{med(v['track box']):.1f} % | {med(v['track outline']):.1f} % |"
+        )
 
     tp = TRACK_PARAMS
     print(

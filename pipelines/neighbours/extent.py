@@ -29,8 +29,10 @@ import numpy as np
 
 #: the window around the box the background ring is taken from, times the box's size
 GROW = 1.4
-#: the ring's width, px
+#: the ring's width, px (of the window as looked at)
 RING_PX = 2
+#: the window's longer side is looked at with at most this many px
+MAX_WINDOW_PX = 96
 #: the ring's noise (median absolute deviation, grey levels, scaled to a standard deviation) up to
 #: which the background counts as plain; sky in compressed video is 1-3, generated sky with its
 #: sensor noise about 10, terrain and trees 14 and more
@@ -58,7 +60,14 @@ def object_extent(image: np.ndarray, box, contrast: float = 5.0) -> tuple[float,
     X2, Y2 = int(min(W, np.ceil(cx + hw))), int(min(H, np.ceil(cy + hh)))
     if X2 - X1 < 3 * RING_PX or Y2 - Y1 < 3 * RING_PX:
         return None
-    p = image[Y1:Y2, X1:X2].astype(np.float32)
+    p = image[Y1:Y2, X1:X2]
+    # a large window is looked at shrunk (area average) to at most MAX_WINDOW_PX: a near UAV's
+    # outline to within a few tenths of a percent, at a fixed cost
+    k = min(1.0, MAX_WINDOW_PX / max(X2 - X1, Y2 - Y1))
+    if k < 1.0:
+        p = cv2.resize(p, (max(1, round(k * (X2 - X1))), max(1, round(k * (Y2 - Y1)))), interpolation=cv2.INTER_AREA)
+    sx, sy = (X2 - X1) / p.shape[1], (Y2 - Y1) / p.shape[0]  # frame px per window px
+    p = p.astype(np.float32)
     if p.ndim == 2:
         p = p[..., None]
     ring = np.zeros(p.shape[:2], bool)
@@ -75,8 +84,8 @@ def object_extent(image: np.ndarray, box, contrast: float = 5.0) -> tuple[float,
         return None
     n, _, st, _ = cv2.connectedComponentsWithStats((diff > step).astype(np.uint8), connectivity=8)
     # the parts that reach into the central half of the box
-    ix1, ix2 = cx - 0.25 * w - X1, cx + 0.25 * w - X1
-    iy1, iy2 = cy - 0.25 * h - Y1, cy + 0.25 * h - Y1
+    ix1, ix2 = (cx - 0.25 * w - X1) / sx, (cx + 0.25 * w - X1) / sx
+    iy1, iy2 = (cy - 0.25 * h - Y1) / sy, (cy + 0.25 * h - Y1) / sy
     parts = [
         st[i]
         for i in range(1, n)
@@ -85,8 +94,8 @@ def object_extent(image: np.ndarray, box, contrast: float = 5.0) -> tuple[float,
     if not parts:
         return None
     a = np.array(parts)
-    ex1, ey1 = X1 + a[:, 0].min() - 0.5, Y1 + a[:, 1].min() - 0.5
-    ex2, ey2 = X1 + (a[:, 0] + a[:, 2]).max() - 0.5, Y1 + (a[:, 1] + a[:, 3]).max() - 0.5
+    ex1, ey1 = X1 + a[:, 0].min() * sx - 0.5, Y1 + a[:, 1].min() * sy - 0.5
+    ex2, ey2 = X1 + (a[:, 0] + a[:, 2]).max() * sx - 0.5, Y1 + (a[:, 1] + a[:, 3]).max() * sy - 0.5
     if not WIDTH_RANGE[0] * w <= ex2 - ex1 <= WIDTH_RANGE[1] * w:
         return None
     return float(ex1), float(ey1), float(ex2), float(ey2)

@@ -98,3 +98,15 @@ def test_the_range_from_the_outline_of_loose_boxes(background):
         assert extent < 0.1 and extent < 0.5 * box, (extent, box)
     else:  # below the horizon, against terrain, the outline is mostly not found: never worse
         assert extent <= 1.05 * box, (extent, box)
+
+
+def test_a_near_uav_is_outlined_from_its_window_shrunk():
+    """A 161 x 41 px UAV in a 240 x 120 px box (its 336 px window looked at shrunk to 96 px): the
+    outline within one pixel of the shrunk window (3.5 frame px) of its extent, its width within 3 %."""
+    rng = np.random.default_rng(2)
+    img = np.clip(np.full((400, 500, 3), 200.0) + rng.normal(0, 2, (400, 500, 3)), 0, 255).astype(np.uint8)
+    img[180:221, 170:331] = (50, 55, 60)
+    e = object_extent(img, (130.0, 140.0, 370.0, 260.0))
+    assert e is not None
+    assert all(abs(a - b) <= 3.6 for a, b in zip(e, (169.5, 179.5, 330.5, 220.5))), e
+    assert abs((e[2] - e[0]) / 161 - 1) < 0.03, e
