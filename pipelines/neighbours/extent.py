@@ -103,28 +103,30 @@ def object_extent(image: np.ndarray, box, contrast: float = 5.0) -> tuple[float,
 
 #: the outlines a track remembers (their width over the box's), the newest kept
 MEMORY = 15
+#: a track's range is read from its outlines once it has this many: one outline that misses half
+#: the UAV (a light arm against a light sky) does not set its range
+MIN_OUTLINES = 3
 
 
 class ExtentMemory:
     """Per track, the width of its UAV's outline over its box's width in the frames where the
-    outline was found (the newest :data:`MEMORY`): a frame where it is not (the UAV in front of a
-    tree line, a faint frame) reads the range from the box times their median, so that its range
-    does not jump by the box's looseness from frame to frame."""
+    outline was found (the newest :data:`MEMORY`). Once a track has :data:`MIN_OUTLINES` of them,
+    its range is read from its box times their median, in the frames with an outline and without
+    one (the UAV crossing the tree line, a faint frame): the range does not jump by the box's
+    looseness from frame to frame, nor follow one outline gone wrong; before that, from the box."""
 
     def __init__(self) -> None:
         self._ratios: dict[int, list[float]] = {}
 
     def width(self, track_id: int, box, extent) -> tuple[float, bool]:
-        """The width to read track ``track_id``'s range from this frame and whether it comes from an
-        outline (this frame's ``extent``, or the remembered ratio); ``extent`` None: not found."""
+        """The width to read track ``track_id``'s range from this frame and whether it comes from
+        its outlines; ``extent``: this frame's outline, None where none was found."""
         w = float(box[2]) - float(box[0])
-        r = self._ratios.get(track_id)
+        r = self._ratios.setdefault(int(track_id), [])
         if extent is not None and w > 0:
-            r = self._ratios.setdefault(track_id, [])
             r.append((extent[2] - extent[0]) / w)
             del r[:-MEMORY]
-            return extent[2] - extent[0], True
-        if r:
+        if len(r) >= MIN_OUTLINES:
             return w * float(np.median(r)), True
         return w, False
 

@@ -49,8 +49,11 @@ def test_a_track_remembers_how_loose_its_box_is():
     m = ExtentMemory()
     box = (0.0, 0.0, 30.0, 20.0)
     assert m.width(1, box, None) == (30.0, False)  # nothing found yet: the box
-    assert m.width(1, box, (10.0, 5.0, 20.0, 12.0)) == (10.0, True)
+    assert m.width(1, box, (10.0, 5.0, 20.0, 12.0)) == (30.0, False)  # one outline: not yet
+    assert m.width(1, box, (10.0, 5.0, 19.0, 12.0)) == (30.0, False)
+    assert m.width(1, box, (10.0, 5.0, 21.0, 12.0)) == pytest.approx((10.0, True))  # three: their median
     assert m.width(1, (0.0, 0.0, 36.0, 20.0), None) == pytest.approx((12.0, True))  # a third of this box
+    assert m.width(1, box, (10.0, 5.0, 13.0, 12.0)) == pytest.approx((9.5, True))  # one gone wrong (3 px): no jump
     m.keep([2])  # track 1 ended
     assert m.width(1, box, None) == (30.0, False)
 
