@@ -10,8 +10,8 @@ Run with ``uavtune bench neighbours`` or
    localisation, follower), for FastestDet and YOLOX-nano at 1 and 2 onnxruntime threads, through
    the whole pipeline on a real 640x512 video (V_DRONE_001). Medians over frames after a warm-up.
    Other load on the machine moves the times: compare numbers within one run.
-2. Ranging (uavtune.benchmarks.neighbours_ranging) on generated formation scenes (uavtune.synth.formation, exact truth), for two airframes:
-   the round one that §4.3 of the CTU Prague bachelor thesis "Implementation of a computer vision
+2. Ranging (uavtune.benchmarks.neighbours_ranging) on generated formation scenes
+   (uavtune.synth.formation, exact truth), for two airframes: the round one that §4.3 of the CTU Prague bachelor thesis "Implementation of a computer vision
    algorithm for onboard detection of unmanned aircraft" assumes ("our UAVs have relatively round
    shape, their orientation has minimal influence on the width of their bounding boxes": a
    quadcopter inside a guard ring, ``guard="ring"``) and an open X / + quadcopter whose box width
