@@ -11,8 +11,9 @@ Run with ``uavtune bench neighbours`` or
    the whole pipeline on a real 640x512 video (V_DRONE_001). Medians over frames after a warm-up.
    Other load on the machine moves the times: compare numbers within one run.
 2. Ranging (uavtune.benchmarks.neighbours_ranging) on generated formation scenes
-   (uavtune.synth.formation, exact truth), for two airframes: the round one that §4.3 of the CTU Prague bachelor thesis "Implementation of a computer vision
-   algorithm for onboard detection of unmanned aircraft" assumes ("our UAVs have relatively round
+   (uavtune.synth.formation, exact truth), for two airframes: the round one that §4.3 of the CTU
+   Prague bachelor thesis "Implementation of a computer vision algorithm for onboard detection of
+   unmanned aircraft" assumes ("our UAVs have relatively round
    shape, their orientation has minimal influence on the width of their bounding boxes": a
    quadcopter inside a guard ring, ``guard="ring"``) and an open X / + quadcopter whose box width
    changes by about +-10 % with its yaw (the neighbours' yaw is random over +-180 deg). With truth
