@@ -36,6 +36,7 @@ import cv2
 import numpy as np
 
 from uavtune.benchmarks.detector_tracks import app_params, app_verifier, is_bundled, load_clip, score, tally
+from uavtune.benchmarks.neighbours_ranging import formation_scenes
 from uavtune.pipelines.base import Frame
 from uavtune.pipelines.neighbours import Neighbours
 from uavtune.pipelines.neighbours.detector import Detector, iou_matrix
@@ -48,33 +49,13 @@ YOLOX = public_data_dir() / "models" / "yolox_nano" / "yolox_nano.onnx"
 
 
 def heldout_scenes(quick: bool) -> dict[str, FormationSpec]:
-    n = 45 if quick else 90
-    base = FormationSpec(width=640, height=480, fps=30.0, n_frames=n, dist=(-0.08, 0.01, 0.0, 0.0, 0.0))
-    r = dataclasses.replace
-    return {
-        "sky 4-15 m": r(
-            base, background="sky", pitch_deg=-8.0, above_m=(0.5, 3.0), range_m=(4.0, 15.0), n_drones=4, seed=9021
-        ),
-        "horizon crossing 5-22 m": r(
-            base,
-            background="mixed",
-            pitch_deg=4.0,
-            above_m=(-2.0, 2.0),
-            range_m=(5.0, 22.0),
-            n_drones=4,
-            pattern="crossing",
-            seed=9022,
-        ),
-        "terrain 6-25 m": r(
-            base, background="terrain", pitch_deg=12.0, above_m=(-8.0, -3.0), range_m=(6.0, 25.0), n_drones=4, seed=9023
-        ),
-        "far 15-40 m": r(
-            base, background="mixed", pitch_deg=0.0, above_m=(-3.0, 3.0), range_m=(15.0, 40.0), n_drones=5, seed=9024
-        ),
-        "near 2-6 m": r(
-            base, background="mixed", pitch_deg=2.0, above_m=(-1.0, 1.0), range_m=(2.0, 6.0), n_drones=3, seed=9025
-        ),
-    }
+    """The neighbours benchmark's first four scenes from other seeds (9021-9024), and near UAVs at
+    2-6 m (seed 9025) in place of its six crossing UAVs."""
+    s = formation_scenes(45 if quick else 90, 9020)
+    s["near 2-6 m"] = dataclasses.replace(
+        s["far 15-40 m"], pitch_deg=2.0, above_m=(-1.0, 1.0), range_m=(2.0, 6.0), n_drones=3, seed=9025
+    )
+    return s
 
 
 def average_precision(scores: np.ndarray, hits: np.ndarray, n_truth: int) -> float:

@@ -31,14 +31,16 @@ def pct(v, q):
 
 
 # -- scenes -------------------------------------------------------------------------------------------
-def scenes(quick: bool) -> dict[str, FormationSpec]:
-    n = 45 if quick else 90
-    base = FormationSpec(width=640, height=480, fps=30.0, n_frames=n, dist=(-0.08, 0.01, 0.0, 0.0, 0.0))
-    s = {
-        "sky 4-15 m": dataclasses.replace(
-            base, background="sky", pitch_deg=-8.0, above_m=(0.5, 3.0), range_m=(4.0, 15.0), n_drones=4, seed=21
+def formation_scenes(n_frames: int, seed0: int) -> dict[str, FormationSpec]:
+    """The four generated scenes the neighbours benchmarks share (their seeds ``seed0`` + 1..4): UAVs
+    against the sky, crossing the horizon, over terrain, and far; 640x480 with barrel distortion."""
+    base = FormationSpec(width=640, height=480, fps=30.0, n_frames=n_frames, dist=(-0.08, 0.01, 0.0, 0.0, 0.0))
+    r = dataclasses.replace
+    return {
+        "sky 4-15 m": r(
+            base, background="sky", pitch_deg=-8.0, above_m=(0.5, 3.0), range_m=(4.0, 15.0), n_drones=4, seed=seed0 + 1
         ),
-        "horizon crossing 5-22 m": dataclasses.replace(
+        "horizon crossing 5-22 m": r(
             base,
             background="mixed",
             pitch_deg=4.0,
@@ -46,25 +48,34 @@ def scenes(quick: bool) -> dict[str, FormationSpec]:
             range_m=(5.0, 22.0),
             n_drones=4,
             pattern="crossing",
-            seed=22,
+            seed=seed0 + 2,
         ),
-        "terrain 6-25 m": dataclasses.replace(
-            base, background="terrain", pitch_deg=12.0, above_m=(-8.0, -3.0), range_m=(6.0, 25.0), n_drones=4, seed=23
+        "terrain 6-25 m": r(
+            base,
+            background="terrain",
+            pitch_deg=12.0,
+            above_m=(-8.0, -3.0),
+            range_m=(6.0, 25.0),
+            n_drones=4,
+            seed=seed0 + 3,
         ),
-        "far 15-40 m": dataclasses.replace(
-            base, background="mixed", pitch_deg=0.0, above_m=(-3.0, 3.0), range_m=(15.0, 40.0), n_drones=5, seed=24
-        ),
-        "crossing x6 5-20 m": dataclasses.replace(
+        "far 15-40 m": r(
             base,
             background="mixed",
-            pitch_deg=3.0,
-            above_m=(-1.5, 1.5),
-            range_m=(5.0, 20.0),
-            n_drones=6,
-            pattern="crossing",
-            seed=25,
+            pitch_deg=0.0,
+            above_m=(-3.0, 3.0),
+            range_m=(15.0, 40.0),
+            n_drones=5,
+            seed=seed0 + 4,
         ),
     }
+
+
+def scenes(quick: bool) -> dict[str, FormationSpec]:
+    s = formation_scenes(45 if quick else 90, 20)
+    s["crossing x6 5-20 m"] = dataclasses.replace(
+        s["horizon crossing 5-22 m"], pitch_deg=3.0, above_m=(-1.5, 1.5), range_m=(5.0, 20.0), n_drones=6, seed=25
+    )
     if quick:
         s = {k: s[k] for k in ("sky 4-15 m", "horizon crossing 5-22 m", "far 15-40 m")}
     return s
