@@ -28,7 +28,9 @@ Positions use ``ranging="angular"`` (exact off axis and under distortion; the th
 shroud: L = its diameter; the benchmark's truth-box ranging error is then 0.2 %). An open X / +
 quadcopter shows a width that changes with its yaw (about +-10 %) and the box alone cannot tell the
 yaw, so fixed-width ranging is good to about 4 % there; its best L is the median apparent width
-(about D * 0.9 + 2 r) rather than the tip-to-tip span D + 2 r.
+(about D * 0.9 + 2 r) rather than the tip-to-tip span D + 2 r. The width is the UAV's own outline
+inside its box where the background is plain (``range_from = extent``, ``extent.py``; a box drawn as
+loosely as the labels a detector learnt from reads the UAV nearer), else the box's.
 """
 
 from __future__ import annotations
