@@ -62,6 +62,7 @@ from uavtune.benchmarks.neighbours_ranging import (  # noqa: E402
     pct,
     ranging_detections,
     ranging_loose,
+    ranging_tracks,
     ranging_truth,
     render_and_detect,
     scenes,
@@ -372,6 +373,28 @@ def main(argv=None) -> int:
         print(f"\n(rendering and detection: {time.perf_counter() - t0:.0f} s)")
 
     af = next(a for a, g in AIRFRAMES.items() if g == "none")
+    ver = bundled_samples_dir() / "uav_verifier.onnx"
+    if own.is_file() and ver.is_file():
+        from uavtune.session import DEFAULT_FILE_PARAMS
+
+        app = dict(DEFAULT_FILE_PARAMS[("neighbours", "model")], model=str(own), verifier=str(ver), follow=False)
+        print(f"\nThe pipeline's tracks with the shipped detector and verifier at the app's settings ({af}):\n")
+        print("| scene | tracks matched | median range error, from the box (p90) | from the outline (p90) |")
+        print("|---|---|---|---|")
+        report["ranging_tracks"] = {}
+        tot: dict = {"box": [], "extent": []}
+        for sname, v in ranging_tracks(by_airframe[af], L_cals[af], app).items():
+            for m in tot:
+                tot[m] += v[m]
+            report["ranging_tracks"][sname] = {m: med(v[m]) for m in v}
+            print(
+                f"| {sname} | {len(v['box'])} | {med(v['box']):.1f} % ({pct(v['box'], 90):.1f}) | "
+                f"{med(v['extent']):.1f} % ({pct(v['extent'], 90):.1f}) |"
+            )
+        print(
+            f"| **all** | {len(tot['box'])} | {med(tot['box']):.1f} % ({pct(tot['box'], 90):.1f}) | "
+            f"{med(tot['extent']):.1f} % ({pct(tot['extent'], 90):.1f}) |"
+        )
     print(
         f"\nBoxes drawn as loosely as the real clips' labels ({af}, the calibrated L; where no outline is found, "
         "the box):\n"

@@ -242,3 +242,31 @@ def ranging_loose(specs: dict[str, FormationSpec], L: float, seed: int = 7) -> d
                         q = min((q for q, _ in boxes), key=lambda q: math.hypot(q["u_px"] - t.u_px, q["v_px"] - t.v_px))
                         acc[key].append(abs(t.range_m / q["range_m"] - 1) * 100)
     return out
+
+
+def ranging_tracks(specs: dict[str, FormationSpec], L: float, params: dict) -> dict:
+    """Range errors of the pipeline's tracks (``params``: a detector and its settings, as the app
+    runs them) per scene, read from the box and from the UAV's outline (``range_from``), each
+    track matched to the truth box it overlaps most (IoU >= 0.3)."""
+    out = {}
+    for sname, spec in specs.items():
+        r = FormationRenderer(spec)
+        frames = [r.frame(i) for i in range(spec.n_frames)]
+        acc = out.setdefault(sname, {})
+        for mode in ("box", "extent"):
+            p = Neighbours(dict(params, object_width_m=L, range_from=mode), Context(camera=r.camera))
+            e = acc.setdefault(mode, [])
+            for fr, rows in frames:
+                res = p.step(fr)
+                good = [q for q in rows if usable(q)]
+                if not good or not res.seen_tracks:
+                    continue
+                iou = iou_matrix(
+                    np.array([[q["x1"], q["y1"], q["x2"], q["y2"]] for q in good]),
+                    np.array([t.box for t in res.seen_tracks]),
+                )
+                for j, t in enumerate(res.seen_tracks):
+                    i = int(np.argmax(iou[:, j]))
+                    if iou[i, j] >= 0.3:
+                        e.append(abs(t.range_m / good[i]["range_m"] - 1) * 100)
+    return out

@@ -37,6 +37,10 @@ MAX_WINDOW_PX = 96
 #: which the background counts as plain; sky in compressed video is 1-3, generated sky with its
 #: sensor noise about 10, terrain and trees 14 and more
 MAX_BACKGROUND = 12.0
+#: the background's mean level (0-255) from which up the outline is looked for: sky, cloud, haze
+#: and snow, against which a UAV stands out whole; against darker fields its thin arms and rotors
+#: are too faint to be kept (generated terrain: the outline a median 0.70 of the UAV's width)
+MIN_BRIGHTNESS = 120.0
 #: the smallest difference from the background that counts as the object, grey levels
 MIN_STEP = 8.0
 #: the share of the ring that may differ from its colour as much as the object does
@@ -76,7 +80,7 @@ def object_extent(image: np.ndarray, box, contrast: float = 5.0) -> tuple[float,
     r = p[ring]
     bg = np.median(r, axis=0)
     noise = float((1.4826 * np.median(np.abs(r - bg), axis=0)).max())
-    if noise > MAX_BACKGROUND:
+    if noise > MAX_BACKGROUND or float(bg.mean()) < MIN_BRIGHTNESS:
         return None
     diff = np.abs(p - bg).max(axis=2)
     step = max(contrast * noise, MIN_STEP)
@@ -106,27 +110,40 @@ MEMORY = 15
 #: a track's range is read from its outlines once it has this many: one outline that misses half
 #: the UAV (a light arm against a light sky) does not set its range
 MIN_OUTLINES = 3
+#: ... and only while its outline was found on at least this share of its last :data:`RECENT` frames
+#: in view: a UAV against terrain, where an outline is found now and then and is then mostly a
+#: part of it, keeps the box
+FOUND_SHARE = 0.5
+RECENT = 10
 
 
 class ExtentMemory:
     """Per track, the width of its UAV's outline over its box's width in the frames where the
-    outline was found (the newest :data:`MEMORY`). Once a track has :data:`MIN_OUTLINES` of them,
-    its range is read from its box times their median, in the frames with an outline and without
-    one (the UAV crossing the tree line, a faint frame): the range does not jump by the box's
-    looseness from frame to frame, nor follow one outline gone wrong; before that, from the box."""
+    outline was found (the newest :data:`MEMORY`), and whether it was found in its last
+    :data:`RECENT` frames in view. Once a track has :data:`MIN_OUTLINES` outlines and found one in
+    at least :data:`FOUND_SHARE` of those frames, its range is read from its box times their median,
+    with an outline in this frame or without (the UAV crossing the tree line, a faint frame): the
+    range does not jump by the box's looseness from frame to frame, nor follow one outline gone
+    wrong; otherwise from the box."""
 
     def __init__(self) -> None:
         self._ratios: dict[int, list[float]] = {}
+        self._found: dict[int, list[bool]] = {}
 
-    def width(self, track_id: int, box, extent) -> tuple[float, bool]:
+    def width(self, track_id: int, box, extent, seen: bool = True) -> tuple[float, bool]:
         """The width to read track ``track_id``'s range from this frame and whether it comes from
-        its outlines; ``extent``: this frame's outline, None where none was found."""
+        its outlines; ``extent``: this frame's outline, None where none was found; ``seen``: the
+        track was detected in this frame (a track held through a miss counts no frame)."""
         w = float(box[2]) - float(box[0])
         r = self._ratios.setdefault(int(track_id), [])
+        f = self._found.setdefault(int(track_id), [])
+        if seen:
+            f.append(extent is not None)
+            del f[:-RECENT]
         if extent is not None and w > 0:
             r.append((extent[2] - extent[0]) / w)
             del r[:-MEMORY]
-        if len(r) >= MIN_OUTLINES:
+        if len(r) >= MIN_OUTLINES and f and sum(f) >= FOUND_SHARE * len(f):
             return w * float(np.median(r)), True
         return w, False
 
@@ -135,3 +152,4 @@ class ExtentMemory:
         ids = {int(i) for i in track_ids}
         for k in [k for k in self._ratios if k not in ids]:
             del self._ratios[k]
+            self._found.pop(k, None)

@@ -355,7 +355,7 @@ class Neighbours(Pipeline):
             if ext is not None:  # the outline's centre is the UAV's direction too
                 u, v = 0.5 * (ext[0] + ext[2]), 0.5 * (ext[1] + ext[3])
             if fit:
-                w = self._extent.width(tr.track_id, b, ext)[0]
+                w = self._extent.width(tr.track_id, b, ext, bool(tr.seen))[0]
             rp = relative_position(
                 cam, u, v, max(w, 1e-3), L, camera_yaw_deg=float(p["camera_yaw_deg"]), ranging=p["ranging"]
             )
