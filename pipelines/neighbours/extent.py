@@ -12,10 +12,12 @@ How: a window 1.4 times the box around its centre; its outermost 2-px ring is th
 object when it differs from that colour by more than ``contrast`` times the noise (and at least
 :data:`MIN_STEP` grey levels) in any channel; the connected parts that reach into the central
 half of the box are the UAV, and the outline their bounding box. Nothing is returned (the box
-stays what the range is read from) where the ring is not a plain background: its noise over
-:data:`MAX_BACKGROUND` grey levels (terrain, trees, buildings: the outline of a UAV cannot be told
-from the texture there) or more than 5 % of it as far from its colour as the object; and where the
-outline is implausible for the box, under a fifth or over 1.15 times its width.
+stays what the range is read from) where the ring is not a plain, bright background: its noise
+over :data:`MAX_BACKGROUND` grey levels (terrain, trees, buildings: the outline of a UAV cannot be
+told from the texture there), more than 5 % of it as far from its colour as the object, or its
+mean under :data:`MIN_BRIGHTNESS` (a dark field, against which a UAV's thin arms and rotors are
+too faint to keep); and where the outline is implausible for the box, under a fifth or over 1.15
+times its width. A track uses its outlines through :class:`ExtentMemory`.
 
 Measured on generated formation scenes with their true extents (``uavtune bench neighbours``;
 docs/neighbours.md): against the sky the outline's width is within about 1 % of the truth

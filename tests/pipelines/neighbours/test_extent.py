@@ -38,6 +38,8 @@ def test_no_outline_on_texture_off_centre_or_wider_than_the_box():
     texture = cv2.GaussianBlur(rng.uniform(0, 255, (100, 120, 3)).astype(np.float32), (0, 0), 1.5).astype(np.uint8)
     texture[48:52, 42:56] = 20
     assert object_extent(texture, (30.0, 35.0, 66.0, 65.0)) is None  # trees, terrain: the box stays
+    field = np.clip(sky_with_object().astype(np.float32) - 110, 0, 255).astype(np.uint8)  # plain but dark
+    assert object_extent(field, (30.0, 35.0, 66.0, 65.0)) is None
     img = sky_with_object()
     assert object_extent(img, (55.0, 20.0, 95.0, 50.0)) is None  # the object only at the box's corner
     assert object_extent(img, (45.0, 45.0, 53.0, 55.0)) is None  # the object is wider than the box
@@ -54,6 +56,10 @@ def test_a_track_remembers_how_loose_its_box_is():
     assert m.width(1, box, (10.0, 5.0, 21.0, 12.0)) == pytest.approx((10.0, True))  # three: their median
     assert m.width(1, (0.0, 0.0, 36.0, 20.0), None) == pytest.approx((12.0, True))  # a third of this box
     assert m.width(1, box, (10.0, 5.0, 13.0, 12.0)) == pytest.approx((9.5, True))  # one gone wrong (3 px): no jump
+    assert m.width(1, box, None, seen=False) == pytest.approx((9.5, True))  # held through a miss: no frame counted
+    for _ in range(5):  # no outline in 6 of its last 10 frames in view (the UAV in front of trees): the box
+        w = m.width(1, box, None)
+    assert w == (30.0, False)
     m.keep([2])  # track 1 ended
     assert m.width(1, box, None) == (30.0, False)
 
