@@ -41,7 +41,7 @@ MAX_WINDOW_PX = 96
 MAX_BACKGROUND = 12.0
 #: the background's mean level (0-255) from which up the outline is looked for: sky, cloud, haze
 #: and snow, against which a UAV stands out whole; against darker fields its thin arms and rotors
-#: are too faint to be kept (generated terrain: the outline a median 0.70 of the UAV's width)
+#: are too faint to be kept (on generated fields the outlines came out narrower than the UAV)
 MIN_BRIGHTNESS = 120.0
 #: the smallest difference from the background that counts as the object, grey levels
 MIN_STEP = 8.0
