@@ -37,15 +37,15 @@ _OTHER_LINES = 50
 
 
 @contextlib.contextmanager
-def _fd2_to(tmp) -> Iterator[bool]:
-    """File descriptor 2 pointed at ``tmp`` meanwhile (True), or left as it is when there is no
-    descriptor 2 to redirect (False). Python's ``sys.stderr``, when it writes to descriptor 2,
+def _fd2_to(tmp) -> Iterator[None]:
+    """File descriptor 2 pointed at ``tmp`` meanwhile, or left as it is when there is no
+    descriptor 2 to redirect. Python's ``sys.stderr``, when it writes to descriptor 2,
     is pointed at the terminal meanwhile, so the messages it writes keep their place."""
     try:
         sys.stderr.flush()
         saved = os.dup(2)
     except (OSError, ValueError, AttributeError):
-        yield False
+        yield
         return
     try:
         on_fd2 = sys.stderr.fileno() == 2
@@ -58,7 +58,7 @@ def _fd2_to(tmp) -> Iterator[bool]:
         sys.stderr = term
     os.dup2(tmp.fileno(), 2)
     try:
-        yield True
+        yield
     finally:
         if term is not None:
             term.flush()
