@@ -231,7 +231,8 @@ class TelemetryTable:
             raise UserError(f"{where}: {cover} but the video runs to {t1:.2f} s{at}{hint}")
         if t0 + o < self.t0 - tol:
             at = f" (log time {t0 + o:.2f} s at offset {o:g} s)" if o else ""
-            raise UserError(f"{where}: {cover} but the video starts at {t0:.2f} s{at}{hint}")
+            first = f", e.g. {self.t0 - t0:.2f} to start the video at the log's first sample"
+            raise UserError(f"{where}: {cover} but the video starts at {t0:.2f} s{at}{hint[:-1]}{first})")
 
 
 def _rows(f: Iterable[str]):

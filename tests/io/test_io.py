@@ -462,7 +462,9 @@ def test_telemetry_check_covers(tmp_path):
     one_line_error(e, "tel.csv", "3.06")
     with pytest.raises(UserError) as e:
         tab.check_covers(-0.5, 3.0)
-    one_line_error(e, "tel.csv", "starts at -0.50")
+    one_line_error(e, "tel.csv", "starts at -0.50", "e.g. 0.50 to start the video at the log's first sample")
+    tab.offset_s = 0.5  # the offset the error suggests
+    tab.check_covers(-0.5, 2.5)
 
 
 def test_telemetry_bad_rows(tmp_path):
