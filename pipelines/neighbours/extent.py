@@ -84,7 +84,9 @@ def object_extent(image: np.ndarray, box, contrast: float = 5.0) -> tuple[float,
     noise = float((1.4826 * np.median(np.abs(r - bg), axis=0)).max())
     if noise > MAX_BACKGROUND or float(bg.mean()) < MIN_BRIGHTNESS:
         return None
-    diff = np.abs(p - bg).max(axis=2)
+    d = np.abs(p - bg)
+    # the largest difference over the channels (numpy's max over a last axis of 3 is ~5x slower)
+    diff = np.maximum(np.maximum(d[..., 0], d[..., 1]), d[..., 2]) if d.shape[2] == 3 else d.max(axis=2)
     step = max(contrast * noise, MIN_STEP)
     if float((diff[ring] > step).mean()) > RING_OUTLIERS:
         return None
