@@ -226,11 +226,13 @@ def timing(model: Path, n: int = 150) -> dict:
         det.detect_uavs(f, confidence=0.1, nms_iou=0.45)
         t_det.append(time.perf_counter() - t)
     # the whole step at the app's settings for this model (with the bundled detector: its verifier
-    # on), and beside it, frame by frame in the same loop, the same without the verifier
+    # on), and beside it, frame by frame in the same loop, the same without the verifier and the
+    # same ranging from the box instead of the UAV's outline
     params = _app_step_params(model)
     p = Neighbours(params)
     p_off = Neighbours(dict(params, verify=0.0))
-    t_pipe, t_off, n_verified = [], [], 0
+    p_box = Neighbours(dict(params, range_from="box"))
+    t_pipe, t_off, t_box, n_verified = [], [], [], 0
     for i, f in enumerate(frames):
         t = time.perf_counter()
         res = p.step(Frame(i, i / 30.0, f))
@@ -238,10 +240,13 @@ def timing(model: Path, n: int = 150) -> dict:
         t = time.perf_counter()
         p_off.step(Frame(i, i / 30.0, f))
         t_off.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        p_box.step(Frame(i, i / 30.0, f))
+        t_box.append(time.perf_counter() - t)
         v = res.detections.verify
         n_verified += int(np.isfinite(v).sum()) if v is not None else 0
     md, mp = float(np.median(t_det[5:])) * 1e3, float(np.median(t_pipe[5:])) * 1e3
-    mo = float(np.median(t_off[5:])) * 1e3
+    mo, mb = float(np.median(t_off[5:])) * 1e3, float(np.median(t_box[5:])) * 1e3
     return {
         "detector_ms": md,
         "detector_fps": 1e3 / md,
@@ -249,6 +254,8 @@ def timing(model: Path, n: int = 150) -> dict:
         "pipeline_fps": 1e3 / mp,
         "verify": float(params.get("verify", 0.0)),
         "pipeline_without_verifier_ms": mo,
+        "range_from": p.params["range_from"],
+        "pipeline_range_from_box_ms": mb,
         "verified_boxes_per_frame": n_verified / max(len(frames), 1),
         "frame": f"{frames[0].shape[1]}x{frames[0].shape[0]}",
         "threads": 2,
@@ -328,7 +335,8 @@ def main(argv=None) -> int:
         f"({tm['detector_fps']:.0f} fps); whole pipeline step {tm['pipeline_ms']:.2f} ms "
         f"({tm['pipeline_fps']:.0f} fps; verify {tm['verify']:g}, {tm['verified_boxes_per_frame']:.1f} boxes "
         f"verified per frame; without the verifier {tm['pipeline_without_verifier_ms']:.2f} ms, "
-        f"x{tm['pipeline_ms'] / tm['pipeline_without_verifier_ms']:.2f})"
+        f"x{tm['pipeline_ms'] / tm['pipeline_without_verifier_ms']:.2f}; range_from {tm['range_from']}, from the box "
+        f"{tm['pipeline_range_from_box_ms']:.2f} ms, x{tm['pipeline_ms'] / tm['pipeline_range_from_box_ms']:.2f})"
     )
     out["timing_large"] = tl = timing_large(Path(a.model))
     print(

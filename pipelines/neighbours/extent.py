@@ -51,6 +51,14 @@ RING_OUTLIERS = 0.05
 WIDTH_RANGE = (0.2, 1.15)
 
 
+def _median(a: np.ndarray) -> np.ndarray:
+    """np.median(a, axis=0), the same values, without its overhead (a: rows x channels)."""
+    n = len(a)
+    lo, hi = (n - 1) // 2, n // 2
+    s = np.partition(a, (lo, hi), axis=0)
+    return (s[lo] + s[hi]) * np.float32(0.5)
+
+
 def object_extent(image: np.ndarray, box, contrast: float = 5.0) -> tuple[float, float, float, float] | None:
     """The UAV's outline (x1, y1, x2, y2, frame pixels, pixel edges as the box's) inside ``box``
     in ``image`` (BGR or grey uint8), or None where the background around it is not plain or the
@@ -76,21 +84,22 @@ def object_extent(image: np.ndarray, box, contrast: float = 5.0) -> tuple[float,
     p = p.astype(np.float32)
     if p.ndim == 2:
         p = p[..., None]
-    ring = np.zeros(p.shape[:2], bool)
-    ring[:RING_PX] = ring[-RING_PX:] = True
-    ring[:, :RING_PX] = ring[:, -RING_PX:] = True
-    r = p[ring]
-    bg = np.median(r, axis=0)
-    noise = float((1.4826 * np.median(np.abs(r - bg), axis=0)).max())
+    R = RING_PX
+    # the ring's pixels, one row each (its order does not matter to the medians and the share)
+    r = np.concatenate([x.reshape(-1, p.shape[2]) for x in (p[:R], p[-R:], p[R:-R, :R], p[R:-R, -R:])])
+    bg = _median(r)
+    noise = float((1.4826 * _median(np.abs(r - bg))).max())
     if noise > MAX_BACKGROUND or float(bg.mean()) < MIN_BRIGHTNESS:
         return None
     d = np.abs(p - bg)
     # the largest difference over the channels (numpy's max over a last axis of 3 is ~5x slower)
-    diff = np.maximum(np.maximum(d[..., 0], d[..., 1]), d[..., 2]) if d.shape[2] == 3 else d.max(axis=2)
+    diff = np.maximum(np.maximum(d[..., 0], d[..., 1]), d[..., 2]) if d.shape[2] == 3 else d[..., 0]
     step = max(contrast * noise, MIN_STEP)
-    if float((diff[ring] > step).mean()) > RING_OUTLIERS:
+    on = diff > step
+    ring_on = int(on[:R].sum()) + int(on[-R:].sum()) + int(on[R:-R, :R].sum()) + int(on[R:-R, -R:].sum())
+    if ring_on > RING_OUTLIERS * len(r):
         return None
-    n, _, st, _ = cv2.connectedComponentsWithStats((diff > step).astype(np.uint8), connectivity=8)
+    n, _, st, _ = cv2.connectedComponentsWithStats(on.view(np.uint8), connectivity=8)
     # the parts that reach into the central half of the box
     ix1, ix2 = (cx - 0.25 * w - X1) / sx, (cx + 0.25 * w - X1) / sx
     iy1, iy2 = (cy - 0.25 * h - Y1) / sy, (cy + 0.25 * h - Y1) / sy
