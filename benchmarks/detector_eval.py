@@ -192,17 +192,28 @@ def _drop_clips(r: dict) -> dict:
     return {k: v for k, v in r.items() if k != "per_clip"}
 
 
-def _timing_frames(n: int) -> list[np.ndarray]:
-    """The first ``n`` frames of the clip the timings run on (640x512)."""
-    cap = cv2.VideoCapture(str(DRONES / "videos" / "V_DRONE_002.mp4"))
+#: the clip the timings run on, and what stands in for it without the public data
+TIMING_CLIP = "V_DRONE_002"
+
+
+def _timing_frames(n: int) -> tuple[list[np.ndarray], str]:
+    """The first ``n`` frames of the clip the timings run on (640x512) and its name; without the
+    public data, a generated flight of the same size (UAVs against the sky) in its place."""
+    path = DRONES / "videos" / f"{TIMING_CLIP}.mp4"
     frames = []
-    while len(frames) < n:
-        ok, img = cap.read()
-        if not ok:
-            break
-        frames.append(img)
-    cap.release()
-    return frames
+    if path.is_file():
+        cap = cv2.VideoCapture(str(path))
+        while len(frames) < n:
+            ok, img = cap.read()
+            if not ok:
+                break
+            frames.append(img)
+        cap.release()
+    if frames:
+        return frames, TIMING_CLIP
+    spec = dataclasses.replace(formation_scenes(n, 9030)["sky 4-15 m"], height=512, n_frames=n)
+    ren = FormationRenderer(spec)
+    return [ren.render(i) for i in range(n)], f"a generated flight (no {path})"
 
 
 def _app_step_params(model: Path) -> dict:
@@ -216,7 +227,7 @@ def _app_step_params(model: Path) -> dict:
 
 
 def timing(model: Path, n: int = 150) -> dict:
-    frames = _timing_frames(n)
+    frames, source = _timing_frames(n)
     det = Detector(model, threads=2)
     for f in frames[:10]:
         det.detect(f, confidence=0.3)
@@ -258,6 +269,7 @@ def timing(model: Path, n: int = 150) -> dict:
         "pipeline_range_from_box_ms": mb,
         "verified_boxes_per_frame": n_verified / max(len(frames), 1),
         "frame": f"{frames[0].shape[1]}x{frames[0].shape[0]}",
+        "source": source,
         "threads": 2,
     }
 
@@ -266,7 +278,7 @@ def timing_large(model: Path, n: int = 40, k: int = 3) -> dict:
     """The whole pipeline step on a frame k x k times as large (a clip's frame repeated side by
     side: 1920x1536 for k = 3) at the app's tile_scale, and in one pass, frame by frame in the same
     loop (medians; the machine's load moves both alike)."""
-    frames = [np.tile(img, (k, k, 1)) for img in _timing_frames(n)]
+    frames = [np.tile(img, (k, k, 1)) for img in _timing_frames(n)[0]]
     params = _app_step_params(model)
     scale = float(params.get("tile_scale", 0.0)) or 2.0
     tiled, one = Neighbours(dict(params, tile_scale=scale)), Neighbours(dict(params, tile_scale=0.0))
@@ -308,30 +320,34 @@ def main(argv=None) -> int:
             f"   {k:26s} AP50 {v['AP50']:.3f}  ({v['truth']} truth boxes)   AP30 {v['AP30']:.3f}   "
             f"size x{w:.2f} / x{h:.2f}"
         )
-    t = time.time()
-    models = {"uav_detector": (det, None, app_params(Path(a.model)))}
-    if YOLOX.is_file() and not a.no_yolox:
-        models["yolox_nano aeroplane"] = (Detector(YOLOX, threads=2), [4], {"classes": "4"})
-    out["real"] = r = eval_real(models, a.split, a.quick)
-    print(
-        f"\n2. the {a.split} split of the CC0 clips ({time.time() - t:.0f} s): drone clips recall / precision "
-        "(centre rule; IoU 0.3 in brackets), clips without a drone: false UAVs per frame"
-    )
-    for m, q in r.items():
-        conf = float(q["settings"].get("confidence", 0.3))
-        print(f"   {m}: {q['clips']} clips, {q['frames']} frames; app settings {q['settings']}")
-        for kind in ("tracked", "single_frame"):
-            for c, v in q[kind].items():
-                ce, io = v["centre"], v["iou"]
-                fpf = ", ".join(f"{k} {x:.3f}" for k, x in v["false_per_frame"].items() if x is not None)
-                mark = " <- app" if abs(float(c) - conf) < 1e-9 else ""
-                print(
-                    f"     {kind:12s} confidence {float(c):.2f}: R {ce['recall']:.3f} P {ce['precision']:.3f} "
-                    f"(IoU: R {io['recall']:.3f} P {io['precision']:.3f}); false per frame {fpf}{mark}"
-                )
+    if not (DRONES / "labels").is_dir():
+        print(f"\n2. the CC0 clips: skipped, no labelled clips in {DRONES} (set UAVTUNE_DATA to the data folder)")
+    else:
+        t = time.time()
+        models = {"uav_detector": (det, None, app_params(Path(a.model)))}
+        if YOLOX.is_file() and not a.no_yolox:
+            models["yolox_nano aeroplane"] = (Detector(YOLOX, threads=2), [4], {"classes": "4"})
+        out["real"] = r = eval_real(models, a.split, a.quick)
+        print(
+            f"\n2. the {a.split} split of the CC0 clips ({time.time() - t:.0f} s): drone clips recall / precision "
+            "(centre rule; IoU 0.3 in brackets), clips without a drone: false UAVs per frame"
+        )
+        for m, q in r.items():
+            conf = float(q["settings"].get("confidence", 0.3))
+            print(f"   {m}: {q['clips']} clips, {q['frames']} frames; app settings {q['settings']}")
+            for kind in ("tracked", "single_frame"):
+                for c, v in q[kind].items():
+                    ce, io = v["centre"], v["iou"]
+                    fpf = ", ".join(f"{k} {x:.3f}" for k, x in v["false_per_frame"].items() if x is not None)
+                    mark = " <- app" if abs(float(c) - conf) < 1e-9 else ""
+                    print(
+                        f"     {kind:12s} confidence {float(c):.2f}: R {ce['recall']:.3f} P {ce['precision']:.3f} "
+                        f"(IoU: R {io['recall']:.3f} P {io['precision']:.3f}); false per frame {fpf}{mark}"
+                    )
     out["timing"] = tm = timing(Path(a.model))
     print(
-        f"\n3. time per {tm['frame']} frame, 2 threads: detector end to end {tm['detector_ms']:.2f} ms "
+        f"\n3. time per {tm['frame']} frame of {tm['source']}, 2 threads: detector end to end "
+        f"{tm['detector_ms']:.2f} ms "
         f"({tm['detector_fps']:.0f} fps); whole pipeline step {tm['pipeline_ms']:.2f} ms "
         f"({tm['pipeline_fps']:.0f} fps; verify {tm['verify']:g}, {tm['verified_boxes_per_frame']:.1f} boxes "
         f"verified per frame; without the verifier {tm['pipeline_without_verifier_ms']:.2f} ms, "

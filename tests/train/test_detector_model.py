@@ -499,3 +499,15 @@ def test_far_view_shrinks_frames_side_by_side_and_keeps_labels_on_their_pixels()
             assert abs(m.sum() - (x2 - x1) * (y2 - y1)) < 0.1 * (x2 - x1) * (y2 - y1) + 4  # shrunk by the scale
     with pytest.raises(ValueError, match="needs 4 frames"):
         far_view(frames[:3], boxes[:3], 0.5)
+
+
+def test_the_timing_runs_on_a_generated_flight_without_the_public_data(tmp_path, monkeypatch):
+    """Without the labelled clips the detector benchmark still times the pipeline (the speed target
+    is measurable anywhere), on a generated flight of the clip's size, and says so."""
+    from uavtune.benchmarks import detector_eval
+
+    monkeypatch.setattr(detector_eval, "DRONES", tmp_path / "absent")
+    frames, source = detector_eval._timing_frames(3)
+    assert len(frames) == 3 and all(f.shape == (512, 640, 3) and f.dtype == np.uint8 for f in frames)
+    assert "generated" in source and str(tmp_path / "absent") in source
+    assert frames[0].std() > 1.0 and not np.array_equal(frames[0], frames[2])  # a scene that moves
