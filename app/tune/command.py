@@ -115,8 +115,8 @@ def tune_command(a) -> int:
         raise UserError(f"--timeout {a.timeout}: expected seconds > 0")
     if a.seed is not None and not 0 <= a.seed <= MAX_SEED - a.jobs:  # worker k seeds its sampler with seed + 1 + k
         raise UserError(f"--seed {a.seed}: expected an integer in [0, {MAX_SEED - a.jobs}]")
-    if a.max_frames < 1:
-        raise UserError(f"--max-frames {a.max_frames}: expected 1 or more frames per trial")
+    if a.max_frames < 0:
+        raise UserError(f"--max-frames {a.max_frames}: expected 1 or more frames per trial, or 0 for every frame")
     if a.params is not None and not a.params.strip(" ,"):
         raise UserError("--params '': expected parameter names (a,b,...); leave it out to search all")
     if a.params and a.stage:
@@ -236,7 +236,11 @@ def add_parser(sub) -> Any:
     tu.add_argument("--study-name", metavar="NAME", help="default: pipeline, source, objective, parameters")
     tu.add_argument("--truth", metavar="F", help="a truth CSV (frame, speed_mps, ... or h00..h22)")
     tu.add_argument(
-        "--max-frames", type=int, default=DEFAULT_MAX_FRAMES, metavar="N", help="frames scored per trial (spread)"
+        "--max-frames",
+        type=int,
+        default=DEFAULT_MAX_FRAMES,
+        metavar="N",
+        help="frames scored per trial (spread; 0: every frame)",
     )
     tu.add_argument("--validate", metavar="SOURCE2", help="re-score the front on another source with truth")
     tu.add_argument("--out", metavar="BEST.json", help="write the best trial as a preset")

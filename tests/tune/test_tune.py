@@ -261,7 +261,7 @@ def test_outputs_never_land_on_the_runs_inputs_and_validate_is_checked_first(fli
     assert not db.exists()
     for extra, expect in (
         (["--timeout", "-5"], "--timeout -5.0: expected seconds > 0"),
-        (["--max-frames", "0"], "--max-frames 0"),
+        (["--max-frames", "-1"], "--max-frames -1: expected 1 or more frames per trial, or 0 for every frame"),
         (["--params", ""], "--params ''"),
         (["--params", "max_corners", "--stage", "detect"], "give one of them"),
         (["--truth", str(tmp_path / "missing.csv")], "missing.csv: file not found"),
@@ -269,3 +269,22 @@ def test_outputs_never_land_on_the_runs_inputs_and_validate_is_checked_first(fli
         assert main([*base, *extra]) == 2
         err = capsys.readouterr().err.strip()
         assert expect in err and len(err.splitlines()) == 1, err
+
+
+def test_max_frames_zero_scores_every_frame(flight, tmp_path):
+    """``--max-frames 0`` scores every frame of the source; N scores N in runs of consecutive frames."""
+    from uavtune.tune.objective import RUN, decode_frames
+
+    d, _ = flight
+
+    def session():
+        return build_session(
+            Inputs(source=str(d / "flight.mp4"), pipeline="groundspeed.corners", telemetry=str(d / "telemetry.csv"))
+        )
+
+    assert [f.index for f in decode_frames(session(), 0)] == list(range(24))
+    assert [f.index for f in decode_frames(session(), RUN)] == list(range(RUN))
+    args = ["tune", str(d / "flight.mp4"), "--pipeline", "groundspeed.corners", "--altitude", "40", "--quiet"]
+    out = tmp_path / "best.json"
+    assert main([*args, "--trials", "1", "--max-frames", "0", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["pipeline"] == "groundspeed.corners"
