@@ -26,6 +26,8 @@ docs/neighbours.md): against the sky the outline's width is within about 1 % of 
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
@@ -52,11 +54,11 @@ WIDTH_RANGE = (0.2, 1.15)
 
 
 def _median(a: np.ndarray) -> np.ndarray:
-    """np.median(a, axis=0), the same values, without its overhead (a: rows x channels)."""
-    n = len(a)
+    """np.median(a, axis=1), the same values, without its overhead (a: channels x pixels)."""
+    n = a.shape[1]
     lo, hi = (n - 1) // 2, n // 2
-    s = np.partition(a, (lo, hi), axis=0)
-    return (s[lo] + s[hi]) * np.float32(0.5)
+    s = np.partition(a, (lo, hi), axis=1)
+    return (s[:, lo] + s[:, hi]) * np.float32(0.5)
 
 
 def object_extent(image: np.ndarray, box, contrast: float = 5.0) -> tuple[float, float, float, float] | None:
@@ -66,53 +68,53 @@ def object_extent(image: np.ndarray, box, contrast: float = 5.0) -> tuple[float,
     H, W = image.shape[:2]
     x1, y1, x2, y2 = (float(v) for v in box)
     w, h = x2 - x1, y2 - y1
-    if not (w > 0 and h > 0 and np.isfinite([x1, y1, x2, y2]).all()):
+    if not (w > 0 and h > 0 and math.isfinite(x1 + y1 + x2 + y2)):
         return None
     cx, cy = 0.5 * (x1 + x2), 0.5 * (y1 + y2)
     hw, hh = max(0.5 * GROW * w, 4.0), max(0.5 * GROW * h, 4.0)
-    X1, Y1 = int(max(0, np.floor(cx - hw))), int(max(0, np.floor(cy - hh)))
-    X2, Y2 = int(min(W, np.ceil(cx + hw))), int(min(H, np.ceil(cy + hh)))
+    X1, Y1 = max(0, math.floor(cx - hw)), max(0, math.floor(cy - hh))
+    X2, Y2 = min(W, math.ceil(cx + hw)), min(H, math.ceil(cy + hh))
     if X2 - X1 < 3 * RING_PX or Y2 - Y1 < 3 * RING_PX:
         return None
     p = image[Y1:Y2, X1:X2]
+    if p.dtype != np.uint8:
+        p = np.clip(p, 0, 255).astype(np.uint8)
     # a large window is looked at shrunk (area average) to at most MAX_WINDOW_PX: a near UAV's
     # outline to within a few tenths of a percent, at a fixed cost
     k = min(1.0, MAX_WINDOW_PX / max(X2 - X1, Y2 - Y1))
     if k < 1.0:
         p = cv2.resize(p, (max(1, round(k * (X2 - X1))), max(1, round(k * (Y2 - Y1)))), interpolation=cv2.INTER_AREA)
     sx, sy = (X2 - X1) / p.shape[1], (Y2 - Y1) / p.shape[0]  # frame px per window px
-    p = p.astype(np.float32)
     if p.ndim == 2:
         p = p[..., None]
-    R = RING_PX
-    # the ring's pixels, one row each (its order does not matter to the medians and the share)
-    r = np.concatenate([x.reshape(-1, p.shape[2]) for x in (p[:R], p[-R:], p[R:-R, :R], p[R:-R, -R:])])
+    R, C = RING_PX, p.shape[2]
+    # the ring's pixels, a row per channel (their order does not matter to the medians and the share)
+    ring = np.concatenate([x.reshape(-1, C) for x in (p[:R], p[-R:], p[R:-R, :R], p[R:-R, -R:])])
+    r = np.ascontiguousarray(ring.T, dtype=np.float32)
     bg = _median(r)
-    noise = float((1.4826 * _median(np.abs(r - bg))).max())
+    noise = float((1.4826 * _median(np.abs(r - bg[:, None]))).max())
     if noise > MAX_BACKGROUND or float(bg.mean()) < MIN_BRIGHTNESS:
         return None
-    d = np.abs(p - bg)
-    # the largest difference over the channels (numpy's max over a last axis of 3 is ~5x slower)
-    diff = np.maximum(np.maximum(d[..., 0], d[..., 1]), d[..., 2]) if d.shape[2] == 3 else d[..., 0]
-    step = max(contrast * noise, MIN_STEP)
-    on = diff > step
-    ring_on = int(on[:R].sum()) + int(on[-R:].sum()) + int(on[R:-R, :R].sum()) + int(on[R:-R, -R:].sum())
-    if ring_on > RING_OUTLIERS * len(r):
+    # the object: the pixels differing from the background by more than the step in any channel.
+    # The pixels are integers and bg a multiple of 1/2, so |p - bg| <= step (in float32, the step
+    # rounded to it) is exactly ceil(bg - step) <= p <= floor(bg + step)
+    step = float(np.float32(max(contrast * noise, MIN_STEP)))
+    lo = tuple(float(math.ceil(float(c) - step)) for c in bg)
+    hi = tuple(float(math.floor(float(c) + step)) for c in bg)
+    on = cv2.inRange(p if C > 1 else p[..., 0], lo, hi) == 0
+    n_ring = int(on[:R].sum()) + int(on[-R:].sum()) + int(on[R:-R, :R].sum()) + int(on[R:-R, -R:].sum())
+    if n_ring / r.shape[1] > RING_OUTLIERS:
         return None
     n, _, st, _ = cv2.connectedComponentsWithStats(on.view(np.uint8), connectivity=8)
     # the parts that reach into the central half of the box
     ix1, ix2 = (cx - 0.25 * w - X1) / sx, (cx + 0.25 * w - X1) / sx
     iy1, iy2 = (cy - 0.25 * h - Y1) / sy, (cy + 0.25 * h - Y1) / sy
-    parts = [
-        st[i]
-        for i in range(1, n)
-        if st[i, 0] <= ix2 and st[i, 0] + st[i, 2] >= ix1 and st[i, 1] <= iy2 and st[i, 1] + st[i, 3] >= iy1
-    ]
-    if not parts:
+    a = st[1:n]
+    a = a[(a[:, 0] <= ix2) & (a[:, 0] + a[:, 2] >= ix1) & (a[:, 1] <= iy2) & (a[:, 1] + a[:, 3] >= iy1)]
+    if not len(a):
         return None
-    a = np.array(parts)
-    ex1, ey1 = X1 + a[:, 0].min() * sx - 0.5, Y1 + a[:, 1].min() * sy - 0.5
-    ex2, ey2 = X1 + (a[:, 0] + a[:, 2]).max() * sx - 0.5, Y1 + (a[:, 1] + a[:, 3]).max() * sy - 0.5
+    ex1, ey1 = X1 + int(a[:, 0].min()) * sx - 0.5, Y1 + int(a[:, 1].min()) * sy - 0.5
+    ex2, ey2 = X1 + int((a[:, 0] + a[:, 2]).max()) * sx - 0.5, Y1 + int((a[:, 1] + a[:, 3]).max()) * sy - 0.5
     if not WIDTH_RANGE[0] * w <= ex2 - ex1 <= WIDTH_RANGE[1] * w:
         return None
     return float(ex1), float(ey1), float(ex2), float(ey2)

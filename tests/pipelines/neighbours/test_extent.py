@@ -119,3 +119,79 @@ def test_a_near_uav_is_outlined_from_its_window_shrunk():
     assert e is not None
     assert all(abs(a - b) <= 3.6 for a, b in zip(e, (169.5, 179.5, 330.5, 220.5))), e
     assert abs((e[2] - e[0]) / 161 - 1) < 0.03, e
+
+
+def _reference_extent(image, box, contrast=5.0):
+    """The outline as the module's docstring defines it, written plainly (float arithmetic, a
+    boolean ring, np.median, a loop over the parts): the reference the fast version must equal."""
+    from uavtune.pipelines.neighbours import extent as E
+
+    H, W = image.shape[:2]
+    x1, y1, x2, y2 = (float(v) for v in box)
+    w, h = x2 - x1, y2 - y1
+    if not (w > 0 and h > 0):
+        return None
+    cx, cy = 0.5 * (x1 + x2), 0.5 * (y1 + y2)
+    hw, hh = max(0.5 * E.GROW * w, 4.0), max(0.5 * E.GROW * h, 4.0)
+    X1, Y1 = int(max(0, np.floor(cx - hw))), int(max(0, np.floor(cy - hh)))
+    X2, Y2 = int(min(W, np.ceil(cx + hw))), int(min(H, np.ceil(cy + hh)))
+    if X2 - X1 < 3 * E.RING_PX or Y2 - Y1 < 3 * E.RING_PX:
+        return None
+    p = image[Y1:Y2, X1:X2]
+    k = min(1.0, E.MAX_WINDOW_PX / max(X2 - X1, Y2 - Y1))
+    if k < 1.0:
+        p = cv2.resize(p, (max(1, round(k * (X2 - X1))), max(1, round(k * (Y2 - Y1)))), interpolation=cv2.INTER_AREA)
+    sx, sy = (X2 - X1) / p.shape[1], (Y2 - Y1) / p.shape[0]
+    p = p.astype(np.float32).reshape(p.shape[0], p.shape[1], -1)
+    ring = np.zeros(p.shape[:2], bool)
+    ring[: E.RING_PX] = ring[-E.RING_PX :] = True
+    ring[:, : E.RING_PX] = ring[:, -E.RING_PX :] = True
+    bg = np.median(p[ring], axis=0)
+    noise = float((1.4826 * np.median(np.abs(p[ring] - bg), axis=0)).max())
+    if noise > E.MAX_BACKGROUND or float(bg.mean()) < E.MIN_BRIGHTNESS:
+        return None
+    diff = np.abs(p - bg).max(axis=2)
+    step = max(contrast * noise, E.MIN_STEP)
+    if float((diff[ring] > step).mean()) > E.RING_OUTLIERS:
+        return None
+    n, _, st, _ = cv2.connectedComponentsWithStats((diff > step).astype(np.uint8), connectivity=8)
+    ix1, ix2 = (cx - 0.25 * w - X1) / sx, (cx + 0.25 * w - X1) / sx
+    iy1, iy2 = (cy - 0.25 * h - Y1) / sy, (cy + 0.25 * h - Y1) / sy
+    parts = [s for s in st[1:n] if s[0] <= ix2 and s[0] + s[2] >= ix1 and s[1] <= iy2 and s[1] + s[3] >= iy1]
+    if not parts:
+        return None
+    a = np.array(parts)
+    ex1, ey1 = X1 + a[:, 0].min() * sx - 0.5, Y1 + a[:, 1].min() * sy - 0.5
+    ex2, ey2 = X1 + (a[:, 0] + a[:, 2]).max() * sx - 0.5, Y1 + (a[:, 1] + a[:, 3]).max() * sy - 0.5
+    if not E.WIDTH_RANGE[0] * w <= ex2 - ex1 <= E.WIDTH_RANGE[1] * w:
+        return None
+    return float(ex1), float(ey1), float(ex2), float(ey2)
+
+
+def test_the_outline_equals_its_plain_definition_on_random_scenes():
+    """Random plain backgrounds with a blob of any colour, colour and grey, loose and offset boxes,
+    any contrast: the same outline (or none) as the plain reference, to the last bit."""
+    rng = np.random.default_rng(11)
+    found = 0
+    for _ in range(600):
+        H, W = int(rng.integers(40, 260)), int(rng.integers(40, 260))
+        img = np.empty((H, W, 3), np.float32)
+        img[:] = rng.integers(100, 256, 3)
+        img += rng.normal(0, rng.uniform(0, 8), img.shape)
+        bw, bh = rng.uniform(3, W / 2), rng.uniform(3, H / 2)
+        bx, by = rng.uniform(0, W - bw), rng.uniform(0, H - bh)
+        centre, axes = (int(bx + bw / 2), int(by + bh / 2)), (max(1, int(bw / 2)), max(1, int(bh / 2)))
+        cv2.ellipse(img, centre, axes, float(rng.uniform(0, 180)), 0, 360, rng.integers(0, 256, 3).tolist(), -1)
+        img = np.clip(img, 0, 255).astype(np.uint8)
+        if rng.random() < 0.3:
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        g = rng.uniform(1.0, 3.0)
+        box = tuple(
+            v + rng.normal(0, 2)
+            for v in (bx - bw * (g - 1) / 2, by - bh * (g - 1) / 2, bx + bw * (g + 1) / 2, by + bh * (g + 1) / 2)
+        )
+        contrast = float(rng.choice([2.0, 5.0, rng.uniform(1, 10)]))
+        want = _reference_extent(img, box, contrast)
+        assert object_extent(img, box, contrast) == want, (box, contrast)
+        found += want is not None
+    assert found > 200  # the whole path was taken, not only the early refusals
