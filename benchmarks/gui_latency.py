@@ -57,7 +57,7 @@ CHROMIUM_ARGS = [
     "--no-first-run",
 ]
 
-from uavtune.gui.picture import PICTURE_PROBE_JS  # noqa: E402
+from uavtune.gui.picture import PICTURE_PROBE_JS, PICTURE_SHOWN_JS  # noqa: E402
 
 #: the pictures painted (window.__bg, uavtune.gui.picture) and the key presses (window.__kd)
 HOOKS = (
@@ -253,14 +253,13 @@ def main(argv: list[str] | None = None) -> int:
             proc, url, t_launch = _start_server(a.source, a.pipeline, home)
             t_nav = time.monotonic()
             page.goto(url)
-            page.wait_for_function("window.__bg.length >= 1", timeout=30000)
+            # the first picture on screen: arrived, decoded and in the panel once it is fitted
+            page.wait_for_function(f"{PICTURE_SHOWN_JS} !== null", timeout=30000)
             t_first = time.monotonic()
             page.wait_for_function("document.body.innerText.includes('ms per stage')", timeout=30000)
-            size = page.evaluate(
-                "(() => { const c = [...document.querySelectorAll('img')].sort("
-                "(a, b) => b.clientWidth * b.clientHeight - a.clientWidth * a.clientHeight)[0]; "
-                "return [c.clientWidth, c.clientHeight, c.naturalWidth, c.naturalHeight]; })()"
-            )
+            bw, bh, nw, nh = page.evaluate(PICTURE_SHOWN_JS)
+            k = min(bw / nw, bh / nh)  # CSS object-fit: contain
+            size = (round(nw * k), round(nh * k), nw, nh)
 
             # slider change -> new overlay painted
             slider = _slider(page, a.param)

@@ -41,19 +41,19 @@ CONTROL_PANEL_PX, CANVAS_LEFT_PX = 384, 130
 
 
 #: For tests and benchmarks: a page script that pushes ``performance.now()`` onto
-#: ``window.__bg`` each time a new picture is on screen in the Frame panel: an <img> added (or
-#: given a new source) whose decoded picture is at least 64 px wide (not an icon), two animation
-#: frames after it decoded (the frame that shows it has then been produced). ``window.__src``
-#: counts the <img> that arrived, shown or not.
+#: ``window.__bg`` each time a new picture arrives in the Frame panel: a picture <img> (``alt``
+#: "frame", as :func:`picture_html` makes it; not the page's logo or icons) added or given a new
+#: source, two animation frames after it decoded (the frame that shows it has then been
+#: produced). ``window.__src`` counts the picture <img> that arrived. Before the panel is fitted
+#: to the screen it is hidden: :data:`PICTURE_SHOWN_JS` tells when a picture is on screen.
 PICTURE_PROBE_JS = """
 (() => {
   window.__bg = [];
   window.__src = 0;
   const seen = (im) => {
-    if (!im || im.tagName !== "IMG" || !im.src) return;
+    if (!im || im.tagName !== "IMG" || !im.src || im.alt !== "frame") return;
     window.__src++;
     im.decode().then(() => {
-      if (im.naturalWidth < 64) return;
       requestAnimationFrame(() => requestAnimationFrame(() => window.__bg.push(performance.now())));
     }, () => {});
   };
@@ -67,6 +67,16 @@ PICTURE_PROBE_JS = """
 })();
 """
 
+#: A page expression: [box width, box height, picture width, picture height] (CSS px, then the
+#: picture's own px) of the largest laid-out picture <img> of the Frame panel whose picture has
+#: decoded, or null while none is on screen (the panel still hidden, or nothing arrived yet).
+PICTURE_SHOWN_JS = """(() => {
+  const shown = [...document.querySelectorAll('img[alt="frame"]')]
+    .filter((im) => im.complete && im.naturalWidth > 0 && im.clientWidth > 0 && im.clientHeight > 0)
+    .sort((a, b) => b.clientWidth * b.clientHeight - a.clientWidth * a.clientHeight);
+  const im = shown[0];
+  return im ? [im.clientWidth, im.clientHeight, im.naturalWidth, im.naturalHeight] : null;
+})()"""
 
 #: what viser's docked control panel ("large", with its margins) takes of the window while it is
 #: docked alone, CSS px (measured in chromium, viser 1.1, at 1x, 1.5x and 2x)
