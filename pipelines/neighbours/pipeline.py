@@ -46,7 +46,7 @@ import numpy as np
 from ..base import Frame, InputError, Pipeline, StageTimer, register
 from ..camera import CameraModel
 from .detector import Detections, Detector
-from .extent import ExtentMemory, object_extent
+from .extent import ExtentMemory, outline
 from .follower import Follower, FollowerCommand, image_offset
 from .geometry import relative_position
 from .parameters import PARAMS, parse_classes
@@ -350,12 +350,12 @@ class Neighbours(Pipeline):
             self._extent.keep(tr.track_id for tr in tracks)
         for tr in tracks:
             b = tuple(float(x) for x in tr.box)
-            ext = object_extent(img, b, float(p["extent_contrast"])) if fit and tr.seen else None
+            ext, plain = outline(img, b, float(p["extent_contrast"])) if fit and tr.seen else (None, False)
             u, v, w = 0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3]), b[2] - b[0]
             if ext is not None:  # the outline's centre is the UAV's direction too
                 u, v = 0.5 * (ext[0] + ext[2]), 0.5 * (ext[1] + ext[3])
             if fit:
-                w = self._extent.width(tr.track_id, b, ext, bool(tr.seen))[0]
+                w = self._extent.width(tr.track_id, b, ext, bool(tr.seen), plain)[0]
             rp = relative_position(
                 cam, u, v, max(w, 1e-3), L, camera_yaw_deg=float(p["camera_yaw_deg"]), ranging=p["ranging"]
             )

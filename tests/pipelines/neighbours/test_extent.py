@@ -9,7 +9,7 @@ import pytest
 
 from uavtune.pipelines.base import Context
 from uavtune.pipelines.neighbours import Detections, Neighbours
-from uavtune.pipelines.neighbours.extent import ExtentMemory, object_extent
+from uavtune.pipelines.neighbours.extent import ExtentMemory, object_extent, outline
 from uavtune.synth.formation import FormationRenderer, FormationSpec
 
 
@@ -62,6 +62,28 @@ def test_a_track_remembers_how_loose_its_box_is():
     assert w == (30.0, False)
     m.keep([2])  # track 1 ended
     assert m.width(1, box, None) == (30.0, False)
+
+
+def test_a_faint_frame_against_the_sky_does_not_send_a_track_back_to_its_box():
+    """A frame without an outline against a plain, bright background (a faint frame, an outline cut
+    short) counts neither way; against texture or a dark field it counts as not found."""
+    box, e = (0.0, 0.0, 30.0, 20.0), (10.0, 5.0, 20.0, 12.0)
+    sky, trees = ExtentMemory(), ExtentMemory()
+    for m in (sky, trees):
+        for _ in range(2):
+            assert m.width(1, box, e, plain=True) == (30.0, False)  # fewer than three outlines: the box
+        assert m.width(1, box, e, plain=True) == pytest.approx((10.0, True))
+    for _ in range(20):
+        assert sky.width(1, box, None, plain=True) == pytest.approx((10.0, True))
+        w = trees.width(1, box, None, plain=False)
+    assert w == (30.0, False)
+    # the outline itself says which: a sky window without the object is plain, texture is not
+    img = sky_with_object()
+    assert outline(img, (30.0, 35.0, 66.0, 65.0))[1] and outline(img, (30.0, 35.0, 66.0, 65.0))[0] is not None
+    assert outline(np.full((100, 120, 3), 200, np.uint8), (30.0, 35.0, 66.0, 65.0)) == (None, True)
+    rng = np.random.default_rng(1)
+    texture = cv2.GaussianBlur(rng.uniform(0, 255, (100, 120, 3)).astype(np.float32), (0, 0), 1.5).astype(np.uint8)
+    assert outline(texture, (30.0, 35.0, 66.0, 65.0)) == (None, False)
 
 
 @pytest.mark.parametrize("background", ["sky", "mixed"])
