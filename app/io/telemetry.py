@@ -226,13 +226,13 @@ class TelemetryTable:
         o = self.offset_s
         cover = f"telemetry covers t = {self.t0:.2f}..{self.t1:.2f} s"
         at = f" (log time {t1 + o:.2f} s at offset {o:g} s)" if o else ""
-        hint = "; set the telemetry offset (the log time of the video's first frame)"
+        hint = "; set the telemetry offset (the log time of the video's first frame{})"
         if t1 + o > self.t1 + tol:
-            raise UserError(f"{where}: {cover} but the video runs to {t1:.2f} s{at}{hint}")
+            raise UserError(f"{where}: {cover} but the video runs to {t1:.2f} s{at}{hint.format('')}")
         if t0 + o < self.t0 - tol:
             at = f" (log time {t0 + o:.2f} s at offset {o:g} s)" if o else ""
             first = f", e.g. {self.t0 - t0:.2f} to start the video at the log's first sample"
-            raise UserError(f"{where}: {cover} but the video starts at {t0:.2f} s{at}{hint[:-1]}{first})")
+            raise UserError(f"{where}: {cover} but the video starts at {t0:.2f} s{at}{hint.format(first)}")
 
 
 def _rows(f: Iterable[str]):

@@ -286,5 +286,6 @@ def test_max_frames_zero_scores_every_frame(flight, tmp_path):
     assert [f.index for f in decode_frames(session(), RUN)] == list(range(RUN))
     args = ["tune", str(d / "flight.mp4"), "--pipeline", "groundspeed.corners", "--altitude", "40", "--quiet"]
     out = tmp_path / "best.json"
-    assert main([*args, "--trials", "1", "--max-frames", "0", "--out", str(out)]) == 0
+    study = f"sqlite:///{tmp_path / 'tune.db'}"
+    assert main([*args, "--trials", "1", "--max-frames", "0", "--study", study, "--out", str(out)]) == 0
     assert json.loads(out.read_text())["pipeline"] == "groundspeed.corners"
